@@ -1,0 +1,227 @@
+//! `rlhps-bench`: benchmarks that print figures and ratios measured side by side in one run.
+//!
+//! `rlhps-bench envs [--json]`: per robot, env steps per second of
+//!   (a) `bare`: a bare `mj_step` x frame-skip loop on the same model (the physical ceiling),
+//!       replaying exactly the episodes and actions of (b),
+//!   (b) `ours`: `shared::envs::Env::step` with uniform random actions in the box, resetting at
+//!       episode ends,
+//!   (c) `gymnasium`: Gymnasium 1.4.0's `env.step` with `action_space.sample()` in the oracle venv,
+//!   and the ratios `ours_over_bare` = (b)/(a) and `ours_over_gymnasium` = (b)/(c).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use mujoco_rs::prelude::{MjData, MjModel};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rlhps_shared::envs::{self, Env, Robot};
+use serde::Serialize;
+use serde_json::json;
+
+#[derive(Parser)]
+#[command(about = "RLHPS-rs benchmarks (figures and ratios measured in one run)")]
+struct Args {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Subcommand)]
+enum What {
+    /// Environment steps per second: bare MuJoCo vs shared::envs vs Gymnasium.
+    Envs {
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Environment steps per round of (a) and (b); 0 picks about 0.4 s of (b) per round.
+        #[arg(long, default_value_t = 0)]
+        steps: usize,
+        /// Steps of the Gymnasium measurement (c).
+        #[arg(long, default_value_t = 5_000)]
+        gym_steps: usize,
+        /// Paired rounds of (b) then (a); the medians are reported.
+        #[arg(long, default_value_t = 15)]
+        repeats: usize,
+        /// Only these robots (default: all five).
+        #[arg(long, value_delimiter = ',')]
+        robots: Vec<Robot>,
+    },
+}
+
+/// One robot's row of `bench envs` (the JSON field names).
+#[derive(Serialize)]
+struct EnvRow {
+    robot: String,
+    /// Environment steps in each paired round of (a) and (b).
+    steps_per_round: usize,
+    /// (a) bare mj_step x frame_skip, env steps per second.
+    bare_steps_per_sec: f64,
+    /// (b) shared::envs::Env::step, env steps per second.
+    ours_steps_per_sec: f64,
+    /// (c) Gymnasium env.step, env steps per second.
+    gymnasium_steps_per_sec: f64,
+    /// (b)/(a); target >= 0.95.
+    ours_over_bare: f64,
+    /// (b)/(c).
+    ours_over_gymnasium: f64,
+}
+
+struct Recorded {
+    starts: Vec<(Vec<f64>, Vec<f64>, usize)>,
+    actions: Vec<f64>,
+}
+
+fn time_ours(
+    robot: Robot,
+    model: &Arc<MjModel>,
+    steps: usize,
+    seed: u64,
+) -> anyhow::Result<(f64, Recorded)> {
+    let mut env = Env::with_model(robot, model.clone(), seed)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
+    let act_dim = env.act_dim();
+    let actions: Vec<f64> = (0..steps * act_dim)
+        .map(|i| rng.random_range(low[i % act_dim]..high[i % act_dim]))
+        .collect();
+    let mut obs = vec![0.0; env.obs_dim()];
+    let mut starts = Vec::new();
+    let start = Instant::now();
+    env.reset(&mut obs)?;
+    starts.push((env.qpos().to_vec(), env.qvel().to_vec(), 0));
+    for a in actions.chunks_exact(act_dim) {
+        let s = env.step(a, &mut obs)?;
+        if let Some(last) = starts.last_mut() {
+            last.2 += 1;
+        }
+        if s.terminated || s.truncated {
+            env.reset(&mut obs)?;
+            starts.push((env.qpos().to_vec(), env.qvel().to_vec(), 0));
+        }
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    Ok((steps as f64 / elapsed, Recorded { starts, actions }))
+}
+
+fn time_bare(robot: Robot, model: &Arc<MjModel>, rec: &Recorded) -> f64 {
+    let frame_skip = robot.spec().frame_skip;
+    let mut data = MjData::new(model.clone());
+    let act_dim = model.ffi().nu as usize;
+    let mut actions = rec.actions.chunks_exact(act_dim);
+    let mut steps = 0;
+    let start = Instant::now();
+    for (qpos, qvel, len) in &rec.starts {
+        data.reset();
+        data.qpos_mut().copy_from_slice(qpos);
+        data.qvel_mut().copy_from_slice(qvel);
+        data.forward();
+        for a in actions.by_ref().take(*len) {
+            data.ctrl_mut().copy_from_slice(a);
+            for _ in 0..frame_skip {
+                data.step();
+            }
+            steps += 1;
+        }
+    }
+    steps as f64 / start.elapsed().as_secs_f64()
+}
+
+fn bench_envs(
+    json: bool,
+    steps: usize,
+    gym_steps: usize,
+    repeats: usize,
+    robots: Vec<Robot>,
+) -> anyhow::Result<()> {
+    let robots = if robots.is_empty() {
+        Robot::ALL.to_vec()
+    } else {
+        robots
+    };
+    let mut rows = Vec::new();
+    for robot in robots {
+        let model = Arc::new(envs::load_model(robot)?);
+        // Paired rounds: (b) then (a) replaying (b)'s episodes, so slow drift of a shared
+        // machine hits both alike; the medians are reported.
+        let steps = if steps > 0 {
+            steps
+        } else {
+            let (warm, _) = time_ours(robot, &model, 2_000, 0)?;
+            ((warm * 0.4) as usize).max(1_000)
+        };
+        let (mut ours, mut bare, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
+        for round in 0..repeats.max(1) {
+            let (o, rec) = time_ours(robot, &model, steps, round as u64 + 1)?;
+            let b = time_bare(robot, &model, &rec);
+            ours.push(o);
+            bare.push(b);
+            ratio.push(o / b);
+        }
+        let gym = rlhps_tests::oracle::ask(
+            &json!({"mode": "bench", "env": robot.spec().gym_id, "steps": gym_steps, "seed": 1}),
+        )
+        .context("Gymnasium benchmark")?["steps_per_sec"]
+            .as_f64()
+            .context("oracle answer without steps_per_sec")?;
+        rows.push(EnvRow {
+            robot: robot.to_string(),
+            steps_per_round: steps,
+            bare_steps_per_sec: median(&mut bare),
+            ours_steps_per_sec: median(&mut ours),
+            gymnasium_steps_per_sec: gym,
+            ours_over_bare: median(&mut ratio),
+            ours_over_gymnasium: median(&mut ours) / gym,
+        });
+    }
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"benchmark": "envs", "steps": steps, "gym_steps": gym_steps, "repeats": repeats, "rows": rows})
+            )?
+        );
+    } else {
+        println!(
+            "{:<12} {:>12} {:>12} {:>12} {:>10} {:>10}",
+            "robot", "(a) bare", "(b) ours", "(c) gym", "(b)/(a)", "(b)/(c)"
+        );
+        for r in &rows {
+            println!(
+                "{:<12} {:>12.0} {:>12.0} {:>12.0} {:>10.3} {:>10.1}",
+                r.robot,
+                r.bare_steps_per_sec,
+                r.ours_steps_per_sec,
+                r.gymnasium_steps_per_sec,
+                r.ours_over_bare,
+                r.ours_over_gymnasium
+            );
+        }
+        println!(
+            "env steps per second, medians of {repeats} paired rounds (steps per round: --steps, or about 0.4 s of (b)); target (b)/(a) >= 0.95"
+        );
+    }
+    Ok(())
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    match Args::parse().what {
+        What::Envs {
+            json,
+            steps,
+            gym_steps,
+            repeats,
+            robots,
+        } => bench_envs(json, steps, gym_steps, repeats, robots),
+    }
+}
