@@ -1,1 +1,22 @@
-fn main() {}
+//! `rlhps-agent`: PPO on a MuJoCo robot (`train`), and evaluation of a saved policy (`eval`).
+use clap::Parser;
+
+use rlhps_agent::train::{Cli, run_cli};
+
+fn main() -> std::process::ExitCode {
+    rlhps_agent::pin_candle_threads();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match run_cli(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -14,7 +14,7 @@ pub mod robot;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mujoco_rs::prelude::{MjData, MjModel};
+use mujoco_rs::prelude::{MjData, MjModel, MjtState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -24,6 +24,9 @@ pub use robot::{Health, Noise, Robot, RobotSpec, UnknownRobot};
 /// Where the MJCF models are looked for when `RLHPS_MODELS_DIR` is not set: the `.deps` folder
 /// that `deploy/rlhps setup` fills, as seen by the build.
 const BUILD_DEPS_DIR: Option<&str> = option_env!("RLHPS_DEPS_DIR");
+
+/// `mjSTATE_INTEGRATION`: every part of mjData that the next `mj_step` reads.
+const INTEGRATION_STATE: u32 = MjtState::mjSTATE_INTEGRATION as u32;
 
 /// An error of the environment layer.
 #[derive(Debug, thiserror::Error)]
@@ -75,6 +78,20 @@ pub enum EnvError {
         nq: usize,
         /// The model's nv.
         nv: usize,
+    },
+    /// A saved [`EnvState`] does not belong to this robot or this MuJoCo build.
+    #[error(
+        "saved env state is for {saved_robot} with {got} physics values, this env is {robot} with {want}: resume with the run's own config"
+    )]
+    StateMismatch {
+        /// This env's robot.
+        robot: Robot,
+        /// The state's robot.
+        saved_robot: Robot,
+        /// Physics values in the state.
+        got: usize,
+        /// Physics values this model needs.
+        want: usize,
     },
     /// The observation buffer has the wrong size.
     #[error("observation buffer has {got} entries, {robot} observes {want}")]
@@ -133,7 +150,30 @@ pub struct Env {
     action_low: Vec<f64>,
     action_high: Vec<f64>,
     elapsed_steps: usize,
+    /// Forward position at the end of the last reset or step (`x_before` of the next step).
+    last_x: f64,
     rng: ChaCha8Rng,
+}
+
+/// Everything needed to continue an episode exactly where it was (for checkpoints): MuJoCo's
+/// full integration state (`mjSTATE_INTEGRATION`: time, qpos, qvel, act, ctrl, warm start...),
+/// the step counter, the forward position the next step starts from, and the noise generator.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EnvState {
+    /// The robot the state belongs to.
+    pub robot: Robot,
+    /// `mj_getState(mjSTATE_INTEGRATION)`.
+    pub physics: Vec<f64>,
+    /// Steps since the last reset.
+    pub elapsed_steps: usize,
+    /// Forward position the next step's velocity is measured from.
+    pub last_x: f64,
+    /// Reset-noise generator: seed.
+    pub rng_seed: [u8; 32],
+    /// Reset-noise generator: stream.
+    pub rng_stream: u64,
+    /// Reset-noise generator: word position.
+    pub rng_word_pos: u128,
 }
 
 /// The folder holding the MJCF files: `RLHPS_MODELS_DIR`, else the build's `.deps/mujoco/models`.
@@ -204,6 +244,7 @@ impl Env {
             action_low,
             action_high,
             elapsed_steps: 0,
+            last_x: 0.0,
             rng: ChaCha8Rng::seed_from_u64(seed),
         })
     }
@@ -298,6 +339,56 @@ impl Env {
         self.data.qvel_mut().copy_from_slice(qvel);
         self.data.forward();
         self.elapsed_steps = 0;
+        self.last_x = self.forward_position();
+        self.write_obs(obs);
+        Ok(())
+    }
+
+    /// The state to continue this episode from later ([`Env::restore`]).
+    pub fn save_state(&self) -> EnvState {
+        EnvState {
+            robot: self.robot,
+            physics: self.data.state(INTEGRATION_STATE).to_vec(),
+            elapsed_steps: self.elapsed_steps,
+            last_x: self.last_x,
+            rng_seed: self.rng.get_seed(),
+            rng_stream: self.rng.get_stream(),
+            rng_word_pos: self.rng.get_word_pos(),
+        }
+    }
+
+    /// Continues from a saved state: the next steps are the ones the saved env would have taken.
+    /// Writes the current observation into `obs`.
+    pub fn restore(&mut self, state: &EnvState, obs: &mut [f64]) -> Result<(), EnvError> {
+        let want = self.data.model().state_size(INTEGRATION_STATE);
+        if state.robot != self.robot || state.physics.len() != want {
+            return Err(EnvError::StateMismatch {
+                robot: self.robot,
+                saved_robot: state.robot,
+                got: state.physics.len(),
+                want,
+            });
+        }
+        self.check_obs_len(obs)?;
+        self.data.reset();
+        self.data
+            .set_state(&state.physics, INTEGRATION_STATE)
+            .map_err(|_| EnvError::StateMismatch {
+                robot: self.robot,
+                saved_robot: state.robot,
+                got: state.physics.len(),
+                want,
+            })?;
+        self.data.forward();
+        if self.spec.contact_forces_in_obs {
+            self.data.rne_post_constraint();
+        }
+        self.elapsed_steps = state.elapsed_steps;
+        self.last_x = state.last_x;
+        let mut rng = ChaCha8Rng::from_seed(state.rng_seed);
+        rng.set_stream(state.rng_stream);
+        rng.set_word_pos(state.rng_word_pos);
+        self.rng = rng;
         self.write_obs(obs);
         Ok(())
     }
@@ -317,7 +408,7 @@ impl Env {
         }
         self.check_obs_len(obs)?;
 
-        let x_before = self.forward_position();
+        let x_before = self.last_x;
         self.data.ctrl_mut().copy_from_slice(action);
         for _ in 0..self.spec.frame_skip {
             self.data.step();
@@ -329,6 +420,7 @@ impl Env {
             self.data.rne_post_constraint();
         }
         let x_after = self.forward_position();
+        self.last_x = x_after;
         let x_velocity = (x_after - x_before) / self.dt;
 
         self.write_obs(obs);
@@ -523,6 +615,42 @@ mod tests {
         };
         assert_eq!(run(3), run(3));
         assert_ne!(run(3), run(4));
+    }
+
+    #[test]
+    fn restored_state_continues_identically() {
+        for robot in [Robot::Hopper, Robot::Ant] {
+            let act = |t: usize, n: usize| -> Vec<f64> {
+                (0..n).map(|i| ((t * 3 + i) as f64 * 0.7).sin()).collect()
+            };
+            let mut a = env(robot);
+            let mut obs = vec![0.0; a.obs_dim()];
+            a.reset(&mut obs).unwrap();
+            for t in 0..15 {
+                a.step(&act(t, a.act_dim()), &mut obs).unwrap();
+            }
+            let saved = a.save_state();
+            let mut b = Env::new(robot, 99).unwrap();
+            let mut obs_b = vec![0.0; b.obs_dim()];
+            b.restore(&saved, &mut obs_b).unwrap();
+            assert_eq!(obs, obs_b, "{robot} observation after restore");
+            for t in 15..40 {
+                let sa = a.step(&act(t, a.act_dim()), &mut obs).unwrap();
+                let sb = b.step(&act(t, b.act_dim()), &mut obs_b).unwrap();
+                assert_eq!((sa, &obs), (sb, &obs_b), "{robot} step {t}");
+                if sa.terminated {
+                    a.reset(&mut obs).unwrap();
+                    b.reset(&mut obs_b).unwrap();
+                    assert_eq!(obs, obs_b, "{robot} reset noise after restore");
+                }
+            }
+        }
+        let mut other = env(Robot::Walker2d);
+        let mut obs = vec![0.0; other.obs_dim()];
+        let err = other
+            .restore(&env(Robot::Hopper).save_state(), &mut obs)
+            .unwrap_err();
+        assert!(matches!(err, EnvError::StateMismatch { .. }), "{err}");
     }
 
     #[test]

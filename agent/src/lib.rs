@@ -1,0 +1,30 @@
+//! The RLHPS-rs agent: MuJoCo rollouts and PPO in candle.
+//!
+//! # Layout
+//! - [`normalize`]: observation and reward normalisation (Gymnasium's wrappers).
+//! - [`policy`]: the actor-critic and its plain-Rust rollout copy.
+//! - [`rollout`]: the rollout buffer and GAE.
+//! - [`optim`]: Adam with global gradient-norm clipping.
+//! - [`ppo`]: the PPO learner ([`ppo::Trainer`]).
+//! - [`checkpoint`]: safetensors checkpoints that resume exactly.
+//! - [`metrics`]: CSV and TensorBoard scalars.
+//! - [`train`]: the `train` and `eval` commands: run folders, progress, signals.
+
+pub mod checkpoint;
+pub mod metrics;
+pub mod normalize;
+pub mod optim;
+pub mod policy;
+pub mod ppo;
+pub mod rollout;
+pub mod train;
+
+/// Pins candle (and its gemm) to one thread unless the user chose otherwise: on a 2-core machine
+/// the default pool makes PPO-sized ops 10-30x slower (docs/RESULTS.md). Call first thing in
+/// `main`, before any other thread exists.
+pub fn pin_candle_threads() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: called at the start of main, while the process is single-threaded.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+}

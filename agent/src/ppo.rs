@@ -1,0 +1,535 @@
+//! PPO (Schulman et al. 2017) with CleanRL's `ppo_continuous_action.py` details, read top to
+//! bottom: anneal the step size, roll out `num_steps`, GAE, then `update_epochs` x minibatches of
+//! the clipped surrogate and the clipped value loss.
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use anyhow::Context;
+use candle_core::{Device, Tensor, Var};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use rlhps_shared::config::RunConfig;
+use rlhps_shared::envs::{Env, EnvState};
+
+use crate::normalize::{ObsNormalizer, RewardNormalizer};
+use crate::optim::Adam;
+use crate::policy::ActorCritic;
+use crate::rollout::RolloutBuffer;
+
+/// Episodes the "recent return" is averaged over (CleanRL's and the last 100).
+pub const RECENT_EPISODES: usize = 100;
+
+/// Losses and diagnostics of one update (CleanRL's `losses/` keys).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct UpdateStats {
+    /// Clipped surrogate loss of the last minibatch.
+    pub policy_loss: f64,
+    /// Value loss of the last minibatch.
+    pub value_loss: f64,
+    /// Policy entropy (state-independent std).
+    pub entropy: f64,
+    /// `mean(-logratio)` of the last minibatch.
+    pub old_approx_kl: f64,
+    /// `mean((ratio - 1) - logratio)` of the last minibatch.
+    pub approx_kl: f64,
+    /// Share of samples whose ratio was clipped, over all minibatches.
+    pub clipfrac: f64,
+    /// `1 - Var(returns - values) / Var(returns)` of the rollout.
+    pub explained_variance: f64,
+    /// Gradient norm before clipping, last minibatch.
+    pub grad_norm: f64,
+}
+
+/// A finished episode: raw (true-reward) return and length, at the step it ended.
+#[derive(Debug, Clone, Copy)]
+pub struct EpisodeEnd {
+    /// Global step at which it ended.
+    pub global_step: u64,
+    /// Sum of true rewards.
+    pub ret: f64,
+    /// Steps.
+    pub length: u64,
+}
+
+/// What one iteration produced, for logs and metrics.
+pub struct IterationReport {
+    /// Iteration number (1-based).
+    pub iteration: u64,
+    /// Environment steps so far.
+    pub global_step: u64,
+    /// Step size used.
+    pub learning_rate: f64,
+    /// Episodes that ended during the rollout.
+    pub episodes: Vec<EpisodeEnd>,
+    /// Update losses.
+    pub stats: UpdateStats,
+    /// Seconds of rollout and of update.
+    pub rollout_secs: f64,
+    /// Seconds of the update.
+    pub update_secs: f64,
+}
+
+/// Scalar state saved in a checkpoint beside the tensors.
+#[derive(Serialize, Deserialize)]
+pub struct ScalarState {
+    /// Environment steps taken.
+    pub global_step: u64,
+    /// Iterations completed.
+    pub iteration: u64,
+    /// Adam's step count.
+    pub adam_t: u64,
+    /// Observation normaliser sample count.
+    pub obs_norm_count: f64,
+    /// Reward normaliser sample count and running return.
+    pub reward_norm_count: f64,
+    /// The running discounted return of the reward normaliser.
+    pub reward_norm_ret: f64,
+    /// The env mid-episode.
+    pub env: EnvState,
+    /// The raw observation the next step acts on.
+    pub next_obs_raw: Vec<f64>,
+    /// The last step ended an episode.
+    pub next_done: bool,
+    /// True return of the running episode so far.
+    pub episode_return: f64,
+    /// Length of the running episode so far.
+    pub episode_length: u64,
+    /// The last returns, oldest first.
+    pub recent_returns: Vec<f64>,
+    /// Action-sampling generator (seed, stream, word position).
+    pub sample_rng: ([u8; 32], u64, u128),
+    /// Minibatch-shuffling generator.
+    pub shuffle_rng: ([u8; 32], u64, u128),
+}
+
+/// The PPO learner with its env.
+pub struct Trainer {
+    /// The run config in force.
+    pub config: RunConfig,
+    /// The environment.
+    pub env: Env,
+    /// The networks.
+    pub policy: ActorCritic,
+    /// Adam over `policy.named_vars()` order.
+    pub adam: Adam,
+    /// Observation normalisation.
+    pub obs_norm: ObsNormalizer,
+    /// Reward scaling.
+    pub reward_norm: RewardNormalizer,
+    /// Environment steps taken.
+    pub global_step: u64,
+    /// Iterations completed.
+    pub iteration: u64,
+    /// The last 100 episode returns.
+    pub recent_returns: VecDeque<f64>,
+    buffer: RolloutBuffer,
+    next_obs_raw: Vec<f64>,
+    next_obs: Vec<f32>,
+    next_done: bool,
+    episode_return: f64,
+    episode_length: u64,
+    sample_rng: ChaCha8Rng,
+    shuffle_rng: ChaCha8Rng,
+}
+
+fn rng_state(r: &ChaCha8Rng) -> ([u8; 32], u64, u128) {
+    (r.get_seed(), r.get_stream(), r.get_word_pos())
+}
+
+fn rng_from((seed, stream, pos): ([u8; 32], u64, u128)) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::from_seed(seed);
+    r.set_stream(stream);
+    r.set_word_pos(pos);
+    r
+}
+
+impl Trainer {
+    /// A fresh learner: networks, env and generators all derived from `config.seed`.
+    pub fn new(config: RunConfig) -> anyhow::Result<Self> {
+        let ppo = &config.agent.ppo;
+        let mut env = Env::new(config.env, config.seed).context("creating the environment")?;
+        let mut init_rng = ChaCha8Rng::seed_from_u64(config.seed);
+        let policy = ActorCritic::new(env.obs_dim(), env.act_dim(), ppo.hidden, &mut init_rng)?;
+        let adam = Adam::new(
+            &policy
+                .named_vars()
+                .iter()
+                .map(|(_, v)| *v)
+                .collect::<Vec<_>>(),
+            ppo.adam_eps,
+        );
+        let mut obs_norm = ObsNormalizer::new(env.obs_dim(), ppo.obs_clip, ppo.normalize_obs);
+        let reward_norm = RewardNormalizer::new(ppo.gamma, ppo.reward_clip, ppo.normalize_reward);
+        let mut next_obs_raw = vec![0.0; env.obs_dim()];
+        env.reset(&mut next_obs_raw)?;
+        let mut next_obs = vec![0.0f32; env.obs_dim()];
+        obs_norm.observe(&next_obs_raw, &mut next_obs);
+        let buffer = RolloutBuffer::new(ppo.num_steps, env.obs_dim(), env.act_dim());
+        Ok(Self {
+            sample_rng: ChaCha8Rng::seed_from_u64(config.seed).tap_stream(1),
+            shuffle_rng: ChaCha8Rng::seed_from_u64(config.seed).tap_stream(2),
+            config,
+            env,
+            policy,
+            adam,
+            obs_norm,
+            reward_norm,
+            global_step: 0,
+            iteration: 0,
+            recent_returns: VecDeque::with_capacity(RECENT_EPISODES),
+            buffer,
+            next_obs_raw,
+            next_obs,
+            next_done: false,
+            episode_return: 0.0,
+            episode_length: 0,
+        })
+    }
+
+    /// Iterations the config's budget allows (CleanRL: `total_timesteps // batch_size`).
+    pub fn num_iterations(&self) -> u64 {
+        self.config.agent.total_timesteps / self.config.agent.ppo.num_steps as u64
+    }
+
+    /// The budget is spent.
+    pub fn done(&self) -> bool {
+        self.iteration >= self.num_iterations()
+    }
+
+    /// Mean of the last 100 episode returns (NaN before the first episode ends).
+    pub fn recent_return(&self) -> f64 {
+        if self.recent_returns.is_empty() {
+            return f64::NAN;
+        }
+        self.recent_returns.iter().sum::<f64>() / self.recent_returns.len() as f64
+    }
+
+    /// One PPO iteration: rollout, GAE, update.
+    pub fn iterate(&mut self) -> anyhow::Result<IterationReport> {
+        let ppo = self.config.agent.ppo.clone();
+        let iteration = self.iteration + 1;
+        // ALGO LOGIC: linear step-size annealing, CleanRL's `frac = 1 - (iteration - 1) / num_iterations`.
+        let frac = if ppo.anneal_lr {
+            1.0 - (iteration - 1) as f64 / self.num_iterations() as f64
+        } else {
+            1.0
+        };
+        let lr = frac * ppo.learning_rate;
+
+        let t0 = Instant::now();
+        let episodes = self.rollout()?;
+        let rollout_secs = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let stats = self.update(lr)?;
+        let update_secs = t1.elapsed().as_secs_f64();
+        self.iteration = iteration;
+        Ok(IterationReport {
+            iteration,
+            global_step: self.global_step,
+            learning_rate: lr,
+            episodes,
+            stats,
+            rollout_secs,
+            update_secs,
+        })
+    }
+
+    fn rollout(&mut self) -> anyhow::Result<Vec<EpisodeEnd>> {
+        let ppo = &self.config.agent.ppo;
+        let (obs_dim, act_dim) = (self.env.obs_dim(), self.env.act_dim());
+        let mut actor = self.policy.snapshot()?;
+        let mut action = vec![0.0f32; act_dim];
+        let mut clipped = vec![0.0f64; act_dim];
+        let (low, high) = (
+            self.env.action_low().to_vec(),
+            self.env.action_high().to_vec(),
+        );
+        let mut final_obs: Vec<(usize, Vec<f32>)> = Vec::new();
+        let mut episodes = Vec::new();
+        let mut norm_buf = vec![0.0f32; obs_dim];
+        self.buffer.clear();
+        for step in 0..ppo.num_steps {
+            self.global_step += 1;
+            self.buffer.obs.extend_from_slice(&self.next_obs);
+            self.buffer.dones.push(self.next_done);
+            let logprob = actor.sample(&self.next_obs, &mut action, &mut self.sample_rng);
+            self.buffer.actions.extend_from_slice(&action);
+            self.buffer.logprobs.push(logprob);
+            // ClipAction: the env gets the action clipped to its box; the buffer keeps it raw.
+            for (k, c) in clipped.iter_mut().enumerate() {
+                *c = f64::from(action[k]).clamp(low[k], high[k]);
+            }
+            let s = self.env.step(&clipped, &mut self.next_obs_raw)?;
+            self.episode_return += s.reward;
+            self.episode_length += 1;
+            let reward = self.reward_norm.scale(s.reward, s.terminated) as f32;
+            // NormalizeObservation sees the final observation of an episode too.
+            self.obs_norm.observe(&self.next_obs_raw, &mut norm_buf);
+            let done = s.terminated || s.truncated;
+            if done {
+                if s.truncated && !s.terminated && ppo.bootstrap_truncated {
+                    final_obs.push((step, norm_buf.clone()));
+                }
+                episodes.push(EpisodeEnd {
+                    global_step: self.global_step,
+                    ret: self.episode_return,
+                    length: self.episode_length,
+                });
+                if self.recent_returns.len() == RECENT_EPISODES {
+                    self.recent_returns.pop_front();
+                }
+                self.recent_returns.push_back(self.episode_return);
+                self.episode_return = 0.0;
+                self.episode_length = 0;
+                self.env.reset(&mut self.next_obs_raw)?;
+                self.obs_norm.observe(&self.next_obs_raw, &mut norm_buf);
+            }
+            if !reward.is_finite() {
+                anyhow::bail!("non-finite reward {reward} at step {}", self.global_step);
+            }
+            self.next_obs.copy_from_slice(&norm_buf);
+            self.next_done = done;
+            self.buffer.rewards.push(reward);
+        }
+
+        // Values of every observation, the next one, and the final ones to bootstrap from, in
+        // one batched critic forward (the critic does not change during the rollout).
+        let n = ppo.num_steps;
+        let mut all = self.buffer.obs.clone();
+        all.extend_from_slice(&self.next_obs);
+        for (_, o) in &final_obs {
+            all.extend_from_slice(o);
+        }
+        let rows = n + 1 + final_obs.len();
+        let values: Vec<f32> = self
+            .policy
+            .value(&Tensor::from_vec(all, (rows, obs_dim), &Device::Cpu)?)?
+            .to_vec1()?;
+        self.buffer.values.extend_from_slice(&values[..n]);
+        let gamma = ppo.gamma as f32;
+        for (i, (step, _)) in final_obs.iter().enumerate() {
+            // Time-limit truncation is not a real end: r + gamma V(s_final) (SB3's fix).
+            self.buffer.rewards[*step] += gamma * values[n + 1 + i];
+        }
+        self.buffer.compute_returns_and_advantage(
+            values[n],
+            self.next_done,
+            gamma,
+            ppo.gae_lambda as f32,
+        );
+        Ok(episodes)
+    }
+
+    fn update(&mut self, lr: f64) -> anyhow::Result<UpdateStats> {
+        let ppo = self.config.agent.ppo.clone();
+        let (obs_dim, act_dim) = (self.env.obs_dim(), self.env.act_dim());
+        let n = self.buffer.len();
+        let mb_size = ppo.minibatch_size();
+        let vars: Vec<Var> = self
+            .policy
+            .named_vars()
+            .into_iter()
+            .map(|(_, v)| v.clone())
+            .collect();
+        let var_refs: Vec<&Var> = vars.iter().collect();
+        let mut b_inds: Vec<usize> = (0..n).collect();
+        let mut stats = UpdateStats::default();
+        let (mut clipped, mut counted) = (0usize, 0usize);
+        let clip = ppo.clip_coef as f32;
+        let dev = Device::Cpu;
+        let (mut mb_obs, mut mb_actions) = (
+            Vec::with_capacity(mb_size * obs_dim),
+            Vec::with_capacity(mb_size * act_dim),
+        );
+        let (mut mb_logprobs, mut mb_adv, mut mb_returns, mut mb_values) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for _epoch in 0..ppo.update_epochs {
+            b_inds.shuffle(&mut self.shuffle_rng);
+            for mb_inds in b_inds.chunks(mb_size) {
+                // TRY NOT TO MODIFY: gather the minibatch.
+                mb_obs.clear();
+                mb_actions.clear();
+                mb_logprobs.clear();
+                mb_adv.clear();
+                mb_returns.clear();
+                mb_values.clear();
+                for &i in mb_inds {
+                    mb_obs.extend_from_slice(&self.buffer.obs[i * obs_dim..(i + 1) * obs_dim]);
+                    mb_actions
+                        .extend_from_slice(&self.buffer.actions[i * act_dim..(i + 1) * act_dim]);
+                    mb_logprobs.push(self.buffer.logprobs[i]);
+                    mb_adv.push(self.buffer.advantages[i]);
+                    mb_returns.push(self.buffer.returns[i]);
+                    mb_values.push(self.buffer.values[i]);
+                }
+                if ppo.norm_adv {
+                    // Per-minibatch normalisation with torch's unbiased std.
+                    let m = mb_adv.len() as f32;
+                    let mean = mb_adv.iter().sum::<f32>() / m;
+                    let std =
+                        (mb_adv.iter().map(|a| (a - mean).powi(2)).sum::<f32>() / (m - 1.0)).sqrt();
+                    for a in mb_adv.iter_mut() {
+                        *a = (*a - mean) / (std + 1e-8);
+                    }
+                }
+                let b = mb_inds.len();
+                let obs = Tensor::from_slice(&mb_obs, (b, obs_dim), &dev)?;
+                let actions = Tensor::from_slice(&mb_actions, (b, act_dim), &dev)?;
+                let old_logprob = Tensor::from_slice(&mb_logprobs, b, &dev)?;
+                let adv = Tensor::from_slice(&mb_adv, b, &dev)?;
+                let returns = Tensor::from_slice(&mb_returns, b, &dev)?;
+                let old_values = Tensor::from_slice(&mb_values, b, &dev)?;
+
+                // ALGO LOGIC: the clipped surrogate.
+                let newlogprob = self.policy.log_prob(&obs, &actions)?;
+                let logratio = (&newlogprob - &old_logprob)?;
+                let ratio = logratio.exp()?;
+                let pg_loss1 = (adv.neg()? * &ratio)?;
+                let pg_loss2 = (adv.neg()? * ratio.clamp(1.0 - clip, 1.0 + clip)?)?;
+                let pg_loss = pg_loss1.maximum(&pg_loss2)?.mean_all()?;
+
+                // ALGO LOGIC: the (clipped) value loss.
+                let newvalue = self.policy.value(&obs)?;
+                let v_loss_unclipped = (&newvalue - &returns)?.sqr()?;
+                let v_loss = if ppo.clip_vloss {
+                    let v_clipped =
+                        (&old_values + (&newvalue - &old_values)?.clamp(-clip, clip)?)?;
+                    let v_loss_clipped = (v_clipped - &returns)?.sqr()?;
+                    (v_loss_unclipped.maximum(&v_loss_clipped)?.mean_all()? * 0.5)?
+                } else {
+                    (v_loss_unclipped.mean_all()? * 0.5)?
+                };
+                let mut loss = (&pg_loss + (&v_loss * ppo.vf_coef)?)?;
+                if ppo.ent_coef != 0.0 {
+                    let ent = (self.policy.logstd.as_tensor().sum_all()? + entropy_const(act_dim))?;
+                    loss = (loss - (ent * ppo.ent_coef)?)?;
+                }
+                let grads = loss.backward()?;
+                let step = self.adam.step(&var_refs, &grads, lr, ppo.max_grad_norm)?;
+
+                // Diagnostics, as CleanRL logs them.
+                let lr_vec: Vec<f32> = logratio.to_vec1()?;
+                let r_vec: Vec<f32> = ratio.to_vec1()?;
+                clipped += r_vec.iter().filter(|r| (*r - 1.0).abs() > clip).count();
+                counted += r_vec.len();
+                let bf = b as f64;
+                stats.old_approx_kl = lr_vec.iter().map(|l| -f64::from(*l)).sum::<f64>() / bf;
+                stats.approx_kl = r_vec
+                    .iter()
+                    .zip(&lr_vec)
+                    .map(|(r, l)| f64::from(r - 1.0 - l))
+                    .sum::<f64>()
+                    / bf;
+                stats.policy_loss = f64::from(pg_loss.to_scalar::<f32>()?);
+                stats.value_loss = f64::from(v_loss.to_scalar::<f32>()?);
+                stats.grad_norm = step.grad_norm;
+            }
+        }
+        stats.entropy = self.entropy()?;
+        stats.clipfrac = clipped as f64 / counted.max(1) as f64;
+        stats.explained_variance = explained_variance(&self.buffer.values, &self.buffer.returns);
+        Ok(stats)
+    }
+
+    /// Entropy of the Gaussian policy (the same at every state).
+    pub fn entropy(&self) -> anyhow::Result<f64> {
+        let logstd: Vec<f32> = self.policy.logstd.flatten_all()?.to_vec1()?;
+        Ok(logstd.iter().map(|&l| f64::from(l)).sum::<f64>() + entropy_const(self.env.act_dim()))
+    }
+
+    /// The scalar part of a checkpoint.
+    pub fn scalar_state(&self) -> ScalarState {
+        ScalarState {
+            global_step: self.global_step,
+            iteration: self.iteration,
+            adam_t: self.adam.t,
+            obs_norm_count: self.obs_norm.rms.count,
+            reward_norm_count: self.reward_norm.rms.count,
+            reward_norm_ret: self.reward_norm.ret,
+            env: self.env.save_state(),
+            next_obs_raw: self.next_obs_raw.clone(),
+            next_done: self.next_done,
+            episode_return: self.episode_return,
+            episode_length: self.episode_length,
+            recent_returns: self.recent_returns.iter().copied().collect(),
+            sample_rng: rng_state(&self.sample_rng),
+            shuffle_rng: rng_state(&self.shuffle_rng),
+        }
+    }
+
+    /// Puts back the scalar part of a checkpoint (tensors are loaded by `checkpoint`).
+    pub fn restore_scalars(&mut self, s: ScalarState) -> anyhow::Result<()> {
+        self.global_step = s.global_step;
+        self.iteration = s.iteration;
+        self.adam.t = s.adam_t;
+        self.obs_norm.rms.count = s.obs_norm_count;
+        self.reward_norm.rms.count = s.reward_norm_count;
+        self.reward_norm.ret = s.reward_norm_ret;
+        let mut obs = vec![0.0; self.env.obs_dim()];
+        self.env.restore(&s.env, &mut obs)?;
+        anyhow::ensure!(
+            s.next_obs_raw.len() == self.env.obs_dim(),
+            "checkpoint observation has {} entries, the env {}: resume with the run's own config",
+            s.next_obs_raw.len(),
+            self.env.obs_dim()
+        );
+        self.next_obs_raw = s.next_obs_raw;
+        self.obs_norm
+            .normalize(&self.next_obs_raw, &mut self.next_obs);
+        self.next_done = s.next_done;
+        self.episode_return = s.episode_return;
+        self.episode_length = s.episode_length;
+        self.recent_returns = s.recent_returns.into_iter().collect();
+        self.sample_rng = rng_from(s.sample_rng);
+        self.shuffle_rng = rng_from(s.shuffle_rng);
+        Ok(())
+    }
+}
+
+/// `0.5 + 0.5 ln(2 pi)` per action dimension: the Gaussian entropy without the log-stds.
+fn entropy_const(act_dim: usize) -> f64 {
+    act_dim as f64 * (0.5 + 0.5 * (2.0 * std::f64::consts::PI).ln())
+}
+
+/// `1 - Var(y - x) / Var(y)`, NaN when Var(y) is 0 (CleanRL's `explained_var`).
+pub fn explained_variance(values: &[f32], returns: &[f32]) -> f64 {
+    let var = |xs: &mut dyn Iterator<Item = f64>| {
+        let v: Vec<f64> = xs.collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64
+    };
+    let var_y = var(&mut returns.iter().map(|&r| f64::from(r)));
+    if var_y == 0.0 {
+        return f64::NAN;
+    }
+    1.0 - var(&mut returns.iter().zip(values).map(|(&r, &v)| f64::from(r - v))) / var_y
+}
+
+trait TapStream {
+    fn tap_stream(self, stream: u64) -> Self;
+}
+
+impl TapStream for ChaCha8Rng {
+    /// Independent generators from one seed: same key, distinct ChaCha streams.
+    fn tap_stream(mut self, stream: u64) -> Self {
+        self.set_stream(stream);
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn explained_variance_of_perfect_and_useless_critics() {
+        let r = [1.0f32, 2.0, 3.0, 4.0];
+        assert!((explained_variance(&r, &r) - 1.0).abs() < 1e-12);
+        assert!(explained_variance(&[0.0; 4], &r).abs() < 1e-12);
+        assert!(explained_variance(&[0.0; 4], &[2.0; 4]).is_nan());
+    }
+}

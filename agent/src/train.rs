@@ -1,0 +1,348 @@
+//! The agent's commands: `train` (a run folder with config, checkpoint, metrics) and `eval`.
+//!
+//! A run folder `runs/<name>/` holds `config.toml` (the resolved config), `checkpoint.safetensors`,
+//! `metrics.csv` and `tb/` (TensorBoard). SIGTERM or Ctrl-C stops at the end of the iteration in
+//! progress, after a checkpoint, so `--resume` loses nothing.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tracing::info;
+
+use rlhps_shared::config::RunConfig;
+use rlhps_shared::envs::Robot;
+
+use crate::checkpoint;
+use crate::metrics::Metrics;
+use crate::ppo::{IterationReport, Trainer};
+
+/// rlhps-agent: PPO (candle) on Gymnasium-v5-exact MuJoCo robots.
+#[derive(Parser)]
+#[command(version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train PPO; the run folder gets the config, checkpoints and metrics.
+    Train(TrainArgs),
+    /// Run a saved policy for N episodes and report its true returns.
+    Eval(EvalArgs),
+}
+
+/// Where rewards come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RewardSource {
+    /// The environment's true reward: the paper's "PPO" baseline.
+    True,
+    /// The learned reward ensemble published by rlhps-predictor.
+    Learned,
+}
+
+/// `rlhps-agent train`.
+#[derive(Args, Clone)]
+pub struct TrainArgs {
+    /// Run folder (default: runs/<env>__ppo__<seed>__<unix time>).
+    #[arg(long)]
+    pub run: Option<PathBuf>,
+    /// Run config (TOML); default: the paper's settings.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Robot, overriding the config: hopper, walker2d, halfcheetah, swimmer, ant.
+    #[arg(long)]
+    pub env: Option<Robot>,
+    /// Seed, overriding the config.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Environment steps, overriding the config (on --resume: extends the run).
+    #[arg(long)]
+    pub total_timesteps: Option<u64>,
+    /// Continue the run folder's checkpoint exactly where it stopped.
+    #[arg(long)]
+    pub resume: bool,
+    /// Reward the learner trains on.
+    #[arg(long, value_enum, default_value_t = RewardSource::True)]
+    pub reward: RewardSource,
+    /// Stop after this many iterations of this invocation (tests and benchmarks).
+    #[arg(long, hide = true)]
+    pub max_iterations: Option<u64>,
+    /// No progress bar, even on a terminal.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `rlhps-agent eval`.
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Run folder holding checkpoint.safetensors and config.toml.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Sample actions from the policy instead of taking its mean.
+    #[arg(long)]
+    pub stochastic: bool,
+    /// Seed of the evaluation episodes' reset noise.
+    #[arg(long, default_value_t = 12345)]
+    pub seed: u64,
+}
+
+/// Dispatches a parsed command line.
+pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Train(args) => {
+            let stop = Arc::new(AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+                signal_hook::flag::register(sig, Arc::clone(&stop))
+                    .context("installing signal handlers")?;
+            }
+            train(&args, &stop).map(|_| ())
+        }
+        Command::Eval(args) => {
+            let r = evaluate(&args.run, args.episodes, !args.stochastic, args.seed)?;
+            println!(
+                "{} episodes: mean true return {:.2}, std {:.2}, min {:.2}, max {:.2}",
+                r.len(),
+                mean(&r),
+                std_dev(&r),
+                r.iter().copied().fold(f64::INFINITY, f64::min),
+                r.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            );
+            Ok(())
+        }
+    }
+}
+
+fn resolve_config(args: &TrainArgs, run: &Path) -> anyhow::Result<RunConfig> {
+    let saved = run.join("config.toml");
+    let mut config = if args.resume {
+        if args.config.is_some() || args.env.is_some() || args.seed.is_some() {
+            bail!(
+                "--resume continues {} with its own config.toml: drop --config/--env/--seed",
+                run.display()
+            );
+        }
+        RunConfig::load(&saved)?
+    } else {
+        match &args.config {
+            Some(path) => RunConfig::load(path)?,
+            None => RunConfig::default(),
+        }
+    };
+    if let Some(env) = args.env {
+        config.env = env;
+    }
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    if let Some(t) = args.total_timesteps {
+        config.agent.total_timesteps = t;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+fn default_run_dir(args: &TrainArgs) -> anyhow::Result<PathBuf> {
+    let base = match &args.config {
+        Some(p) => RunConfig::load(p)?,
+        None => RunConfig::default(),
+    };
+    let env = args.env.unwrap_or(base.env);
+    let seed = args.seed.unwrap_or(base.seed);
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    Ok(PathBuf::from("runs").join(format!("{env}__ppo__{seed}__{now}")))
+}
+
+/// Trains until the budget, `max_iterations` or `stop`; returns the trainer at the end.
+pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
+    if args.reward == RewardSource::Learned {
+        bail!(
+            "--reward learned needs the three-process pipeline (rlhps-predictor), which is not built yet: use --reward true"
+        );
+    }
+    let run = match &args.run {
+        Some(r) => r.clone(),
+        None if args.resume => bail!("--resume needs --run <folder> of the run to continue"),
+        None => default_run_dir(args)?,
+    };
+    let config = resolve_config(args, &run)?;
+    std::fs::create_dir_all(&run)
+        .with_context(|| format!("creating run folder {}", run.display()))?;
+    let ckpt_path = run.join(checkpoint::FILE);
+    let mut trainer = Trainer::new(config.clone())?;
+    let mut metrics = if args.resume {
+        let loaded = checkpoint::read(&ckpt_path)?;
+        checkpoint::load(&mut trainer, &loaded)?;
+        info!(run = %run.display(), step = trainer.global_step, iteration = trainer.iteration, "resumed");
+        Metrics::append(&run)?
+    } else {
+        if ckpt_path.exists() {
+            bail!(
+                "{} already holds a run: continue it with --resume, or pick another --run",
+                run.display()
+            );
+        }
+        Metrics::create(&run)?
+    };
+    std::fs::write(run.join("config.toml"), config.to_toml())
+        .with_context(|| format!("writing {}/config.toml", run.display()))?;
+    info!(run = %run.display(), env = %config.env, seed = config.seed,
+          total_timesteps = config.agent.total_timesteps, "training PPO with the true reward");
+
+    let total = trainer.num_iterations() * config.agent.ppo.num_steps as u64;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{wide_bar}] {human_pos}/{human_len} steps  {msg}  ETA {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(trainer.global_step);
+    let start = Instant::now();
+    let start_step = trainer.global_step;
+    let mut ran = 0u64;
+    while !trainer.done()
+        && !stop.load(Ordering::Relaxed)
+        && args.max_iterations.is_none_or(|m| ran < m)
+    {
+        let report = trainer.iterate()?;
+        ran += 1;
+        let sps = (trainer.global_step - start_step) as f64 / start.elapsed().as_secs_f64();
+        log_iteration(&mut metrics, &report, sps, &trainer)?;
+        bar.set_position(trainer.global_step);
+        bar.set_message(format!(
+            "SPS {sps:.0}  return {:.1}",
+            trainer.recent_return()
+        ));
+        if report.iteration % 10 == 0 || trainer.done() {
+            info!(
+                step = trainer.global_step,
+                sps = format!("{sps:.0}"),
+                recent_return = format!("{:.1}", trainer.recent_return()),
+                "iteration {}",
+                report.iteration
+            );
+        }
+        if report.iteration % config.agent.checkpoint_every == 0 {
+            checkpoint::save(&trainer, &ckpt_path)?;
+        }
+    }
+    checkpoint::save(&trainer, &ckpt_path)?;
+    bar.finish_and_clear();
+    if stop.load(Ordering::Relaxed) {
+        info!(
+            step = trainer.global_step,
+            "stopped by signal; checkpoint written, continue with --resume"
+        );
+    } else {
+        info!(
+            step = trainer.global_step,
+            recent_return = format!("{:.1}", trainer.recent_return()),
+            "done"
+        );
+    }
+    Ok(trainer)
+}
+
+fn log_iteration(
+    metrics: &mut Metrics,
+    r: &IterationReport,
+    sps: f64,
+    t: &Trainer,
+) -> anyhow::Result<()> {
+    for ep in &r.episodes {
+        metrics.record("charts/episodic_return", ep.ret);
+        metrics.record("charts/episodic_length", ep.length as f64);
+        metrics.dump(ep.global_step)?;
+    }
+    let s = &r.stats;
+    for (k, v) in [
+        ("charts/learning_rate", r.learning_rate),
+        ("charts/SPS", sps),
+        ("charts/recent_return", t.recent_return()),
+        ("losses/value_loss", s.value_loss),
+        ("losses/policy_loss", s.policy_loss),
+        ("losses/entropy", s.entropy),
+        ("losses/old_approx_kl", s.old_approx_kl),
+        ("losses/approx_kl", s.approx_kl),
+        ("losses/clipfrac", s.clipfrac),
+        ("losses/explained_variance", s.explained_variance),
+        ("losses/grad_norm", s.grad_norm),
+        ("time/rollout_secs", r.rollout_secs),
+        ("time/update_secs", r.update_secs),
+    ] {
+        metrics.record(k, v);
+    }
+    metrics.dump(r.global_step)
+}
+
+/// Runs the run folder's saved policy for `episodes` episodes; returns their true returns.
+pub fn evaluate(
+    run: &Path,
+    episodes: usize,
+    deterministic: bool,
+    seed: u64,
+) -> anyhow::Result<Vec<f64>> {
+    let config = RunConfig::load(&run.join("config.toml"))?;
+    let mut trainer = Trainer::new(config)?;
+    let loaded = checkpoint::read(&run.join(checkpoint::FILE))?;
+    checkpoint::load_policy(&mut trainer, &loaded)?;
+    let mut actor = trainer.policy.snapshot()?;
+    let env = &mut trainer.env;
+    env.seed(seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (low, high) = (env.action_low().to_vec(), env.action_high().to_vec());
+    let mut raw = vec![0.0; env.obs_dim()];
+    let mut obs = vec![0.0f32; env.obs_dim()];
+    let mut action = vec![0.0f32; env.act_dim()];
+    let mut clipped = vec![0.0f64; env.act_dim()];
+    let mut returns = Vec::with_capacity(episodes);
+    for _ in 0..episodes {
+        env.reset(&mut raw)?;
+        let mut ret = 0.0;
+        loop {
+            trainer.obs_norm.normalize(&raw, &mut obs);
+            if deterministic {
+                actor.mean(&obs, &mut action);
+            } else {
+                actor.sample(&obs, &mut action, &mut rng);
+            }
+            for (k, c) in clipped.iter_mut().enumerate() {
+                *c = f64::from(action[k]).clamp(low[k], high[k]);
+            }
+            let s = env.step(&clipped, &mut raw)?;
+            ret += s.reward;
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        returns.push(ret);
+    }
+    Ok(returns)
+}
+
+fn mean(x: &[f64]) -> f64 {
+    x.iter().sum::<f64>() / x.len().max(1) as f64
+}
+
+fn std_dev(x: &[f64]) -> f64 {
+    let m = mean(x);
+    (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len().max(1) as f64).sqrt()
+}
