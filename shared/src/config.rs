@@ -263,6 +263,12 @@ mod tests {
     }
 
     #[test]
+    fn shipped_default_config_is_the_default() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/configs/default.toml");
+        assert_eq!(RunConfig::load(&path).unwrap(), RunConfig::default());
+    }
+
+    #[test]
     fn errors_name_the_field_and_the_fix() {
         let e = RunConfig::parse("env = \"humanoid\"", "x.toml")
             .unwrap_err()

@@ -2,6 +2,8 @@
 //! Gymnasium).
 //!
 //! # Layout
-//! - [`oracle`]: runs Gymnasium 1.4.0 from the setup's virtualenv as a reference.
+//! - [`oracle`]: runs Gymnasium 1.4.0 (and TensorBoard's reader) from the setup's virtualenv.
+//! - [`util`]: the real binaries, per-test folders, metrics files.
 
 pub mod oracle;
+pub mod util;
