@@ -9,12 +9,11 @@ use std::time::{Duration, Instant};
 use rlhps_tests::util::{MetricRow, bin, read_metrics, test_dir};
 
 fn agent(args: &[&str]) -> Output {
-    let out = Command::new(bin("rlhps-agent"))
+    Command::new(bin("rlhps-agent"))
         .args(args)
         .env("RAYON_NUM_THREADS", "1")
         .output()
-        .expect("running rlhps-agent");
-    out
+        .expect("running rlhps-agent")
 }
 
 fn ok(out: Output) -> Output {
