@@ -156,6 +156,13 @@ pub fn load(trainer: &mut Trainer, loaded: &Loaded) -> anyhow::Result<()> {
         trainer.adam.m[i] = m.flatten_all()?.to_vec1()?;
         trainer.adam.v[i] = v.flatten_all()?.to_vec1()?;
     }
+    let vars: Vec<_> = trainer
+        .policy
+        .named_vars()
+        .into_iter()
+        .map(|(_, v)| v)
+        .collect();
+    trainer.adam.resync(&vars)?;
     let state = loaded
         .metadata
         .get("rlhps.state")

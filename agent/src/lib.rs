@@ -4,6 +4,7 @@
 //! - [`normalize`]: observation and reward normalisation (Gymnasium's wrappers).
 //! - [`policy`]: the actor-critic and its plain-Rust rollout copy.
 //! - [`rollout`]: the rollout buffer and GAE.
+//! - [`loss`]: PPO's policy and value losses as fused candle ops.
 //! - [`optim`]: Adam with global gradient-norm clipping.
 //! - [`ppo`]: the PPO learner ([`ppo::Trainer`]).
 //! - [`checkpoint`]: safetensors checkpoints that resume exactly.
@@ -11,6 +12,7 @@
 //! - [`train`]: the `train` and `eval` commands: run folders, progress, signals.
 
 pub mod checkpoint;
+pub mod loss;
 pub mod metrics;
 pub mod normalize;
 pub mod optim;

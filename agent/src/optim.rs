@@ -4,8 +4,11 @@
 
 use candle_core::{Tensor, Var, backprop::GradStore};
 
-/// Adam state for a fixed list of parameters.
+/// Adam state for a fixed list of parameters. It keeps a plain copy of the parameters (written
+/// back to the `Var`s after every step), so call [`Adam::resync`] after changing them elsewhere.
 pub struct Adam {
+    /// The parameters as last written, flattened.
+    params: Vec<Vec<f32>>,
     /// First-moment estimates, one per parameter, flattened.
     pub m: Vec<Vec<f32>>,
     /// Second-moment estimates.
@@ -27,15 +30,28 @@ pub struct StepStats {
 
 impl Adam {
     /// Zero state for `vars`.
-    pub fn new(vars: &[&Var], eps: f64) -> Self {
+    pub fn new(vars: &[&Var], eps: f64) -> candle_core::Result<Self> {
         let zeros = || vars.iter().map(|v| vec![0.0f32; v.elem_count()]).collect();
-        Self {
+        Ok(Self {
+            params: Self::read(vars)?,
             m: zeros(),
             v: zeros(),
             t: 0,
             betas: (0.9, 0.999),
             eps,
-        }
+        })
+    }
+
+    fn read(vars: &[&Var]) -> candle_core::Result<Vec<Vec<f32>>> {
+        vars.iter()
+            .map(|v| v.flatten_all()?.to_vec1::<f32>())
+            .collect()
+    }
+
+    /// Re-reads the parameters (after a checkpoint was loaded into the `Var`s).
+    pub fn resync(&mut self, vars: &[&Var]) -> candle_core::Result<()> {
+        self.params = Self::read(vars)?;
+        Ok(())
     }
 
     /// Clips the gradients of `vars` to a global norm of `max_norm` (as `clip_grad_norm_`, with
@@ -69,7 +85,7 @@ impl Adam {
         let step_size = (lr / bc1) as f32;
         let (b1, b2, eps, bc2_sqrt) = (b1 as f32, b2 as f32, self.eps as f32, bc2_sqrt as f32);
         for (i, v) in vars.iter().enumerate() {
-            let mut p = v.flatten_all()?.to_vec1::<f32>()?;
+            let p = &mut self.params[i];
             let (m, s) = (&mut self.m[i], &mut self.v[i]);
             for (((p, g), m), s) in p
                 .iter_mut()
@@ -82,7 +98,7 @@ impl Adam {
                 *s = b2 * *s + (1.0 - b2) * g * g;
                 *p -= step_size * *m / (s.sqrt() / bc2_sqrt + eps);
             }
-            v.set(&Tensor::from_vec(p, v.shape(), v.device())?)?;
+            v.set(&Tensor::from_slice(p, v.shape(), v.device())?)?;
         }
         Ok(StepStats { grad_norm })
     }
@@ -101,7 +117,7 @@ mod tests {
         //   which is 1 at t = 1 and within 0.2 % of 1 at t = 2, 3 here, so p ~ [0.7, -1.7].
         // And the first step alone is exact: p - lr * sign(g) * |g| / (|g| + eps * ...).
         let p = Var::new(&[1.0f32, -2.0], &Device::Cpu).unwrap();
-        let mut adam = Adam::new(&[&p], 1e-5);
+        let mut adam = Adam::new(&[&p], 1e-5).unwrap();
         for _ in 0..3 {
             let loss = p.as_tensor().sqr().unwrap().sum_all().unwrap();
             let grads = loss.backward().unwrap();
@@ -115,7 +131,7 @@ mod tests {
         );
         // One step from scratch: exactly lr * g / (|g| + eps) per coordinate.
         let q = Var::new(&[1.0f32, -2.0], &Device::Cpu).unwrap();
-        let mut adam = Adam::new(&[&q], 1e-5);
+        let mut adam = Adam::new(&[&q], 1e-5).unwrap();
         let grads = q
             .as_tensor()
             .sqr()

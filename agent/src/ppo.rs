@@ -3,6 +3,7 @@
 //! the clipped surrogate and the clipped value loss.
 
 use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -15,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use rlhps_shared::config::RunConfig;
 use rlhps_shared::envs::{Env, EnvState};
 
+use crate::loss::{self, RatioStats};
 use crate::normalize::{ObsNormalizer, RewardNormalizer};
 use crate::optim::Adam;
 use crate::policy::ActorCritic;
@@ -161,7 +163,7 @@ impl Trainer {
                 .map(|(_, v)| *v)
                 .collect::<Vec<_>>(),
             ppo.adam_eps,
-        );
+        )?;
         let mut obs_norm = ObsNormalizer::new(env.obs_dim(), ppo.obs_clip, ppo.normalize_obs);
         let reward_norm = RewardNormalizer::new(ppo.gamma, ppo.reward_clip, ppo.normalize_reward);
         let mut next_obs_raw = vec![0.0; env.obs_dim()];
@@ -339,6 +341,7 @@ impl Trainer {
         let mut b_inds: Vec<usize> = (0..n).collect();
         let mut stats = UpdateStats::default();
         let (mut clipped, mut counted) = (0usize, 0usize);
+        let ratio_stats = Arc::new(Mutex::new(RatioStats::default()));
         let clip = ppo.clip_coef as f32;
         let dev = Device::Cpu;
         let (mut mb_obs, mut mb_actions) = (
@@ -378,52 +381,41 @@ impl Trainer {
                 }
                 let b = mb_inds.len();
                 let obs = Tensor::from_slice(&mb_obs, (b, obs_dim), &dev)?;
-                let actions = Tensor::from_slice(&mb_actions, (b, act_dim), &dev)?;
-                let old_logprob = Tensor::from_slice(&mb_logprobs, b, &dev)?;
-                let adv = Tensor::from_slice(&mb_adv, b, &dev)?;
-                let returns = Tensor::from_slice(&mb_returns, b, &dev)?;
-                let old_values = Tensor::from_slice(&mb_values, b, &dev)?;
 
-                // ALGO LOGIC: the clipped surrogate.
-                let newlogprob = self.policy.log_prob(&obs, &actions)?;
-                let logratio = (&newlogprob - &old_logprob)?;
-                let ratio = logratio.exp()?;
-                let pg_loss1 = (adv.neg()? * &ratio)?;
-                let pg_loss2 = (adv.neg()? * ratio.clamp(1.0 - clip, 1.0 + clip)?)?;
-                let pg_loss = pg_loss1.maximum(&pg_loss2)?.mean_all()?;
-
-                // ALGO LOGIC: the (clipped) value loss.
+                // ALGO LOGIC: the clipped surrogate and the (clipped) value loss, each one fused
+                // op (`loss.rs`; checked against the op-by-op form in the tests below).
+                let mean = self.policy.actor_mean(&obs)?;
+                let logstd = self.policy.logstd.as_tensor();
+                let pg_loss = loss::policy_loss(
+                    &mean,
+                    logstd,
+                    &mb_actions,
+                    &mb_logprobs,
+                    &mb_adv,
+                    clip,
+                    &ratio_stats,
+                )?;
                 let newvalue = self.policy.value(&obs)?;
-                let v_loss_unclipped = (&newvalue - &returns)?.sqr()?;
-                let v_loss = if ppo.clip_vloss {
-                    let v_clipped =
-                        (&old_values + (&newvalue - &old_values)?.clamp(-clip, clip)?)?;
-                    let v_loss_clipped = (v_clipped - &returns)?.sqr()?;
-                    (v_loss_unclipped.maximum(&v_loss_clipped)?.mean_all()? * 0.5)?
-                } else {
-                    (v_loss_unclipped.mean_all()? * 0.5)?
-                };
+                let v_loss = loss::value_loss(
+                    &newvalue,
+                    &mb_returns,
+                    &mb_values,
+                    ppo.clip_vloss.then_some(clip),
+                )?;
                 let mut loss = (&pg_loss + (&v_loss * ppo.vf_coef)?)?;
                 if ppo.ent_coef != 0.0 {
-                    let ent = (self.policy.logstd.as_tensor().sum_all()? + entropy_const(act_dim))?;
+                    let ent = (logstd.sum_all()? + entropy_const(act_dim))?;
                     loss = (loss - (ent * ppo.ent_coef)?)?;
                 }
                 let grads = loss.backward()?;
                 let step = self.adam.step(&var_refs, &grads, lr, ppo.max_grad_norm)?;
 
                 // Diagnostics, as CleanRL logs them.
-                let lr_vec: Vec<f32> = logratio.to_vec1()?;
-                let r_vec: Vec<f32> = ratio.to_vec1()?;
-                clipped += r_vec.iter().filter(|r| (*r - 1.0).abs() > clip).count();
-                counted += r_vec.len();
-                let bf = b as f64;
-                stats.old_approx_kl = lr_vec.iter().map(|l| -f64::from(*l)).sum::<f64>() / bf;
-                stats.approx_kl = r_vec
-                    .iter()
-                    .zip(&lr_vec)
-                    .map(|(r, l)| f64::from(r - 1.0 - l))
-                    .sum::<f64>()
-                    / bf;
+                let r = ratio_stats.lock().map(|g| *g).unwrap_or_default();
+                clipped += r.clipped;
+                counted += b;
+                stats.old_approx_kl = r.old_approx_kl;
+                stats.approx_kl = r.approx_kl;
                 stats.policy_loss = f64::from(pg_loss.to_scalar::<f32>()?);
                 stats.value_loss = f64::from(v_loss.to_scalar::<f32>()?);
                 stats.grad_norm = step.grad_norm;

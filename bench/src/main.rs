@@ -7,6 +7,11 @@
 //!       episode ends,
 //!   (c) `gymnasium`: Gymnasium 1.4.0's `env.step` with `action_space.sample()` in the oracle venv,
 //!   and the ratios `ours_over_bare` = (b)/(a) and `ours_over_gymnasium` = (b)/(c).
+//!
+//! `rlhps-bench ppo [--json]`: PPO training steps per second on a robot (default Hopper) with the
+//! true reward (rollouts and updates, the whole `rlhps-agent train` loop without file output),
+//! beside the bare physics ceiling of the same robot measured as (a) above, before and after the
+//! training; `ppo_over_bare` is their ratio.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -29,6 +34,18 @@ struct Args {
 
 #[derive(Subcommand)]
 enum What {
+    /// PPO training steps per second against the bare physics ceiling.
+    Ppo {
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Robot.
+        #[arg(long, default_value = "hopper")]
+        robot: Robot,
+        /// PPO iterations of 2048 steps to time (after one warm-up iteration).
+        #[arg(long, default_value_t = 10)]
+        iterations: u64,
+    },
     /// Environment steps per second: bare MuJoCo vs shared::envs vs Gymnasium.
     Envs {
         /// Print one JSON object instead of the table.
@@ -214,8 +231,98 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
+/// `bench ppo` figures (the JSON field names).
+#[derive(Serialize)]
+struct PpoRow {
+    robot: String,
+    /// PPO training, environment steps per second (rollout + update).
+    ppo_steps_per_sec: f64,
+    /// Bare mj_step x frame_skip with random actions, as `bench envs` (a); mean of before/after.
+    bare_steps_per_sec: f64,
+    /// ppo / bare; target >= 0.45.
+    ppo_over_bare: f64,
+    /// Share of PPO time spent in rollouts (the rest is the update).
+    rollout_share: f64,
+    /// Mean return of the last 100 episodes at the end (sanity: it learns).
+    recent_return: f64,
+    /// Environment steps timed.
+    steps: u64,
+}
+
+fn bare_ceiling(robot: Robot, model: &Arc<MjModel>) -> anyhow::Result<f64> {
+    let (warm, _) = time_ours(robot, model, 2_000, 0)?;
+    let steps = ((warm * 0.4) as usize).max(1_000);
+    let mut rates = Vec::new();
+    for round in 0..5 {
+        let (_, rec) = time_ours(robot, model, steps, round + 1)?;
+        rates.push(time_bare(robot, model, &rec));
+    }
+    Ok(median(&mut rates))
+}
+
+fn bench_ppo(json: bool, robot: Robot, iterations: u64) -> anyhow::Result<()> {
+    rlhps_agent::pin_candle_threads();
+    let model = Arc::new(envs::load_model(robot)?);
+    let before = bare_ceiling(robot, &model)?;
+    let mut config = rlhps_shared::config::RunConfig {
+        env: robot,
+        ..Default::default()
+    };
+    config.agent.total_timesteps = (iterations + 1) * config.agent.ppo.num_steps as u64;
+    let mut trainer = rlhps_agent::ppo::Trainer::new(config)?;
+    trainer.iterate()?; // warm-up: allocations, first-touch
+    let (mut rollout, mut update) = (0.0, 0.0);
+    let start = Instant::now();
+    let first_step = trainer.global_step;
+    for _ in 0..iterations {
+        let r = trainer.iterate()?;
+        rollout += r.rollout_secs;
+        update += r.update_secs;
+    }
+    let ppo = (trainer.global_step - first_step) as f64 / start.elapsed().as_secs_f64();
+    let after = bare_ceiling(robot, &model)?;
+    let bare = (before + after) / 2.0;
+    let row = PpoRow {
+        robot: robot.to_string(),
+        ppo_steps_per_sec: ppo,
+        bare_steps_per_sec: bare,
+        ppo_over_bare: ppo / bare,
+        rollout_share: rollout / (rollout + update),
+        recent_return: trainer.recent_return(),
+        steps: trainer.global_step - first_step,
+    };
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"benchmark": "ppo", "bare_before": before, "bare_after": after, "row": row})
+            )?
+        );
+    } else {
+        println!(
+            "{:<10} {:>12} {:>12} {:>10} {:>14}",
+            "robot", "PPO SPS", "bare SPS", "ratio", "rollout share"
+        );
+        println!(
+            "{:<10} {:>12.0} {:>12.0} {:>10.3} {:>14.2}",
+            row.robot,
+            row.ppo_steps_per_sec,
+            row.bare_steps_per_sec,
+            row.ppo_over_bare,
+            row.rollout_share
+        );
+        println!("bare ceiling before {before:.0}, after {after:.0} steps/s; target ratio >= 0.45");
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Args::parse().what {
+        What::Ppo {
+            json,
+            robot,
+            iterations,
+        } => bench_ppo(json, robot, iterations),
         What::Envs {
             json,
             steps,

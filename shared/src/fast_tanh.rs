@@ -14,13 +14,17 @@
 //! `P` of degree 6 and `Q` of degree 3 in `x²`, and `tanh(x) = x` for
 //! `|x| < 4e-4`. NaN propagates, `±inf` gives `±1`, `-0.0` stays `-0.0`.
 //! Measured maximum absolute error against f64 `tanh`, checked over every
-//! finite f32: 6.0e-7 (at x ≈ ±1.19); the unit tests assert `<= 2e-6`.
+//! finite f32: 4.1e-7 (at x ≈ ±5.83; 3.9e-7 on a 1e-5 grid over [-20, 20]);
+//! `|result| <= 1` everywhere. The unit tests assert `<= 2e-6`.
 //! F64 tensors fall back to `f64::tanh`. Only the CPU device is supported.
 //!
 //! # Speed (x86-64 baseline target, SSE2, `RAYON_NUM_THREADS=1`)
-//! Forward: 64×64 tensor 14.2 → 1.1 ns/element (12.9×), 2048×64 tensor
-//! 14.3 → 0.53 ns/element (27×). Forward + backward of an 11→64→64→3 tanh MLP
-//! on a 64-row minibatch: 284 → 133 µs (2.1×).
+//! Measured on a 2-core Xeon (AVX-512 capable, but built for the default
+//! x86-64 target, so the kernel runs as 4-lane SSE2):
+//! - forward, 64×64 tensor: 11.2 → 0.96 ns/element (11.6×);
+//! - forward, 2048×64 tensor: 15.4 → 0.86 ns/element (18×);
+//! - 11→64→64→3 tanh MLP, 64-row minibatch, forward: 112 → 22 µs (5.1×);
+//! - the same MLP, forward + backward: 198–216 → 98–102 µs (2.0–2.2×).
 //!
 //! # Limits
 //! The backward pass is itself not differentiable (no second-order gradients).
@@ -58,7 +62,7 @@ const BETA_6: f32 = 1.198_258_4e-6;
 
 /// Fast f32 `tanh` of one value: the scalar kernel behind [`tanh`].
 ///
-/// Maximum absolute error against f64 `tanh` is 6.0e-7 over all finite f32
+/// Maximum absolute error against f64 `tanh` is 4.1e-7 over all finite f32
 /// inputs; NaN gives NaN, `±inf` gives `±1`, and `|x| < 4e-4` returns `x`
 /// unchanged. It contains no branches (only selects), so loops over slices that
 /// call it auto-vectorise.
@@ -85,7 +89,7 @@ pub fn tanh_f32(x: f32) -> f32 {
 
 /// Elementwise `tanh` on a CPU tensor, fast for f32 and differentiable.
 ///
-/// F32 uses the vectorised [`tanh_f32`] kernel (max absolute error 6.0e-7);
+/// F32 uses the vectorised [`tanh_f32`] kernel (max absolute error 4.1e-7);
 /// F64 uses `f64::tanh`. Any layout (transposed, narrowed, broadcast) is
 /// accepted; the result is contiguous. If `x` is tracked by autograd, the
 /// backward pass computes `grad * (1 - y^2)` from the saved output `y` in one
