@@ -255,6 +255,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     /// The op-by-op losses, as CleanRL writes them, through candle's autograd.
+    #[allow(clippy::too_many_arguments)]
     fn reference(
         ac: &ActorCritic,
         obs: &Tensor,
