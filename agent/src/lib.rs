@@ -2,6 +2,7 @@
 //!
 //! # Layout
 //! - [`normalize`]: observation and reward normalisation (Gymnasium's wrappers).
+//! - [`pipeline`]: segments out to the labeler, reward weights in from the predictor.
 //! - [`policy`]: the actor-critic and its plain-Rust rollout copy.
 //! - [`rollout`]: the rollout buffer and GAE.
 //! - [`loss`]: PPO's policy and value losses as fused candle ops.
@@ -16,6 +17,7 @@ pub mod loss;
 pub mod metrics;
 pub mod normalize;
 pub mod optim;
+pub mod pipeline;
 pub mod policy;
 pub mod ppo;
 pub mod rollout;

@@ -13,11 +13,12 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use rlhps_shared::config::RunConfig;
+use rlhps_shared::config::{RewardSource, RunConfig};
 use rlhps_shared::envs::{Env, EnvState};
+use rlhps_shared::reward_net::RewardEnsemble;
 
 use crate::loss::{self, RatioStats};
-use crate::normalize::{ObsNormalizer, RewardNormalizer};
+use crate::normalize::{ObsNormalizer, RewardNormalizer, RunningMeanStd};
 use crate::optim::Adam;
 use crate::policy::ActorCritic;
 use crate::rollout::RolloutBuffer;
@@ -73,6 +74,42 @@ pub struct IterationReport {
     pub rollout_secs: f64,
     /// Seconds of the update.
     pub update_secs: f64,
+    /// The policy was updated (false while the learned reward has no weights yet).
+    pub updated: bool,
+}
+
+/// A time-limit truncation to bootstrap from: (step, normalised final observation).
+type FinalObs = (usize, Vec<f32>);
+
+/// The last rollout's raw per-step data: what segments are cut from.
+#[derive(Default)]
+pub struct RawSteps {
+    /// Raw (unnormalised) observation at step t, `[T, obs_dim]`.
+    pub obs: Vec<f32>,
+    /// Action applied (clipped to the box) at step t, `[T, act_dim]`.
+    pub act: Vec<f32>,
+    /// qpos before step t, `[T, nq]`.
+    pub qpos: Vec<f32>,
+    /// True reward of step t.
+    pub true_rewards: Vec<f64>,
+    /// Step t ended its episode by termination.
+    pub terminated: Vec<bool>,
+    /// Step t ended its episode (termination or truncation).
+    pub done: Vec<bool>,
+    /// Global step counter after step t.
+    pub agent_step: Vec<u64>,
+}
+
+impl RawSteps {
+    fn clear(&mut self) {
+        self.obs.clear();
+        self.act.clear();
+        self.qpos.clear();
+        self.true_rewards.clear();
+        self.terminated.clear();
+        self.done.clear();
+        self.agent_step.clear();
+    }
 }
 
 /// Scalar state saved in a checkpoint beside the tensors.
@@ -106,6 +143,9 @@ pub struct ScalarState {
     pub sample_rng: ([u8; 32], u64, u128),
     /// Minibatch-shuffling generator.
     pub shuffle_rng: ([u8; 32], u64, u128),
+    /// Statistics of the learned reward (learned reward only).
+    #[serde(default)]
+    pub learned_rms: Option<RunningMeanStd>,
 }
 
 /// The PPO learner with its env.
@@ -136,6 +176,13 @@ pub struct Trainer {
     episode_length: u64,
     sample_rng: ChaCha8Rng,
     shuffle_rng: ChaCha8Rng,
+    raw: RawSteps,
+    /// The latest reward ensemble (learned reward only).
+    pub ensemble: Option<RewardEnsemble>,
+    /// Version of `ensemble` (0: none).
+    pub ensemble_version: u64,
+    /// Running statistics of the ensemble's predicted rewards.
+    pub learned_rms: RunningMeanStd,
 }
 
 fn rng_state(r: &ChaCha8Rng) -> ([u8; 32], u64, u128) {
@@ -189,6 +236,10 @@ impl Trainer {
             next_done: false,
             episode_return: 0.0,
             episode_length: 0,
+            raw: RawSteps::default(),
+            ensemble: None,
+            ensemble_version: 0,
+            learned_rms: RunningMeanStd::new(1),
         })
     }
 
@@ -212,6 +263,16 @@ impl Trainer {
 
     /// One PPO iteration: rollout, GAE, update.
     pub fn iterate(&mut self) -> anyhow::Result<IterationReport> {
+        self.iterate_with(|_| Ok(()))
+    }
+
+    /// One iteration with `between` run after the rollout and before the rewards are computed
+    /// (the agent publishes segments and takes new reward weights there). With the learned
+    /// reward and no weights yet, the rollout is kept for segments but the policy is not updated.
+    pub fn iterate_with(
+        &mut self,
+        mut between: impl FnMut(&mut Trainer) -> anyhow::Result<()>,
+    ) -> anyhow::Result<IterationReport> {
         let ppo = self.config.agent.ppo.clone();
         let iteration = self.iteration + 1;
         // ALGO LOGIC: linear step-size annealing, CleanRL's `frac = 1 - (iteration - 1) / num_iterations`.
@@ -223,12 +284,22 @@ impl Trainer {
         let lr = frac * ppo.learning_rate;
 
         let t0 = Instant::now();
-        let episodes = self.rollout()?;
+        let (episodes, final_obs) = self.rollout()?;
+        between(self)?;
+        let updated = self.rewards_and_advantages(&final_obs)?;
         let rollout_secs = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let stats = self.update(lr)?;
+        let stats = if updated {
+            self.update(lr)?
+        } else {
+            UpdateStats::default()
+        };
         let update_secs = t1.elapsed().as_secs_f64();
-        self.iteration = iteration;
+        if updated {
+            // Rollouts before the first learned-reward weights are extra (rl-teacher's
+            // random-policy pretraining): they do not use up the learning budget.
+            self.iteration = iteration;
+        }
         Ok(IterationReport {
             iteration,
             global_step: self.global_step,
@@ -237,10 +308,16 @@ impl Trainer {
             stats,
             rollout_secs,
             update_secs,
+            updated,
         })
     }
 
-    fn rollout(&mut self) -> anyhow::Result<Vec<EpisodeEnd>> {
+    /// The last rollout's per-step raw data (for segments).
+    pub fn raw(&self) -> &RawSteps {
+        &self.raw
+    }
+
+    fn rollout(&mut self) -> anyhow::Result<(Vec<EpisodeEnd>, Vec<FinalObs>)> {
         let ppo = &self.config.agent.ppo;
         let (obs_dim, act_dim) = (self.env.obs_dim(), self.env.act_dim());
         let mut actor = self.policy.snapshot()?;
@@ -250,11 +327,18 @@ impl Trainer {
             self.env.action_low().to_vec(),
             self.env.action_high().to_vec(),
         );
-        let mut final_obs: Vec<(usize, Vec<f32>)> = Vec::new();
+        let mut final_obs: Vec<FinalObs> = Vec::new();
         let mut episodes = Vec::new();
         let mut norm_buf = vec![0.0f32; obs_dim];
         self.buffer.clear();
+        self.raw.clear();
         for step in 0..ppo.num_steps {
+            self.raw
+                .obs
+                .extend(self.next_obs_raw.iter().map(|&x| x as f32));
+            self.raw
+                .qpos
+                .extend(self.env.qpos().iter().map(|&x| x as f32));
             self.global_step += 1;
             self.buffer.obs.extend_from_slice(&self.next_obs);
             self.buffer.dones.push(self.next_done);
@@ -265,13 +349,17 @@ impl Trainer {
             for (k, c) in clipped.iter_mut().enumerate() {
                 *c = f64::from(action[k]).clamp(low[k], high[k]);
             }
+            self.raw.act.extend(clipped.iter().map(|&x| x as f32));
             let s = self.env.step(&clipped, &mut self.next_obs_raw)?;
             self.episode_return += s.reward;
             self.episode_length += 1;
-            let reward = self.reward_norm.scale(s.reward, s.terminated) as f32;
+            self.raw.true_rewards.push(s.reward);
+            self.raw.terminated.push(s.terminated);
+            self.raw.agent_step.push(self.global_step);
             // NormalizeObservation sees the final observation of an episode too.
             self.obs_norm.observe(&self.next_obs_raw, &mut norm_buf);
             let done = s.terminated || s.truncated;
+            self.raw.done.push(done);
             if done {
                 if s.truncated && !s.terminated && ppo.bootstrap_truncated {
                     final_obs.push((step, norm_buf.clone()));
@@ -290,20 +378,54 @@ impl Trainer {
                 self.env.reset(&mut self.next_obs_raw)?;
                 self.obs_norm.observe(&self.next_obs_raw, &mut norm_buf);
             }
-            if !reward.is_finite() {
-                anyhow::bail!("non-finite reward {reward} at step {}", self.global_step);
-            }
             self.next_obs.copy_from_slice(&norm_buf);
             self.next_done = done;
-            self.buffer.rewards.push(reward);
+        }
+        Ok((episodes, final_obs))
+    }
+
+    /// Rewards the learner sees, then GAE. Returns false (nothing to learn from yet) with the
+    /// learned reward before the first weights.
+    fn rewards_and_advantages(&mut self, final_obs: &[FinalObs]) -> anyhow::Result<bool> {
+        let ppo = &self.config.agent.ppo;
+        let obs_dim = self.env.obs_dim();
+        let n = ppo.num_steps;
+        let base: Vec<f64> = match self.config.agent.reward {
+            RewardSource::True => self.raw.true_rewards.clone(),
+            RewardSource::Learned => {
+                let Some(ensemble) = &self.ensemble else {
+                    return Ok(false);
+                };
+                // r_hat(o_t, a_t) of the ensemble mean, normalised to zero mean and unit variance
+                // with running statistics (Christiano et al. normalise the predictor's output).
+                let r = ensemble.step_rewards(&self.raw.obs, &self.raw.act, n)?;
+                for &x in &r {
+                    self.learned_rms.update(&[f64::from(x)]);
+                }
+                let (m, sd) = (
+                    self.learned_rms.mean[0],
+                    (self.learned_rms.var[0] + 1e-8).sqrt(),
+                );
+                r.iter().map(|&x| (f64::from(x) - m) / sd).collect()
+            }
+        };
+        self.buffer.rewards.clear();
+        for (t, &r) in base.iter().enumerate() {
+            let scaled = self.reward_norm.scale(r, self.raw.terminated[t]) as f32;
+            if !scaled.is_finite() {
+                anyhow::bail!(
+                    "non-finite reward {scaled} at step {}",
+                    self.raw.agent_step[t]
+                );
+            }
+            self.buffer.rewards.push(scaled);
         }
 
         // Values of every observation, the next one, and the final ones to bootstrap from, in
         // one batched critic forward (the critic does not change during the rollout).
-        let n = ppo.num_steps;
         let mut all = self.buffer.obs.clone();
         all.extend_from_slice(&self.next_obs);
-        for (_, o) in &final_obs {
+        for (_, o) in final_obs {
             all.extend_from_slice(o);
         }
         let rows = n + 1 + final_obs.len();
@@ -323,7 +445,7 @@ impl Trainer {
             gamma,
             ppo.gae_lambda as f32,
         );
-        Ok(episodes)
+        Ok(true)
     }
 
     fn update(&mut self, lr: f64) -> anyhow::Result<UpdateStats> {
@@ -450,6 +572,7 @@ impl Trainer {
             recent_returns: self.recent_returns.iter().copied().collect(),
             sample_rng: rng_state(&self.sample_rng),
             shuffle_rng: rng_state(&self.shuffle_rng),
+            learned_rms: Some(self.learned_rms.clone()),
         }
     }
 
@@ -478,6 +601,9 @@ impl Trainer {
         self.recent_returns = s.recent_returns.into_iter().collect();
         self.sample_rng = rng_from(s.sample_rng);
         self.shuffle_rng = rng_from(s.shuffle_rng);
+        if let Some(rms) = s.learned_rms {
+            self.learned_rms = rms;
+        }
         Ok(())
     }
 }

@@ -16,11 +16,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tracing::info;
 
-use rlhps_shared::config::RunConfig;
+use rlhps_shared::config::{RewardSource, RunConfig};
 use rlhps_shared::envs::Robot;
 
 use crate::checkpoint;
 use crate::metrics::Metrics;
+use crate::pipeline::Pipeline;
 use crate::ppo::{IterationReport, Trainer};
 
 /// rlhps-agent: PPO (candle) on Gymnasium-v5-exact MuJoCo robots.
@@ -39,9 +40,9 @@ enum Command {
     Eval(EvalArgs),
 }
 
-/// Where rewards come from.
+/// Where rewards come from (command-line form of the config's `agent.reward`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum RewardSource {
+pub enum RewardArg {
     /// The environment's true reward: the paper's "PPO" baseline.
     True,
     /// The learned reward ensemble published by rlhps-predictor.
@@ -69,9 +70,9 @@ pub struct TrainArgs {
     /// Continue the run folder's checkpoint exactly where it stopped.
     #[arg(long)]
     pub resume: bool,
-    /// Reward the learner trains on.
-    #[arg(long, value_enum, default_value_t = RewardSource::True)]
-    pub reward: RewardSource,
+    /// Reward the learner trains on, overriding the config (default: the config's, "true").
+    #[arg(long, value_enum)]
+    pub reward: Option<RewardArg>,
     /// Stop after this many iterations of this invocation (tests and benchmarks).
     #[arg(long, hide = true)]
     pub max_iterations: Option<u64>,
@@ -96,6 +97,9 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 12345)]
     pub seed: u64,
 }
+
+/// Rollouts published before the first weights; then the agent waits for them.
+const PRETRAIN_ROLLOUTS: u32 = 4;
 
 /// Dispatches a parsed command line.
 pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
@@ -136,6 +140,8 @@ fn resolve_config(args: &TrainArgs, run: &Path) -> anyhow::Result<RunConfig> {
     } else {
         match &args.config {
             Some(path) => RunConfig::load(path)?,
+            // A run folder prepared by `deploy/rlhps run` already holds its config.
+            None if saved.is_file() => RunConfig::load(&saved)?,
             None => RunConfig::default(),
         }
     };
@@ -147,6 +153,11 @@ fn resolve_config(args: &TrainArgs, run: &Path) -> anyhow::Result<RunConfig> {
     }
     if let Some(t) = args.total_timesteps {
         config.agent.total_timesteps = t;
+    }
+    match args.reward {
+        Some(RewardArg::True) => config.agent.reward = RewardSource::True,
+        Some(RewardArg::Learned) => config.agent.reward = RewardSource::Learned,
+        None => {}
     }
     config.validate()?;
     Ok(config)
@@ -168,11 +179,6 @@ fn default_run_dir(args: &TrainArgs) -> anyhow::Result<PathBuf> {
 
 /// Trains until the budget, `max_iterations` or `stop`; returns the trainer at the end.
 pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
-    if args.reward == RewardSource::Learned {
-        bail!(
-            "--reward learned needs the three-process pipeline (rlhps-predictor), which is not built yet: use --reward true"
-        );
-    }
     let run = match &args.run {
         Some(r) => r.clone(),
         None if args.resume => bail!("--resume needs --run <folder> of the run to continue"),
@@ -199,8 +205,14 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     };
     std::fs::write(run.join("config.toml"), config.to_toml())
         .with_context(|| format!("writing {}/config.toml", run.display()))?;
+    let learned = config.agent.reward == RewardSource::Learned;
+    let mut pipeline = if learned {
+        Some(Pipeline::open(&run, &trainer)?)
+    } else {
+        None
+    };
     info!(run = %run.display(), env = %config.env, seed = config.seed,
-          total_timesteps = config.agent.total_timesteps, "training PPO with the true reward");
+          total_timesteps = config.agent.total_timesteps, reward = ?config.agent.reward, "training PPO");
 
     let total = trainer.num_iterations() * config.agent.ppo.num_steps as u64;
     let bar = if args.quiet {
@@ -218,14 +230,47 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     let start = Instant::now();
     let start_step = trainer.global_step;
     let mut ran = 0u64;
+    let mut idle_rollouts = 0u32;
     while !trainer.done()
         && !stop.load(Ordering::Relaxed)
         && args.max_iterations.is_none_or(|m| ran < m)
     {
-        let report = trainer.iterate()?;
+        let report = match pipeline.as_mut() {
+            None => trainer.iterate()?,
+            Some(p) => {
+                p.poll_weights(&mut trainer);
+                if trainer.ensemble.is_none() && idle_rollouts >= PRETRAIN_ROLLOUTS {
+                    // Enough segments for the first labels are out; wait for the first weights.
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                    continue;
+                }
+                let report = trainer.iterate_with(|t| {
+                    p.publish_segments(t)?;
+                    p.poll_weights(t);
+                    Ok(())
+                })?;
+                if !report.updated {
+                    idle_rollouts += 1;
+                    if idle_rollouts == 1 {
+                        info!(
+                            "waiting for the first reward weights from rlhps-predictor; publishing segments meanwhile"
+                        );
+                    }
+                    log_episodes(&mut metrics, &report)?;
+                    continue;
+                }
+                report
+            }
+        };
         ran += 1;
         let sps = (trainer.global_step - start_step) as f64 / start.elapsed().as_secs_f64();
         log_iteration(&mut metrics, &report, sps, &trainer)?;
+        if let Some(p) = &pipeline {
+            metrics.record("reward/weights_version", trainer.ensemble_version as f64);
+            metrics.record("reward/segments_published", p.published as f64);
+            metrics.record("reward/rejected_weights", p.rejected_weights as f64);
+            metrics.dump(trainer.global_step)?;
+        }
         bar.set_position(trainer.global_step);
         bar.set_message(format!(
             "SPS {sps:.0}  return {:.1}",
@@ -261,17 +306,22 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     Ok(trainer)
 }
 
+fn log_episodes(metrics: &mut Metrics, r: &IterationReport) -> anyhow::Result<()> {
+    for ep in &r.episodes {
+        metrics.record("charts/episodic_return", ep.ret);
+        metrics.record("charts/episodic_length", ep.length as f64);
+        metrics.dump(ep.global_step)?;
+    }
+    Ok(())
+}
+
 fn log_iteration(
     metrics: &mut Metrics,
     r: &IterationReport,
     sps: f64,
     t: &Trainer,
 ) -> anyhow::Result<()> {
-    for ep in &r.episodes {
-        metrics.record("charts/episodic_return", ep.ret);
-        metrics.record("charts/episodic_length", ep.length as f64);
-        metrics.dump(ep.global_step)?;
-    }
+    log_episodes(metrics, r)?;
     let s = &r.stats;
     for (k, v) in [
         ("charts/learning_rate", r.learning_rate),

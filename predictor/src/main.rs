@@ -1,14 +1,77 @@
-//! `rlhps-predictor`: part of the three-process pipeline (issue 4), not built yet.
-use clap::Parser;
+//! `rlhps-predictor`: keeps the preference database, trains the reward ensemble, publishes its
+//! weights. Part of the three-process pipeline started by `deploy/rlhps run`.
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
-/// RLHPS-rs predictor (the three-process pipeline is not built yet; see issue 4).
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+use rlhps_predictor::{db::PreferenceDb, service};
+use rlhps_shared::config::RunConfig;
+
+/// rlhps-predictor: preference database and reward-model ensemble.
 #[derive(Parser)]
-#[command(version)]
-struct Args {}
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
 
-fn main() -> anyhow::Result<()> {
-    Args::parse();
-    anyhow::bail!(
-        "rlhps-predictor is not built yet: the three-process pipeline is issue 4; use `deploy/rlhps train` for true-reward PPO"
-    )
+#[derive(Subcommand)]
+enum Command {
+    /// Serve a run: store preferences, train, publish weights (until SIGTERM).
+    Run {
+        /// Run folder (holds config.toml; the database is created there).
+        #[arg(long)]
+        run: PathBuf,
+    },
+    /// Print the run's label counts per labeler kind as JSON.
+    Status {
+        /// Run folder.
+        #[arg(long)]
+        run: PathBuf,
+    },
+}
+
+fn main() -> ExitCode {
+    std::env::var_os("RAYON_NUM_THREADS").is_none().then(|| {
+        // SAFETY: first thing in main, single-threaded.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") }
+    });
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let result = match Cli::parse().command {
+        Command::Run { run } => (|| {
+            let config = RunConfig::load(&run.join("config.toml"))
+                .context("the run folder needs its config.toml (deploy/rlhps run writes it)")?;
+            let stop = Arc::new(AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+                signal_hook::flag::register(sig, Arc::clone(&stop))?;
+            }
+            service::run(&run, config, &stop)
+        })(),
+        Command::Status { run } => (|| {
+            let db = PreferenceDb::open(&run.join(service::DB_FILE))?;
+            let counts: std::collections::BTreeMap<String, u64> =
+                db.counts_by_kind()?.into_iter().collect();
+            println!(
+                "{}",
+                serde_json::json!({"labels": db.count()?, "by_kind": counts})
+            );
+            Ok(())
+        })(),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -50,6 +50,111 @@ pub struct RunConfig {
     pub seed: u64,
     /// The agent process.
     pub agent: AgentConfig,
+    /// The labeler process.
+    pub labeler: LabelerConfig,
+    /// The predictor process.
+    pub predictor: PredictorConfig,
+}
+
+/// Where the agent's rewards come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardSource {
+    /// The environment's true reward (the paper's PPO baseline).
+    True,
+    /// The reward ensemble published by rlhps-predictor.
+    Learned,
+}
+
+/// How the labeler picks the pair to ask about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PairSelection {
+    /// Uniformly random pairs from the pool (the paper).
+    Random,
+    /// The most disagreed-upon of several random pairs under the published ensemble.
+    Disagreement,
+}
+
+/// The loss the reward ensemble is trained with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LabelLossKind {
+    /// Soft-label cross-entropy with targets (z, 1 - z) (the paper).
+    Soft,
+    /// z rounded to a hard label first, as the paper's released code does.
+    Rounded,
+}
+
+/// `[labeler]`: pairs, label schedule and budget.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LabelerConfig {
+    /// oracle (RLHP), scaled (RLHPS); the supervisor's `swap-labeler` changes it live.
+    pub kind: crate::wire::LabelerKind,
+    /// Label budget (the paper: 700 or 1400).
+    pub total_labels: u64,
+    /// Share of the budget asked for at the start, before training (Christiano: 0.25).
+    pub initial_fraction: f64,
+    /// Most recent segments kept to pair from.
+    pub pool_size: usize,
+    /// Pair selection.
+    pub selection: PairSelection,
+    /// Candidate pairs scored per query with `selection = "disagreement"`.
+    pub disagreement_candidates: usize,
+    /// Resend a preference not acknowledged after this many milliseconds.
+    pub resend_after_ms: u64,
+}
+
+/// `[predictor]`: the reward ensemble and its training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictorConfig {
+    /// Ensemble members.
+    pub members: usize,
+    /// Hidden units of each member's two hidden layers.
+    pub hidden: usize,
+    /// Adam step size.
+    pub learning_rate: f64,
+    /// Loss.
+    pub loss: LabelLossKind,
+    /// Preference pairs per minibatch.
+    pub batch_size: usize,
+    /// Epochs over all labels per training round.
+    pub epochs_per_round: usize,
+    /// Share of labels held out for validation accuracy.
+    pub val_fraction: f64,
+    /// Labels needed before the first weights are published.
+    pub min_labels: u64,
+}
+
+impl Default for LabelerConfig {
+    fn default() -> Self {
+        Self {
+            kind: crate::wire::LabelerKind::Scaled,
+            total_labels: 1400,
+            initial_fraction: 0.25,
+            pool_size: 200,
+            selection: PairSelection::Random,
+            disagreement_candidates: 16,
+            resend_after_ms: 2000,
+        }
+    }
+}
+
+impl Default for PredictorConfig {
+    fn default() -> Self {
+        Self {
+            members: 3,
+            hidden: 64,
+            learning_rate: 3e-4,
+            loss: LabelLossKind::Soft,
+            batch_size: 64,
+            epochs_per_round: 4,
+            val_fraction: 0.2,
+            min_labels: 16,
+        }
+    }
 }
 
 /// `[agent]`: rollouts and training budget.
@@ -60,6 +165,12 @@ pub struct AgentConfig {
     pub total_timesteps: u64,
     /// Write a checkpoint every this many PPO iterations (and always at the end and on SIGTERM).
     pub checkpoint_every: u64,
+    /// true: the environment's reward; learned: the predictor's reward ensemble.
+    pub reward: RewardSource,
+    /// Steps per segment published to the labeler (learned reward only).
+    pub segment_len: usize,
+    /// Segments sampled from each rollout (learned reward only).
+    pub segments_per_rollout: usize,
     /// `[agent.ppo]`.
     pub ppo: PpoConfig,
 }
@@ -117,6 +228,8 @@ impl Default for RunConfig {
             env: Robot::Hopper,
             seed: 1,
             agent: AgentConfig::default(),
+            labeler: LabelerConfig::default(),
+            predictor: PredictorConfig::default(),
         }
     }
 }
@@ -126,6 +239,9 @@ impl Default for AgentConfig {
         Self {
             total_timesteps: 1_000_000,
             checkpoint_every: 10,
+            reward: RewardSource::True,
+            segment_len: 50,
+            segments_per_rollout: 8,
             ppo: PpoConfig::default(),
         }
     }
@@ -237,6 +353,39 @@ impl RunConfig {
                 "agent.total_timesteps",
                 self.agent.total_timesteps.to_string(),
                 "must be at least agent.ppo.num_steps (one rollout)",
+            );
+        }
+        if self.agent.segment_len == 0 || self.agent.segment_len > 1000 {
+            return invalid(
+                "agent.segment_len",
+                self.agent.segment_len.to_string(),
+                "must be between 1 and 1000 steps",
+            );
+        }
+        let l = &self.labeler;
+        if !(0.0..=1.0).contains(&l.initial_fraction) || l.pool_size < 2 || l.total_labels == 0 {
+            return invalid(
+                "labeler.initial_fraction / pool_size / total_labels",
+                format!(
+                    "{} / {} / {}",
+                    l.initial_fraction, l.pool_size, l.total_labels
+                ),
+                "the fraction must lie in [0, 1], the pool hold at least 2 segments, the budget be at least 1",
+            );
+        }
+        let p = &self.predictor;
+        if p.members == 0
+            || p.hidden == 0
+            || p.batch_size == 0
+            || !(0.0..0.9).contains(&p.val_fraction)
+        {
+            return invalid(
+                "predictor.members / hidden / batch_size / val_fraction",
+                format!(
+                    "{} / {} / {} / {}",
+                    p.members, p.hidden, p.batch_size, p.val_fraction
+                ),
+                "members, hidden and batch_size must be at least 1 and val_fraction in [0, 0.9)",
             );
         }
         if self.agent.checkpoint_every == 0 {

@@ -2,10 +2,10 @@
 //!
 //! # Why
 //! candle 0.11's CPU `Tensor::tanh` calls scalar libm `tanhf` once per element
-//! (about 16 ns/element), which dominates the cost of PPO updates on the small
-//! tanh MLPs this project trains. [`tanh`] computes the same function with a
-//! branch-free rational approximation that LLVM auto-vectorises, and gives it a
-//! one-pass backward `g * (1 - y^2)`.
+//! (11–16 ns/element measured), which dominates the cost of PPO updates on
+//! the small tanh MLPs this project trains. [`tanh`] computes the same
+//! function with a branch-free rational approximation that LLVM
+//! auto-vectorises, and gives it a one-pass backward `g * (1 - y^2)`.
 //!
 //! # How
 //! The f32 kernel is Eigen's `generic_fast_tanh_float` (the same coefficients are

@@ -2,6 +2,9 @@
 //!
 //! # Layout
 //! - [`config`]: the run config (TOML) all processes read.
+//! - [`wire`]: the messages between the processes (headers, layouts, validation).
+//! - [`services`]: one builder per iceoryx2 service, the run's domain.
+//! - [`reward_net`]: the reward-model ensemble both the agent and the predictor evaluate.
 //! - [`fast_tanh`]: a vectorised f32 tanh for candle on CPU (autograd included).
 //! - [`envs`]: Hopper, Walker2d, HalfCheetah, Swimmer and Ant on mujoco-rs, Gymnasium-v5-exact.
 #![deny(missing_docs)]
@@ -9,3 +12,6 @@
 pub mod config;
 pub mod envs;
 pub mod fast_tanh;
+pub mod reward_net;
+pub mod services;
+pub mod wire;

@@ -560,6 +560,11 @@ mod tests {
         for (robot, obs, act, dt) in want {
             let e = env(robot);
             assert_eq!((e.obs_dim(), e.act_dim()), (obs, act), "{robot}");
+            assert_eq!(
+                robot.dims(),
+                (obs, act, e.qpos().len()),
+                "{robot} dims table"
+            );
             assert!((e.dt() - dt).abs() < 1e-12, "{robot} dt {}", e.dt());
             assert!(e.action_low().iter().all(|&l| l == -1.0));
             assert!(e.action_high().iter().all(|&h| h == 1.0));

@@ -103,6 +103,18 @@ impl Robot {
         }
     }
 
+    /// `(obs_dim, act_dim, nq)` of the v5 task, known without loading MuJoCo (the predictor and
+    /// the labeler need the sizes only); `envs::tests` checks them against the loaded models.
+    pub fn dims(self) -> (usize, usize, usize) {
+        match self {
+            Robot::Hopper => (11, 3, 6),
+            Robot::Walker2d => (17, 6, 9),
+            Robot::HalfCheetah => (17, 6, 9),
+            Robot::Swimmer => (8, 2, 5),
+            Robot::Ant => (105, 8, 15),
+        }
+    }
+
     /// Gymnasium v5 constants of this robot.
     pub fn spec(self) -> RobotSpec {
         match self {

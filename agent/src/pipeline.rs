@@ -1,0 +1,213 @@
+//! The agent's side of the three-process pipeline (`--reward learned`): segments cut from each
+//! rollout go to the labeler; the newest reward-ensemble weights come from the predictor.
+
+use std::path::Path;
+
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+use rand::Rng;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tracing::{info, warn};
+
+use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
+use rlhps_shared::services::{self, BACKPRESSURE_TIMEOUT, Ipc};
+use rlhps_shared::wire::{self, MAGIC, SegmentHeader, WIRE_VERSION};
+
+use crate::ppo::Trainer;
+
+type SegmentPublisher = iceoryx2::port::publisher::Publisher<Ipc, [f32], SegmentHeader>;
+type WeightsSubscriber =
+    iceoryx2::port::subscriber::Subscriber<Ipc, [f32], rlhps_shared::wire::WeightsHeader>;
+
+/// Ports and counters of the agent's pipeline side.
+pub struct Pipeline {
+    _node: Node<Ipc>,
+    segments: SegmentPublisher,
+    notifier: iceoryx2::port::notifier::Notifier<Ipc>,
+    weights: WeightsSubscriber,
+    spec: RewardNetSpec,
+    id_base: u64,
+    next_id: u64,
+    rng: ChaCha8Rng,
+    /// Segments published.
+    pub published: u64,
+    /// Weight messages refused (wrong version, dims, NaN).
+    pub rejected_weights: u64,
+}
+
+impl Pipeline {
+    /// Opens the agent's ports in the run's domain.
+    pub fn open(run_dir: &Path, trainer: &Trainer) -> anyhow::Result<Self> {
+        let node = services::node(run_dir, "agent")?;
+        let (obs_dim, act_dim, nq) = trainer.config.env.dims();
+        let len = trainer.config.agent.segment_len;
+        let segments = services::segments(&node, run_dir)?
+            .publisher_builder()
+            .initial_max_slice_len(len * (obs_dim + act_dim + 1 + nq))
+            .set_backpressure_handler(|info: &BackpressureInfo| {
+                // A dead or stalled labeler must never stop training.
+                if info.elapsed_time < BACKPRESSURE_TIMEOUT {
+                    BackpressureAction::Retry
+                } else {
+                    BackpressureAction::DiscardData
+                }
+            })
+            .create()
+            .map_err(|e| services::port_err("publisher", "segments", e))?;
+        let notifier = services::events(&node, run_dir, "segments")?
+            .notifier_builder()
+            .create()
+            .map_err(|e| services::port_err("notifier", "segments", e))?;
+        let weights = services::reward_weights(&node, run_dir)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| services::port_err("subscriber", "reward-weights", e))?;
+        let p = &trainer.config.predictor;
+        let start = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
+        Ok(Self {
+            _node: node,
+            segments,
+            notifier,
+            weights,
+            spec: RewardNetSpec {
+                obs_dim,
+                act_dim,
+                hidden: p.hidden,
+                members: p.members,
+            },
+            id_base: (start & 0xff_ffff_ffff) << 24,
+            next_id: 0,
+            rng: ChaCha8Rng::seed_from_u64(trainer.config.seed ^ start),
+            published: 0,
+            rejected_weights: 0,
+        })
+    }
+
+    /// Takes the newest valid weights, if any came; returns whether the ensemble changed.
+    pub fn poll_weights(&mut self, trainer: &mut Trainer) -> bool {
+        let mut changed = false;
+        loop {
+            let sample = match self.weights.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => {
+                    warn!("receiving weights: {e:?}");
+                    break;
+                }
+            };
+            let h = *sample.user_header();
+            let fits = h.obs_dim as usize == self.spec.obs_dim
+                && h.act_dim as usize == self.spec.act_dim
+                && h.hidden as usize == self.spec.hidden
+                && h.members as usize == self.spec.members;
+            match h.check(sample.payload()) {
+                Ok(()) if fits && h.weights_version > trainer.ensemble_version => {
+                    match RewardEnsemble::from_flat(self.spec.clone(), sample.payload()) {
+                        Ok(e) => {
+                            trainer.ensemble = Some(e);
+                            trainer.ensemble_version = h.weights_version;
+                            changed = true;
+                        }
+                        Err(e) => {
+                            self.rejected_weights += 1;
+                            warn!("rejected weights v{}: {e}", h.weights_version);
+                        }
+                    }
+                }
+                Ok(()) if fits => {}
+                Ok(()) => {
+                    self.rejected_weights += 1;
+                    warn!(
+                        "rejected weights v{}: net {}x{} h{} m{} does not fit this agent's {:?}",
+                        h.weights_version, h.obs_dim, h.act_dim, h.hidden, h.members, self.spec
+                    );
+                }
+                Err(e) => {
+                    self.rejected_weights += 1;
+                    warn!("rejected weights: {e}");
+                }
+            }
+        }
+        if changed {
+            info!(version = trainer.ensemble_version, "new reward weights");
+        }
+        changed
+    }
+
+    /// Cuts `segments_per_rollout` random windows of `segment_len` steps (inside one episode
+    /// where the rollout has such windows) from the last rollout and publishes them with their true returns and qpos.
+    pub fn publish_segments(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
+        let raw = trainer.raw();
+        let cfg = &trainer.config.agent;
+        let (obs_dim, act_dim, nq) = trainer.config.env.dims();
+        let len = cfg.segment_len;
+        let n = raw.true_rewards.len();
+        if n < len {
+            return Ok(());
+        }
+        // dones: step t ended an episode -> no window may contain t and t + 1.
+        let ends: Vec<usize> = (0..n).filter(|&t| raw.done[t]).collect();
+        let mut sent = 0;
+        while sent < cfg.segments_per_rollout {
+            // Prefer a window inside one episode; early on (a falling Hopper lives ~20 steps)
+            // there may be none, and a window across a reset is still a valid clip of scored
+            // steps for the reward model and the oracle.
+            let mut s = self.rng.random_range(0..=n - len);
+            for _ in 0..16 {
+                if !ends.iter().any(|&e| e >= s && e < s + len - 1) {
+                    break;
+                }
+                s = self.rng.random_range(0..=n - len);
+            }
+            let range = s..s + len;
+            let true_return: f64 = raw.true_rewards[range.clone()].iter().sum();
+            let header = SegmentHeader {
+                magic: MAGIC,
+                version: WIRE_VERSION,
+                segment_id: self.id_base | (self.next_id & 0xff_ffff),
+                agent_step: raw.agent_step[s + len - 1],
+                true_return,
+                robot: wire::robot_id(trainer.config.env),
+                len: len as u32,
+                obs_dim: obs_dim as u32,
+                act_dim: act_dim as u32,
+                nq: nq as u32,
+                reserved: 0,
+            };
+            self.next_id += 1;
+            let mut sample = self
+                .segments
+                .loan_slice_uninit(header.payload_len())
+                .map_err(|e| services::send_err("segments", e))?;
+            *sample.user_header_mut() = header;
+            let obs = &raw.obs[s * obs_dim..(s + len) * obs_dim];
+            let act = &raw.act[s * act_dim..(s + len) * act_dim];
+            let rew = raw.true_rewards[range].iter().map(|&r| r as f32);
+            let qpos = &raw.qpos[s * nq..(s + len) * nq];
+            let payload: Vec<f32> = obs
+                .iter()
+                .chain(act)
+                .copied()
+                .chain(rew)
+                .chain(qpos.iter().copied())
+                .collect();
+            match sample.write_from_slice(&payload).send() {
+                Ok(delivered) => {
+                    tracing::debug!(delivered, "segment sent");
+                    self.published += 1;
+                    sent += 1;
+                }
+                Err(e) => {
+                    warn!("publishing a segment: {e:?}");
+                    sent += 1;
+                }
+            }
+        }
+        let _ = self.notifier.notify();
+        Ok(())
+    }
+}

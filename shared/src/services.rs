@@ -1,0 +1,279 @@
+//! One builder per iceoryx2 service, so that all three processes open each service the same way
+//! (the first creator fixes its QoS; a later opener asking for more fails).
+//!
+//! Every run gets its own iceoryx2 domain: the node's `global.prefix` is derived from the run
+//! folder's absolute path ([`domain_prefix`]), so parallel runs and tests never see each other's
+//! services. Service names are `rlhps/<run>/<service>`, each with an event service of the same
+//! name to wake a waiting process.
+
+use std::path::Path;
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+use crate::wire::{Ack, PreferenceHeader, SegmentHeader, WeightsHeader};
+
+/// iceoryx2 service flavour used throughout (inter-process, single-threaded ports).
+pub type Ipc = ipc::Service;
+
+/// The `segments` service.
+pub type Segments = PubSubFactory<Ipc, [f32], SegmentHeader>;
+/// The `preferences` service.
+pub type Preferences = PubSubFactory<Ipc, [f32], PreferenceHeader>;
+/// The `acks` service.
+pub type Acks = PubSubFactory<Ipc, Ack, ()>;
+/// The `reward-weights` service.
+pub type RewardWeights = PubSubFactory<Ipc, [f32], WeightsHeader>;
+/// An event service beside one of the above.
+pub type Events = EventFactory<Ipc>;
+
+/// Segments a labeler may hold unread: the agent publishes a handful per rollout.
+pub const SEGMENT_BUFFER: usize = 64;
+/// Preferences the predictor may hold unread (a labeler resends a backlog after a restart).
+pub const PREFERENCE_BUFFER: usize = 256;
+/// Acks the labeler may hold unread.
+pub const ACK_BUFFER: usize = 256;
+/// Publishers per service: the live process plus its replacement during a restart or swap.
+pub const MAX_PUBLISHERS: usize = 4;
+/// Subscribers per service: one per process kind, plus replacements and tools.
+pub const MAX_SUBSCRIBERS: usize = 8;
+/// Processes that may open a service at once.
+pub const MAX_NODES: usize = 16;
+/// A publisher blocked by a full subscriber gives up after this long (a killed subscriber must
+/// never block the agent forever; iceoryx2 issue #314).
+pub const BACKPRESSURE_TIMEOUT: Duration = Duration::from_secs(2);
+/// How often publishers of history-carrying services call `update_connections()`.
+pub const CONNECTION_REFRESH: Duration = Duration::from_millis(50);
+
+/// An IPC set-up failure, with what to check.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// Node creation failed.
+    #[error("creating the iceoryx2 node {name}: {message} (is /dev/shm writable and not full?)")]
+    Node {
+        /// Node name.
+        name: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+    /// A service could not be opened or created.
+    #[error(
+        "opening service {service}: {message} (a process of another build may hold it: stop the run's processes and start them from one build)"
+    )]
+    Service {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+    /// A port could not be created.
+    #[error("creating a {port} port on {service}: {message}")]
+    Port {
+        /// Port kind.
+        port: &'static str,
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+    /// Sending failed.
+    #[error("sending on {service}: {message}")]
+    Send {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        message: String,
+    },
+}
+
+/// The run's iceoryx2 domain prefix: `rlhps_<16 hex digits of a hash of the run path>_`.
+pub fn domain_prefix(run_dir: &Path) -> String {
+    let abs = std::fs::canonicalize(run_dir).unwrap_or_else(|_| run_dir.to_path_buf());
+    // FNV-1a: stable across builds and processes (std's hasher is randomly seeded).
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in abs.to_string_lossy().bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("rlhps_{h:016x}_")
+}
+
+/// The short run name used in service names (the folder's last component).
+pub fn run_name(run_dir: &Path) -> String {
+    run_dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".to_string())
+}
+
+/// A node in the run's domain, with iceoryx2's signal handling off (the binaries own SIGTERM).
+pub fn node(run_dir: &Path, name: &str) -> Result<Node<Ipc>, IpcError> {
+    let err = |message: String| IpcError::Node {
+        name: name.to_string(),
+        message,
+    };
+    let mut config = Config::default();
+    config.global.prefix =
+        FileName::new(domain_prefix(run_dir).as_bytes()).map_err(|e| err(format!("{e:?}")))?;
+    let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(&config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| err(format!("{e:?}")))
+}
+
+fn service_name(run_dir: &Path, what: &str) -> String {
+    format!("rlhps/{}/{what}", run_name(run_dir))
+}
+
+/// Retries `open_or_create` briefly: a concurrent dead-node cleanup can make it fail
+/// transiently (iceoryx2 #1578).
+fn retry<T, E: std::fmt::Debug>(
+    service: &str,
+    mut f: impl FnMut() -> Result<T, E>,
+) -> Result<T, IpcError> {
+    let mut last = String::new();
+    for _ in 0..40 {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) => {
+                last = format!("{e:?}");
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        }
+    }
+    Err(IpcError::Service {
+        service: service.to_string(),
+        message: last,
+    })
+}
+
+fn name(s: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(s).map_err(|e| IpcError::Service {
+        service: s.to_string(),
+        message: format!("{e:?}"),
+    })
+}
+
+/// `segments`: agent -> labeler. Bounded backpressure, no silent overflow.
+pub fn segments(node: &Node<Ipc>, run_dir: &Path) -> Result<Segments, IpcError> {
+    let s = service_name(run_dir, "segments");
+    let n = name(&s)?;
+    retry(&s, || {
+        node.service_builder(&n)
+            .publish_subscribe::<[f32]>()
+            .user_header::<SegmentHeader>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(SEGMENT_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(false)
+            .open_or_create()
+    })
+}
+
+/// `preferences`: labeler -> predictor. No silent overflow: an undeliverable label stays in the
+/// labeler's outbox and is resent.
+pub fn preferences(node: &Node<Ipc>, run_dir: &Path) -> Result<Preferences, IpcError> {
+    let s = service_name(run_dir, "preferences");
+    let n = name(&s)?;
+    retry(&s, || {
+        node.service_builder(&n)
+            .publish_subscribe::<[f32]>()
+            .user_header::<PreferenceHeader>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(PREFERENCE_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(false)
+            .open_or_create()
+    })
+}
+
+/// `acks`: predictor -> labeler. Losing one only causes a resend, so safe overflow is fine.
+pub fn acks(node: &Node<Ipc>, run_dir: &Path) -> Result<Acks, IpcError> {
+    let s = service_name(run_dir, "acks");
+    let n = name(&s)?;
+    retry(&s, || {
+        node.service_builder(&n)
+            .publish_subscribe::<Ack>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(ACK_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    })
+}
+
+/// `reward-weights`: predictor -> agent and labeler. History 1 with safe overflow: a late or
+/// restarted subscriber gets the latest weights (pushed on the publisher's `update_connections`).
+pub fn reward_weights(node: &Node<Ipc>, run_dir: &Path) -> Result<RewardWeights, IpcError> {
+    let s = service_name(run_dir, "reward-weights");
+    let n = name(&s)?;
+    retry(&s, || {
+        node.service_builder(&n)
+            .publish_subscribe::<[f32]>()
+            .user_header::<WeightsHeader>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(1)
+            .history_size(1)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    })
+}
+
+/// The event service beside `what` (`segments`, `preferences`, `acks`, `reward-weights`).
+pub fn events(node: &Node<Ipc>, run_dir: &Path, what: &str) -> Result<Events, IpcError> {
+    let s = service_name(run_dir, what);
+    let n = name(&s)?;
+    retry(&s, || {
+        node.service_builder(&n)
+            .event()
+            .max_notifiers(MAX_PUBLISHERS * 2)
+            .max_listeners(MAX_SUBSCRIBERS * 2)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+    })
+}
+
+/// Maps a port-creation error.
+pub fn port_err(port: &'static str, service: &str, e: impl std::fmt::Debug) -> IpcError {
+    IpcError::Port {
+        port,
+        service: service.to_string(),
+        message: format!("{e:?}"),
+    }
+}
+
+/// Maps a send error.
+pub fn send_err(service: &str, e: impl std::fmt::Debug) -> IpcError {
+    IpcError::Send {
+        service: service.to_string(),
+        message: format!("{e:?}"),
+    }
+}
+
+/// Removes what dead processes of this domain left behind (a supervisor calls it between
+/// restarts; node creation also does it).
+pub fn cleanup_dead_nodes(run_dir: &Path) {
+    let mut config = Config::default();
+    if let Ok(prefix) = FileName::new(domain_prefix(run_dir).as_bytes()) {
+        config.global.prefix = prefix;
+        let _ = Node::<Ipc>::list(&config, |state| {
+            if let NodeState::Dead(view) = state {
+                let _ = view.try_remove_stale_resources();
+            }
+            CallbackProgression::Continue
+        });
+    }
+}
