@@ -38,6 +38,72 @@ enum Command {
     Train(TrainArgs),
     /// Run a saved policy for N episodes and report its true returns.
     Eval(EvalArgs),
+    /// Prepare a run folder for the three-process pipeline: write its config.toml with the
+    /// learned reward (used by `deploy/rlhps run`; an existing config is kept).
+    Init(InitArgs),
+}
+
+/// `rlhps-agent init`.
+#[derive(Args)]
+pub struct InitArgs {
+    /// Run folder to prepare.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Base config (default: the paper's settings).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Robot.
+    #[arg(long)]
+    pub env: Option<Robot>,
+    /// Seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Environment steps.
+    #[arg(long)]
+    pub total_timesteps: Option<u64>,
+    /// Label budget.
+    #[arg(long)]
+    pub labels: Option<u64>,
+    /// Labeler kind: oracle or scaled.
+    #[arg(long)]
+    pub labeler: Option<String>,
+}
+
+fn init_run(a: &InitArgs) -> anyhow::Result<()> {
+    let path = a.run.join("config.toml");
+    if path.is_file() {
+        let c = RunConfig::load(&path)?;
+        println!("{}", c.labeler.kind.name());
+        return Ok(());
+    }
+    let mut c = match &a.config {
+        Some(p) => RunConfig::load(p)?,
+        None => RunConfig::default(),
+    };
+    c.agent.reward = RewardSource::Learned;
+    if let Some(e) = a.env {
+        c.env = e;
+    }
+    if let Some(s) = a.seed {
+        c.seed = s;
+    }
+    if let Some(t) = a.total_timesteps {
+        c.agent.total_timesteps = t;
+    }
+    if let Some(l) = a.labels {
+        c.labeler.total_labels = l;
+    }
+    if let Some(k) = &a.labeler {
+        c.labeler.kind = rlhps_shared::wire::LabelerKind::ALL
+            .into_iter()
+            .find(|x| x.name() == k.as_str())
+            .with_context(|| format!("unknown labeler kind '{k}': choose oracle or scaled"))?;
+    }
+    c.validate()?;
+    std::fs::create_dir_all(&a.run).with_context(|| format!("creating {}", a.run.display()))?;
+    std::fs::write(&path, c.to_toml()).with_context(|| format!("writing {}", path.display()))?;
+    println!("{}", c.labeler.kind.name());
+    Ok(())
 }
 
 /// Where rewards come from (command-line form of the config's `agent.reward`).
@@ -112,6 +178,7 @@ pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
             }
             train(&args, &stop).map(|_| ())
         }
+        Command::Init(args) => init_run(&args),
         Command::Eval(args) => {
             let r = evaluate(&args.run, args.episodes, !args.stochastic, args.seed)?;
             println!(

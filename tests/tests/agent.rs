@@ -315,13 +315,15 @@ fn bad_input_gets_an_error_that_names_the_fix() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("config.toml"), "{err}");
 
+    // --resume with a --config is refused (the run's own config.toml decides).
     let out = agent(&[
         "train",
-        "--reward",
-        "learned",
         "--run",
-        dir.join("l").to_str().unwrap(),
+        dir.join("r2").to_str().unwrap(),
+        "--resume",
+        "--config",
+        cfg.to_str().unwrap(),
     ]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--reward true"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("drop --config"));
 }

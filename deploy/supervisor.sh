@@ -1,0 +1,95 @@
+#!/usr/bin/env bash
+# The supervisor of one run: starts rlhps-predictor, rlhps-labeler and rlhps-agent for the run
+# folder, logs each to logs/<name>.log, restarts a crashed one with exponential backoff (1 s to
+# 30 s, reset after a minute of good running), restarts the labeler at once with the kind in
+# labeler.kind when swap-labeler asks, and on SIGTERM/SIGINT stops all three with SIGTERM and
+# reaps them (SIGKILL after 30 s). It exits when the agent finishes its budget.
+#
+#   deploy/supervisor.sh RUN_DIR BIN_DIR        (started by `deploy/rlhps run`)
+set -u
+run="$1"
+bin="$2"
+mkdir -p "$run/logs" "$run/pids"
+echo $$ > "$run/pids/supervisor.pid"
+
+log() { printf '%s supervisor: %s\n' "$(date -u +%FT%TZ)" "$*" >> "$run/logs/supervisor.log"; }
+
+declare -A pid backoff since
+stopping=0
+trap 'stopping=1' TERM INT
+
+# A zombie still answers kill -0: read the state from /proc instead.
+alive() {
+  local p="$1" state
+  [ -n "$p" ] && [ -r "/proc/$p/stat" ] || return 1
+  state=$(sed 's/^.*) //' "/proc/$p/stat" 2>/dev/null | cut -d' ' -f1)
+  [ -n "$state" ] && [ "$state" != Z ] && [ "$state" != X ]
+}
+
+start() {
+  local name="$1" cmd
+  case "$name" in
+    predictor) cmd=("$bin/rlhps-predictor" run --run "$run") ;;
+    labeler) cmd=("$bin/rlhps-labeler" --run "$run" --kind "$(cat "$run/labeler.kind")") ;;
+    agent)
+      if [ -f "$run/checkpoint.safetensors" ]; then
+        cmd=("$bin/rlhps-agent" train --run "$run" --resume --quiet)
+      else
+        cmd=("$bin/rlhps-agent" train --run "$run" --quiet)
+      fi ;;
+  esac
+  RAYON_NUM_THREADS=1 "${cmd[@]}" >> "$run/logs/$name.log" 2>&1 &
+  pid[$name]=$!
+  since[$name]=$SECONDS
+  echo "${pid[$name]}" > "$run/pids/$name.pid"
+  log "started $name (pid ${pid[$name]}): ${cmd[*]}"
+}
+
+for name in predictor labeler agent; do start "$name"; done
+
+while [ "$stopping" = 0 ]; do
+  sleep 0.2
+  for name in predictor labeler agent; do
+    [ "$stopping" = 0 ] || break
+    p="${pid[$name]}"
+    alive "$p" && continue
+    wait "$p" 2>/dev/null; rc=$?
+    if [ "$name" = agent ] && [ "$rc" = 0 ] && [ ! -f "$run/agent-restart-requested" ]; then
+      log "agent finished its budget"
+      stopping=1
+      break
+    fi
+    if [ "$name" = labeler ] && [ -f "$run/swap-requested" ]; then
+      rm -f "$run/swap-requested"
+      log "swapping the labeler to $(cat "$run/labeler.kind")"
+      start labeler
+      continue
+    fi
+    rm -f "$run/agent-restart-requested"
+    b="${backoff[$name]:-1}"
+    if [ $((SECONDS - since[$name])) -ge 60 ]; then b=1; fi
+    log "$name (pid $p) exited with status $rc; restarting in ${b}s"
+    for _ in $(seq $((b * 5))); do [ "$stopping" = 0 ] && sleep 0.2; done
+    [ "$stopping" = 0 ] || break
+    backoff[$name]=$((b * 2 > 30 ? 30 : b * 2))
+    start "$name"
+  done
+done
+
+log "stopping"
+for name in agent labeler predictor; do
+  alive "${pid[$name]}" && kill -TERM "${pid[$name]}" 2>/dev/null
+done
+for _ in $(seq 150); do
+  any=0
+  for name in agent labeler predictor; do alive "${pid[$name]}" && any=1; done
+  [ "$any" = 0 ] && break
+  sleep 0.2
+done
+for name in agent labeler predictor; do
+  if alive "${pid[$name]}"; then log "$name did not stop in 30 s: SIGKILL"; kill -KILL "${pid[$name]}" 2>/dev/null; fi
+  wait "${pid[$name]}" 2>/dev/null
+  rm -f "$run/pids/$name.pid"
+done
+rm -f "$run/pids/supervisor.pid"
+log "stopped"
