@@ -1,0 +1,426 @@
+//! The three real binaries under `deploy/rlhps run`, each test on its own run folder and so its
+//! own iceoryx2 domain: labels reach the database and weights reach the agent; kill -9 of the
+//! predictor, the labeler or the agent loses nothing and the run goes on; swap-labeler keeps the
+//! agent's PID; malformed messages are rejected and counted while everything keeps running.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use rlhps_shared::services;
+use rlhps_shared::wire::{self, LabelerKind, MAGIC, PreferenceHeader, SegmentHeader, WIRE_VERSION};
+use rlhps_tests::util::{bin, read_metrics, test_dir};
+use serde_json::Value;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A run started with `deploy/rlhps run --detach`, stopped when dropped.
+struct Run {
+    dir: PathBuf,
+}
+
+impl Run {
+    fn start(name: &str, kind: &str, labels: u64) -> Run {
+        let root = test_dir(name);
+        let config = root.join("test.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "env = \"hopper\"\nseed = 11\n[agent]\ntotal_timesteps = 2000000\ncheckpoint_every = 1\nsegment_len = 25\nsegments_per_rollout = 6\n\
+                 [agent.ppo]\nnum_steps = 1024\nnum_minibatches = 16\nupdate_epochs = 4\n\
+                 [labeler]\nkind = \"{kind}\"\ntotal_labels = {labels}\ninitial_fraction = 0.02\nresend_after_ms = 300\n\
+                 [predictor]\nmin_labels = 8\nepochs_per_round = 2\n"
+            ),
+        )
+        .unwrap();
+        let dir = root.join("run");
+        let bin_dir = bin("rlhps-agent").parent().unwrap().to_path_buf();
+        let out = Command::new(repo().join("deploy/rlhps"))
+            .args([
+                "run",
+                "--run",
+                dir.to_str().unwrap(),
+                "--config",
+                config.to_str().unwrap(),
+                "--detach",
+            ])
+            .env("RLHPS_BIN_DIR", &bin_dir)
+            .output()
+            .expect("running deploy/rlhps run");
+        assert!(
+            out.status.success(),
+            "deploy/rlhps run failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Run { dir }
+    }
+
+    fn deploy(&self, args: &[&str]) -> std::process::Output {
+        Command::new(repo().join("deploy/rlhps"))
+            .args(args)
+            .env("RLHPS_BIN_DIR", bin("rlhps-agent").parent().unwrap())
+            .output()
+            .expect("running deploy/rlhps")
+    }
+
+    fn pid(&self, name: &str) -> Option<u32> {
+        std::fs::read_to_string(self.dir.join("pids").join(format!("{name}.pid")))
+            .ok()?
+            .trim()
+            .parse()
+            .ok()
+    }
+
+    fn status(&self, file: &str) -> Value {
+        std::fs::read_to_string(self.dir.join(file))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(Value::Null)
+    }
+
+    fn predictor(&self, key: &str) -> u64 {
+        self.status("predictor-status.json")[key]
+            .as_u64()
+            .unwrap_or(0)
+    }
+
+    fn labeler(&self, key: &str) -> u64 {
+        self.status("labeler-status.json")[key]
+            .as_u64()
+            .unwrap_or(0)
+    }
+
+    fn db_counts(&self) -> Value {
+        let out = Command::new(bin("rlhps-predictor"))
+            .args(["status", "--run", self.dir.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    }
+
+    /// Highest value of `key` in the agent's metrics.
+    fn agent_metric(&self, key: &str) -> f64 {
+        let path = self.dir.join("metrics.csv");
+        if !path.exists() {
+            return f64::NAN;
+        }
+        read_metrics(&path)
+            .iter()
+            .filter(|r| r.key == key)
+            .map(|r| r.value)
+            .fold(f64::NAN, f64::max)
+    }
+
+    fn wait(&self, what: &str, secs: u64, mut cond: impl FnMut(&Run) -> bool) {
+        let start = Instant::now();
+        while !cond(self) {
+            if start.elapsed() > Duration::from_secs(secs) {
+                let log = |n: &str| {
+                    std::fs::read_to_string(self.dir.join("logs").join(format!("{n}.log")))
+                        .unwrap_or_default()
+                };
+                let tail = |s: String| {
+                    s.lines()
+                        .rev()
+                        .take(15)
+                        .collect::<Vec<_>>()
+                        .into_iter()
+                        .rev()
+                        .collect::<Vec<_>>()
+                        .join("\n")
+                };
+                panic!(
+                    "timed out after {secs} s waiting for {what}\nsupervisor:\n{}\npredictor:\n{}\nlabeler:\n{}\nagent:\n{}",
+                    tail(log("supervisor")),
+                    tail(log("predictor")),
+                    tail(log("labeler")),
+                    tail(log("agent"))
+                );
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    fn kill9(&self, name: &str) -> u32 {
+        let pid = self
+            .pid(name)
+            .unwrap_or_else(|| panic!("{name} has no pid file"));
+        assert!(
+            Command::new("kill")
+                .args(["-KILL", &pid.to_string()])
+                .status()
+                .unwrap()
+                .success()
+        );
+        pid
+    }
+
+    fn wait_restarted(&self, name: &str, old: u32) {
+        self.wait(&format!("a new {name}"), 60, |r| {
+            r.pid(name).is_some_and(|p| p != old && alive(p))
+        });
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        let _ = self.deploy(&["stop", self.dir.to_str().unwrap_or("")]);
+    }
+}
+
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            s.rsplit(") ")
+                .next()
+                .is_some_and(|rest| !rest.starts_with('Z'))
+        })
+        .unwrap_or(false)
+}
+
+#[test]
+fn pipeline_moves_labels_and_weights_and_survives_kills_and_a_swap() {
+    let run = Run::start("pipeline", "oracle", 5000);
+
+    // Labels reach the database, weights reach the agent.
+    run.wait("15 labels and published weights", 120, |r| {
+        r.predictor("labels") >= 15 && r.predictor("weights_version") >= 1
+    });
+    run.wait("the agent to train on learned rewards", 120, |r| {
+        r.agent_metric("reward/weights_version") >= 1.0
+    });
+
+    // kill -9 of the predictor: no stored label lost, training resumes from the database and
+    // the agent receives newer weights.
+    let stored_before = run.db_counts()["labels"].as_u64().unwrap();
+    let version_before = run.predictor("weights_version");
+    let old = run.kill9("predictor");
+    run.wait_restarted("predictor", old);
+    assert!(
+        run.db_counts()["labels"].as_u64().unwrap() >= stored_before,
+        "labels lost with the predictor"
+    );
+    run.wait("newer weights after the predictor restart", 120, |r| {
+        r.predictor("weights_version") > version_before
+    });
+    assert!(
+        run.predictor("labels_trained_on") >= stored_before,
+        "the restarted predictor must train on the whole database"
+    );
+    run.wait("the agent to receive the newer weights", 120, |r| {
+        r.agent_metric("reward/weights_version") > version_before as f64
+    });
+
+    // kill -9 of the labeler: every label it made (so every label it sent) reaches the database.
+    run.wait("the labeler status", 30, |r| r.labeler("labels_made") > 0);
+    let made_before = run.labeler("labels_made");
+    let old = run.kill9("labeler");
+    run.wait_restarted("labeler", old);
+    run.wait(
+        "every label the killed labeler made in the database",
+        120,
+        |r| r.db_counts()["labels"].as_u64().unwrap_or(0) >= made_before,
+    );
+
+    // swap-labeler oracle -> scaled: the agent keeps its PID, both kinds end up in the database.
+    let agent_pid = run.pid("agent").unwrap();
+    let out = run.deploy(&[
+        "swap-labeler",
+        run.dir.to_str().unwrap(),
+        "--kind",
+        "scaled",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    run.wait("scaled labels", 120, |r| {
+        r.db_counts()["by_kind"]["scaled"].as_u64().unwrap_or(0) >= 3
+    });
+    assert_eq!(run.pid("agent"), Some(agent_pid));
+    assert!(alive(agent_pid), "the agent must survive the swap");
+    assert!(run.db_counts()["by_kind"]["oracle"].as_u64().unwrap_or(0) >= 15);
+
+    // kill -9 of the agent: the supervisor restarts it from its checkpoint.
+    let steps_before = run.agent_metric("charts/learning_rate").is_finite();
+    assert!(steps_before);
+    let lr_rows = |r: &Run| {
+        read_metrics(&r.dir.join("metrics.csv"))
+            .iter()
+            .filter(|m| m.key == "charts/learning_rate")
+            .count()
+    };
+    let old = run.kill9("agent");
+    let rows_at_kill = lr_rows(&run);
+    run.wait_restarted("agent", old);
+    run.wait("the restarted agent to log new iterations", 120, |r| {
+        lr_rows(r) > rows_at_kill + 1
+    });
+    let log = std::fs::read_to_string(run.dir.join("logs/agent.log")).unwrap();
+    assert!(
+        log.contains("resumed"),
+        "the agent should resume from its checkpoint"
+    );
+
+    // status reports, stop reaps everything.
+    let out = run.deploy(&["status", run.dir.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("agent      running") && text.contains("labeler kind: scaled"),
+        "{text}"
+    );
+    let pids: Vec<u32> = ["supervisor", "predictor", "labeler", "agent"]
+        .iter()
+        .filter_map(|n| run.pid(n))
+        .collect();
+    let out = run.deploy(&["stop", run.dir.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for p in pids {
+        assert!(!alive(p), "pid {p} still alive after stop");
+    }
+}
+
+#[test]
+fn malformed_messages_are_rejected_and_counted_without_crashing() {
+    let run = Run::start("malformed", "scaled", 5000);
+    run.wait("the first labels", 120, |r| r.predictor("labels") >= 5);
+    let (obs_dim, act_dim, nq) = rlhps_shared::envs::Robot::Hopper.dims();
+    let node = services::node(&run.dir, "test-intruder").unwrap();
+
+    // Preferences: a wrong version, NaN in a clip, wrong dimensions, z outside [0, 1].
+    let prefs = services::preferences(&node, &run.dir).unwrap();
+    let pref_pub = prefs
+        .publisher_builder()
+        .initial_max_slice_len(4096)
+        .create()
+        .unwrap();
+    let good = PreferenceHeader {
+        magic: MAGIC,
+        version: WIRE_VERSION,
+        label_id: 1,
+        left_segment_id: 1,
+        right_segment_id: 2,
+        created_unix_ms: 0,
+        z: 0.5,
+        kind: LabelerKind::Human.id(),
+        robot: wire::robot_id(rlhps_shared::envs::Robot::Hopper),
+        len: 2,
+        obs_dim: obs_dim as u32,
+        act_dim: act_dim as u32,
+    };
+    let send_pref = |h: PreferenceHeader, payload: Vec<f32>| {
+        let mut s = pref_pub.loan_slice_uninit(payload.len()).unwrap();
+        *s.user_header_mut() = h;
+        s.write_from_slice(&payload).send().unwrap();
+    };
+    let n = good.payload_len();
+    send_pref(
+        PreferenceHeader {
+            version: WIRE_VERSION + 1,
+            label_id: 11,
+            ..good
+        },
+        vec![0.0; n],
+    );
+    let mut nan = vec![0.0; n];
+    nan[3] = f32::NAN;
+    send_pref(
+        PreferenceHeader {
+            label_id: 12,
+            ..good
+        },
+        nan,
+    );
+    send_pref(
+        PreferenceHeader {
+            label_id: 13,
+            obs_dim: obs_dim as u32 + 1,
+            ..good
+        },
+        vec![0.0; n + 4],
+    );
+    send_pref(
+        PreferenceHeader {
+            label_id: 14,
+            z: 1.5,
+            ..good
+        },
+        vec![0.0; n],
+    );
+    let _ = services::events(&node, &run.dir, "preferences")
+        .unwrap()
+        .notifier_builder()
+        .create()
+        .unwrap()
+        .notify();
+    run.wait("4 rejected preferences", 60, |r| {
+        r.predictor("rejected") >= 4
+    });
+
+    // A segment with NaN and one of another build go to the labeler.
+    let seg_pub = services::segments(&node, &run.dir)
+        .unwrap()
+        .publisher_builder()
+        .initial_max_slice_len(4096)
+        .create()
+        .unwrap();
+    let seg = SegmentHeader {
+        magic: MAGIC,
+        version: WIRE_VERSION,
+        segment_id: 99,
+        agent_step: 1,
+        true_return: 1.0,
+        robot: 0,
+        len: 2,
+        obs_dim: obs_dim as u32,
+        act_dim: act_dim as u32,
+        nq: nq as u32,
+        reserved: 0,
+    };
+    for (h, bad_at) in [
+        (seg, Some(1usize)),
+        (SegmentHeader { magic: 7, ..seg }, None),
+    ] {
+        let mut payload = vec![0.5; h.payload_len()];
+        if let Some(i) = bad_at {
+            payload[i] = f32::INFINITY;
+        }
+        let mut s = seg_pub.loan_slice_uninit(payload.len()).unwrap();
+        *s.user_header_mut() = h;
+        s.write_from_slice(&payload).send().unwrap();
+    }
+    run.wait("2 rejected segments", 60, |r| {
+        r.labeler("rejected_segments") >= 2
+    });
+
+    // Nothing crashed, no bad label was stored, and labels keep flowing.
+    let before = run.predictor("labels");
+    run.wait("more labels after the bad messages", 120, |r| {
+        r.predictor("labels") > before
+    });
+    for name in ["predictor", "labeler", "agent"] {
+        assert!(run.pid(name).is_some_and(alive), "{name} died");
+    }
+    let supervisor_log = std::fs::read_to_string(run.dir.join("logs/supervisor.log")).unwrap();
+    assert!(
+        !supervisor_log.contains("exited with status"),
+        "a process crashed:\n{supervisor_log}"
+    );
+    assert_eq!(
+        run.db_counts()["by_kind"]["human"],
+        Value::Null,
+        "a rejected label was stored"
+    );
+}
