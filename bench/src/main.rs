@@ -25,6 +25,8 @@ use rlhps_shared::envs::{self, Env, Robot};
 use serde::Serialize;
 use serde_json::json;
 
+mod pipeline;
+
 #[derive(Parser)]
 #[command(about = "RLHPS-rs benchmarks (figures and ratios measured in one run)")]
 struct Args {
@@ -34,6 +36,15 @@ struct Args {
 
 #[derive(Subcommand)]
 enum What {
+    /// Agent SPS inside the three-process run against PPO alone; segment and weights latency.
+    Pipeline {
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// PPO updates to time in each run.
+        #[arg(long, default_value_t = 15)]
+        iterations: usize,
+    },
     /// PPO training steps per second against the bare physics ceiling.
     Ppo {
         /// Print one JSON object instead of the table.
@@ -316,8 +327,26 @@ fn bench_ppo(json: bool, robot: Robot, iterations: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
+    let exe = std::env::current_exe()?;
+    let bin_dir = exe.parent().context("binary folder")?.to_path_buf();
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let r = pipeline::run(&repo, &bin_dir, iterations)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&json!({"benchmark": "pipeline", "report": r}))?);
+    } else {
+        println!("agent SPS: PPO alone {:.0}, inside the pipeline {:.0}, ratio {:.3} (target >= 0.85; {} updates each)",
+                 r.ppo_alone_sps, r.pipeline_sps, r.sps_ratio, r.iterations);
+        println!("{:<16} {:>12} {:>12}", "latency (us)", "median", "p99");
+        println!("{:<16} {:>12.1} {:>12.1}", "segments", r.segment_latency_us_median, r.segment_latency_us_p99);
+        println!("{:<16} {:>12.1} {:>12.1}", "reward weights", r.weights_latency_us_median, r.weights_latency_us_p99);
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Args::parse().what {
+        What::Pipeline { json, iterations } => bench_pipeline(json, iterations),
         What::Ppo {
             json,
             robot,

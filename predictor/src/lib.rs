@@ -4,5 +4,36 @@
 //! - [`db`]: the SQLite preference database (WAL, committed before acked, idempotent).
 //! - [`service`]: the process: preferences in, acks out, training thread, weights out.
 
+//!
+//! # It cannot train on a true reward
+//!
+//! Preferences arrive with both clips' observations and actions and no reward
+//! ([`rlhps_shared::wire::PreferenceHeader`]); the database row has no reward column
+//! ([`db::StoredPreference`]); and training takes [`rlhps_shared::reward_net::LabeledPair`]s of
+//! [`rlhps_shared::reward_net::Clip`]s, which have no field for one. A valid pair:
+//!
+//! ```
+//! use rlhps_shared::reward_net::{Clip, LabeledPair};
+//! let clip = Clip::new(vec![0.0; 11], vec![0.0; 3], 1, 11, 3).unwrap();
+//! let pair = LabeledPair::new(clip.clone(), clip, 0.5).unwrap();
+//! ```
+//!
+//! A clip with rewards does not compile:
+//!
+//! ```compile_fail
+//! use rlhps_shared::reward_net::Clip;
+//! let clip = Clip { obs: vec![0.0; 11], act: vec![0.0; 3], len: 1, rewards: vec![1.0] };
+//! ```
+//!
+//! Nor does training on a segment (which carries the true per-step rewards) instead of a clip:
+//!
+//! ```compile_fail
+//! use rlhps_shared::reward_net::{Clip, LabeledPair};
+//! use rlhps_shared::wire::SegmentView;
+//! fn pair_from(segment: SegmentView<'_>, other: Clip) -> LabeledPair {
+//!     LabeledPair::new(segment, other, 1.0).unwrap()
+//! }
+//! ```
+
 pub mod db;
 pub mod service;

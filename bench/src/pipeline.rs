@@ -1,0 +1,217 @@
+//! `rlhps-bench pipeline`: the agent's training speed inside the three-process run against PPO
+//! alone, and one-way latency of segments and reward weights through iceoryx2.
+//!
+//! SPS: both runs are the real `rlhps-agent` binary on the same config (Hopper, the paper's PPO
+//! settings); the pipeline one runs under `deploy/rlhps run` beside the real predictor and
+//! labeler (oracle). Each SPS is steps over wall time between the first and the last logged PPO
+//! update, so the pipeline's wait for its first weights is not counted.
+//!
+//! Latency: a publisher and a subscriber on two threads, each with its own node, on the real
+//! service builders (`services::segments`, `services::reward_weights`) with their event wake-ups,
+//! Hopper-sized payloads (50-step segments, the 3-member ensemble); the time from before the loan
+//! to after the receive.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use iceoryx2::port::update_connections::UpdateConnections;
+use serde::Serialize;
+
+use rlhps_shared::envs::Robot;
+use rlhps_shared::reward_net::RewardNetSpec;
+use rlhps_shared::services;
+use rlhps_shared::wire::{MAGIC, SegmentHeader, WIRE_VERSION, WeightsHeader};
+
+/// Figures of `bench pipeline` (the JSON field names).
+#[derive(Serialize)]
+pub struct PipelineReport {
+    /// PPO alone (true reward), environment steps per second.
+    pub ppo_alone_sps: f64,
+    /// The agent inside the three-process run (learned reward), steps per second.
+    pub pipeline_sps: f64,
+    /// pipeline / alone; target >= 0.85.
+    pub sps_ratio: f64,
+    /// Segment one-way latency, median, microseconds.
+    pub segment_latency_us_median: f64,
+    /// Segment one-way latency, 99th percentile.
+    pub segment_latency_us_p99: f64,
+    /// Weights one-way latency, median.
+    pub weights_latency_us_median: f64,
+    /// Weights one-way latency, 99th percentile.
+    pub weights_latency_us_p99: f64,
+    /// PPO updates timed per run.
+    pub iterations: usize,
+}
+
+fn sps_from_metrics(run: &Path) -> anyhow::Result<(f64, usize)> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).with_context(|| format!("reading {}/metrics.csv", run.display()))?;
+    let rows: Vec<(f64, f64)> = text
+        .lines()
+        .filter(|l| l.contains(",charts/learning_rate,"))
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((f[0].parse().ok()?, f[1].parse().ok()?))
+        })
+        .collect();
+    if rows.len() < 3 {
+        bail!("{} logged only {} updates", run.display(), rows.len());
+    }
+    let (first, last) = (rows[0], rows[rows.len() - 1]);
+    Ok(((last.0 - first.0) / (last.1 - first.1), rows.len() - 1))
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)> {
+    let (obs, act, nq) = Robot::Hopper.dims();
+    let spec = RewardNetSpec { obs_dim: obs, act_dim: act, hidden: 64, members: 3 };
+    let len = if weights { spec.param_count() } else { 50 * (obs + act + 1 + nq) };
+    let what = if weights { "reward-weights" } else { "segments" };
+    let base = Instant::now();
+    let sent: Arc<Vec<AtomicU64>> = Arc::new((0..count).map(|_| AtomicU64::new(0)).collect());
+    let ready = Arc::new(AtomicU64::new(0));
+    let run_rx = run.to_path_buf();
+    let (sent_rx, ready_rx) = (Arc::clone(&sent), Arc::clone(&ready));
+    let receiver = std::thread::spawn(move || -> anyhow::Result<Vec<f64>> {
+        let node = services::node(&run_rx, "bench-rx")?;
+        let listener = services::events(&node, &run_rx, what)?.listener_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let mut out = Vec::with_capacity(count);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        macro_rules! drain {
+            ($sub:expr) => {
+                ready_rx.store(1, Ordering::SeqCst);
+                while out.len() < count && Instant::now() < deadline {
+                    let _ = listener.timed_wait(|_| {}, Duration::from_millis(10));
+                    while let Ok(Some(s)) = $sub.receive() {
+                        let i = s.payload()[0] as usize;
+                        let now = base.elapsed().as_nanos() as u64;
+                        if i < count {
+                            out.push((now - sent_rx[i].load(Ordering::SeqCst)) as f64 / 1e3);
+                        }
+                    }
+                }
+            };
+        }
+        if weights {
+            let sub = services::reward_weights(&node, &run_rx)?.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            drain!(sub);
+        } else {
+            let sub = services::segments(&node, &run_rx)?.subscriber_builder().buffer_size(services::SEGMENT_BUFFER).create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            drain!(sub);
+        }
+        Ok(out)
+    });
+    let node = services::node(run, "bench-tx")?;
+    let notifier = services::events(&node, run, what)?.notifier_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let payload: Vec<f32> = vec![0.25; len];
+    while ready.load(Ordering::SeqCst) == 0 {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    let period = Duration::from_millis(if weights { 5 } else { 1 });
+    if weights {
+        let publisher = services::reward_weights(&node, run)?.publisher_builder().initial_max_slice_len(len).create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let _ = publisher.update_connections();
+        for i in 0..count {
+            sent[i].store(base.elapsed().as_nanos() as u64, Ordering::SeqCst);
+            let mut s = publisher.loan_slice_uninit(len).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            *s.user_header_mut() = WeightsHeader { magic: MAGIC, version: WIRE_VERSION, weights_version: i as u64 + 1, param_count: len as u32, ..Default::default() };
+            let mut p = payload.clone();
+            p[0] = i as f32;
+            s.write_from_slice(&p).send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let _ = notifier.notify();
+            std::thread::sleep(period);
+        }
+    } else {
+        let publisher = services::segments(&node, run)?.publisher_builder().initial_max_slice_len(len).create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        for i in 0..count {
+            sent[i].store(base.elapsed().as_nanos() as u64, Ordering::SeqCst);
+            let mut s = publisher.loan_slice_uninit(len).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            *s.user_header_mut() = SegmentHeader { magic: MAGIC, version: WIRE_VERSION, segment_id: i as u64, len: 50, obs_dim: obs as u32, act_dim: act as u32, nq: nq as u32, ..Default::default() };
+            let mut p = payload.clone();
+            p[0] = i as f32;
+            s.write_from_slice(&p).send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let _ = notifier.notify();
+            std::thread::sleep(period);
+        }
+    }
+    let mut lat = receiver.join().map_err(|_| anyhow::anyhow!("receiver panicked"))??;
+    if lat.len() < count / 2 {
+        bail!("only {} of {count} {what} messages arrived", lat.len());
+    }
+    Ok((percentile(&mut lat, 0.5), percentile(&mut lat, 0.99)))
+}
+
+fn wait_updates(run: &Path, n: usize, timeout: Duration) -> anyhow::Result<()> {
+    let start = Instant::now();
+    loop {
+        let rows = std::fs::read_to_string(run.join("metrics.csv")).unwrap_or_default().lines().filter(|l| l.contains(",charts/learning_rate,")).count();
+        if rows > n {
+            return Ok(());
+        }
+        if start.elapsed() > timeout {
+            bail!("{} logged {rows} updates in {timeout:?}; see its logs/", run.display());
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// Runs the benchmark; `bin_dir` holds the release binaries, `repo` the checkout.
+pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<PipelineReport> {
+    let tmp: PathBuf = std::env::temp_dir().join(format!("rlhps-bench-pipeline-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp)?;
+    let config = tmp.join("bench.toml");
+    std::fs::write(&config, "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\n[labeler]\nkind = \"oracle\"\ntotal_labels = 1400\n")?;
+
+    // PPO alone.
+    let alone = tmp.join("alone");
+    let status = Command::new(bin_dir.join("rlhps-agent"))
+        .args(["train", "--run", alone.to_str().unwrap_or_default(), "--config", config.to_str().unwrap_or_default(), "--reward", "true", "--quiet"])
+        .arg("--max-iterations")
+        .arg((iterations + 1).to_string())
+        .env("RAYON_NUM_THREADS", "1")
+        .stderr(std::process::Stdio::null())
+        .status()?;
+    if !status.success() {
+        bail!("rlhps-agent (PPO alone) failed");
+    }
+    let (alone_sps, _) = sps_from_metrics(&alone)?;
+
+    // The same agent in the three-process run.
+    let pipe = tmp.join("pipe");
+    let out = Command::new(repo.join("deploy/rlhps"))
+        .args(["run", "--run", pipe.to_str().unwrap_or_default(), "--config", config.to_str().unwrap_or_default(), "--detach"])
+        .env("RLHPS_BIN_DIR", bin_dir)
+        .output()?;
+    if !out.status.success() {
+        bail!("deploy/rlhps run failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let waited = wait_updates(&pipe, iterations + 1, Duration::from_secs(600));
+    let _ = Command::new(repo.join("deploy/rlhps")).args(["stop", pipe.to_str().unwrap_or_default()]).env("RLHPS_BIN_DIR", bin_dir).output();
+    waited?;
+    let (pipe_sps, timed) = sps_from_metrics(&pipe)?;
+
+    let lat_run = tmp.join("latency");
+    std::fs::create_dir_all(&lat_run)?;
+    let (seg_med, seg_p99) = latency(&lat_run, false, 2000)?;
+    let (w_med, w_p99) = latency(&lat_run, true, 300)?;
+    let _ = std::fs::remove_dir_all(&tmp);
+    Ok(PipelineReport {
+        ppo_alone_sps: alone_sps,
+        pipeline_sps: pipe_sps,
+        sps_ratio: pipe_sps / alone_sps,
+        segment_latency_us_median: seg_med,
+        segment_latency_us_p99: seg_p99,
+        weights_latency_us_median: w_med,
+        weights_latency_us_p99: w_p99,
+        iterations: timed,
+    })
+}
