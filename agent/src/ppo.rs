@@ -13,7 +13,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use rlhps_shared::config::{RewardSource, RunConfig};
+use rlhps_shared::config::{LearnedRewardTransform, RewardSource, RunConfig};
 use rlhps_shared::envs::{Env, EnvState};
 use rlhps_shared::reward_net::RewardEnsemble;
 
@@ -406,7 +406,13 @@ impl Trainer {
                     self.learned_rms.mean[0],
                     (self.learned_rms.var[0] + 1e-8).sqrt(),
                 );
-                r.iter().map(|&x| (f64::from(x) - m) / sd).collect()
+                let sigmoid = self.config.agent.learned_reward == LearnedRewardTransform::Sigmoid;
+                r.iter()
+                    .map(|&x| {
+                        let z = (f64::from(x) - m) / sd;
+                        if sigmoid { 1.0 / (1.0 + (-z).exp()) } else { z }
+                    })
+                    .collect()
             }
         };
         self.buffer.rewards.clear();

@@ -333,13 +333,24 @@ fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let r = pipeline::run(&repo, &bin_dir, iterations)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&json!({"benchmark": "pipeline", "report": r}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({"benchmark": "pipeline", "report": r}))?
+        );
     } else {
-        println!("agent SPS: PPO alone {:.0}, inside the pipeline {:.0}, ratio {:.3} (target >= 0.85; {} updates each)",
-                 r.ppo_alone_sps, r.pipeline_sps, r.sps_ratio, r.iterations);
+        println!(
+            "agent SPS: PPO alone {:.0}, inside the pipeline {:.0}, ratio {:.3} (target >= 0.85; {} updates each)",
+            r.ppo_alone_sps, r.pipeline_sps, r.sps_ratio, r.iterations
+        );
         println!("{:<16} {:>12} {:>12}", "latency (us)", "median", "p99");
-        println!("{:<16} {:>12.1} {:>12.1}", "segments", r.segment_latency_us_median, r.segment_latency_us_p99);
-        println!("{:<16} {:>12.1} {:>12.1}", "reward weights", r.weights_latency_us_median, r.weights_latency_us_p99);
+        println!(
+            "{:<16} {:>12.1} {:>12.1}",
+            "segments", r.segment_latency_us_median, r.segment_latency_us_p99
+        );
+        println!(
+            "{:<16} {:>12.1} {:>12.1}",
+            "reward weights", r.weights_latency_us_median, r.weights_latency_us_p99
+        );
     }
     Ok(())
 }

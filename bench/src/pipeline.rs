@@ -48,7 +48,8 @@ pub struct PipelineReport {
 }
 
 fn sps_from_metrics(run: &Path) -> anyhow::Result<(f64, usize)> {
-    let text = std::fs::read_to_string(run.join("metrics.csv")).with_context(|| format!("reading {}/metrics.csv", run.display()))?;
+    let text = std::fs::read_to_string(run.join("metrics.csv"))
+        .with_context(|| format!("reading {}/metrics.csv", run.display()))?;
     let rows: Vec<(f64, f64)> = text
         .lines()
         .filter(|l| l.contains(",charts/learning_rate,"))
@@ -71,9 +72,22 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 
 fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)> {
     let (obs, act, nq) = Robot::Hopper.dims();
-    let spec = RewardNetSpec { obs_dim: obs, act_dim: act, hidden: 64, members: 3 };
-    let len = if weights { spec.param_count() } else { 50 * (obs + act + 1 + nq) };
-    let what = if weights { "reward-weights" } else { "segments" };
+    let spec = RewardNetSpec {
+        obs_dim: obs,
+        act_dim: act,
+        hidden: 64,
+        members: 3,
+    };
+    let len = if weights {
+        spec.param_count()
+    } else {
+        50 * (obs + act + 1 + nq)
+    };
+    let what = if weights {
+        "reward-weights"
+    } else {
+        "segments"
+    };
     let base = Instant::now();
     let sent: Arc<Vec<AtomicU64>> = Arc::new((0..count).map(|_| AtomicU64::new(0)).collect());
     let ready = Arc::new(AtomicU64::new(0));
@@ -81,7 +95,10 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
     let (sent_rx, ready_rx) = (Arc::clone(&sent), Arc::clone(&ready));
     let receiver = std::thread::spawn(move || -> anyhow::Result<Vec<f64>> {
         let node = services::node(&run_rx, "bench-rx")?;
-        let listener = services::events(&node, &run_rx, what)?.listener_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let listener = services::events(&node, &run_rx, what)?
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let mut out = Vec::with_capacity(count);
         let deadline = Instant::now() + Duration::from_secs(60);
         macro_rules! drain {
@@ -100,16 +117,26 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
             };
         }
         if weights {
-            let sub = services::reward_weights(&node, &run_rx)?.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let sub = services::reward_weights(&node, &run_rx)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             drain!(sub);
         } else {
-            let sub = services::segments(&node, &run_rx)?.subscriber_builder().buffer_size(services::SEGMENT_BUFFER).create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let sub = services::segments(&node, &run_rx)?
+                .subscriber_builder()
+                .buffer_size(services::SEGMENT_BUFFER)
+                .create()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             drain!(sub);
         }
         Ok(out)
     });
     let node = services::node(run, "bench-tx")?;
-    let notifier = services::events(&node, run, what)?.notifier_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let notifier = services::events(&node, run, what)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     let payload: Vec<f32> = vec![0.25; len];
     while ready.load(Ordering::SeqCst) == 0 {
         std::thread::sleep(Duration::from_millis(5));
@@ -117,32 +144,65 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
     std::thread::sleep(Duration::from_millis(100));
     let period = Duration::from_millis(if weights { 5 } else { 1 });
     if weights {
-        let publisher = services::reward_weights(&node, run)?.publisher_builder().initial_max_slice_len(len).create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let publisher = services::reward_weights(&node, run)?
+            .publisher_builder()
+            .initial_max_slice_len(len)
+            .create()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         let _ = publisher.update_connections();
         for i in 0..count {
             sent[i].store(base.elapsed().as_nanos() as u64, Ordering::SeqCst);
-            let mut s = publisher.loan_slice_uninit(len).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            *s.user_header_mut() = WeightsHeader { magic: MAGIC, version: WIRE_VERSION, weights_version: i as u64 + 1, param_count: len as u32, ..Default::default() };
+            let mut s = publisher
+                .loan_slice_uninit(len)
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            *s.user_header_mut() = WeightsHeader {
+                magic: MAGIC,
+                version: WIRE_VERSION,
+                weights_version: i as u64 + 1,
+                param_count: len as u32,
+                ..Default::default()
+            };
             let mut p = payload.clone();
             p[0] = i as f32;
-            s.write_from_slice(&p).send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            s.write_from_slice(&p)
+                .send()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             let _ = notifier.notify();
             std::thread::sleep(period);
         }
     } else {
-        let publisher = services::segments(&node, run)?.publisher_builder().initial_max_slice_len(len).create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let publisher = services::segments(&node, run)?
+            .publisher_builder()
+            .initial_max_slice_len(len)
+            .create()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         for i in 0..count {
             sent[i].store(base.elapsed().as_nanos() as u64, Ordering::SeqCst);
-            let mut s = publisher.loan_slice_uninit(len).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            *s.user_header_mut() = SegmentHeader { magic: MAGIC, version: WIRE_VERSION, segment_id: i as u64, len: 50, obs_dim: obs as u32, act_dim: act as u32, nq: nq as u32, ..Default::default() };
+            let mut s = publisher
+                .loan_slice_uninit(len)
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            *s.user_header_mut() = SegmentHeader {
+                magic: MAGIC,
+                version: WIRE_VERSION,
+                segment_id: i as u64,
+                len: 50,
+                obs_dim: obs as u32,
+                act_dim: act as u32,
+                nq: nq as u32,
+                ..Default::default()
+            };
             let mut p = payload.clone();
             p[0] = i as f32;
-            s.write_from_slice(&p).send().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            s.write_from_slice(&p)
+                .send()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             let _ = notifier.notify();
             std::thread::sleep(period);
         }
     }
-    let mut lat = receiver.join().map_err(|_| anyhow::anyhow!("receiver panicked"))??;
+    let mut lat = receiver
+        .join()
+        .map_err(|_| anyhow::anyhow!("receiver panicked"))??;
     if lat.len() < count / 2 {
         bail!("only {} of {count} {what} messages arrived", lat.len());
     }
@@ -152,12 +212,19 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
 fn wait_updates(run: &Path, n: usize, timeout: Duration) -> anyhow::Result<()> {
     let start = Instant::now();
     loop {
-        let rows = std::fs::read_to_string(run.join("metrics.csv")).unwrap_or_default().lines().filter(|l| l.contains(",charts/learning_rate,")).count();
+        let rows = std::fs::read_to_string(run.join("metrics.csv"))
+            .unwrap_or_default()
+            .lines()
+            .filter(|l| l.contains(",charts/learning_rate,"))
+            .count();
         if rows > n {
             return Ok(());
         }
         if start.elapsed() > timeout {
-            bail!("{} logged {rows} updates in {timeout:?}; see its logs/", run.display());
+            bail!(
+                "{} logged {rows} updates in {timeout:?}; see its logs/",
+                run.display()
+            );
         }
         std::thread::sleep(Duration::from_millis(200));
     }
@@ -165,16 +232,29 @@ fn wait_updates(run: &Path, n: usize, timeout: Duration) -> anyhow::Result<()> {
 
 /// Runs the benchmark; `bin_dir` holds the release binaries, `repo` the checkout.
 pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<PipelineReport> {
-    let tmp: PathBuf = std::env::temp_dir().join(format!("rlhps-bench-pipeline-{}", std::process::id()));
+    let tmp: PathBuf =
+        std::env::temp_dir().join(format!("rlhps-bench-pipeline-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp)?;
     let config = tmp.join("bench.toml");
-    std::fs::write(&config, "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\n[labeler]\nkind = \"oracle\"\ntotal_labels = 1400\n")?;
+    std::fs::write(
+        &config,
+        "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\n[labeler]\nkind = \"oracle\"\ntotal_labels = 1400\n",
+    )?;
 
     // PPO alone.
     let alone = tmp.join("alone");
     let status = Command::new(bin_dir.join("rlhps-agent"))
-        .args(["train", "--run", alone.to_str().unwrap_or_default(), "--config", config.to_str().unwrap_or_default(), "--reward", "true", "--quiet"])
+        .args([
+            "train",
+            "--run",
+            alone.to_str().unwrap_or_default(),
+            "--config",
+            config.to_str().unwrap_or_default(),
+            "--reward",
+            "true",
+            "--quiet",
+        ])
         .arg("--max-iterations")
         .arg((iterations + 1).to_string())
         .env("RAYON_NUM_THREADS", "1")
@@ -188,14 +268,27 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
     // The same agent in the three-process run.
     let pipe = tmp.join("pipe");
     let out = Command::new(repo.join("deploy/rlhps"))
-        .args(["run", "--run", pipe.to_str().unwrap_or_default(), "--config", config.to_str().unwrap_or_default(), "--detach"])
+        .args([
+            "run",
+            "--run",
+            pipe.to_str().unwrap_or_default(),
+            "--config",
+            config.to_str().unwrap_or_default(),
+            "--detach",
+        ])
         .env("RLHPS_BIN_DIR", bin_dir)
         .output()?;
     if !out.status.success() {
-        bail!("deploy/rlhps run failed: {}", String::from_utf8_lossy(&out.stderr));
+        bail!(
+            "deploy/rlhps run failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
     }
     let waited = wait_updates(&pipe, iterations + 1, Duration::from_secs(600));
-    let _ = Command::new(repo.join("deploy/rlhps")).args(["stop", pipe.to_str().unwrap_or_default()]).env("RLHPS_BIN_DIR", bin_dir).output();
+    let _ = Command::new(repo.join("deploy/rlhps"))
+        .args(["stop", pipe.to_str().unwrap_or_default()])
+        .env("RLHPS_BIN_DIR", bin_dir)
+        .output();
     waited?;
     let (pipe_sps, timed) = sps_from_metrics(&pipe)?;
 

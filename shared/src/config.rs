@@ -66,6 +66,20 @@ pub enum RewardSource {
     Learned,
 }
 
+/// How the predicted reward r_hat becomes the reward PPO sees (after which PPO's own reward
+/// scaling applies). Both standardise r_hat with running mean and variance first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LearnedRewardTransform {
+    /// `sigmoid((r_hat - mean) / std)`, in (0, 1): every step alive is worth something, so on the
+    /// robots that terminate (Hopper, Walker2d, Ant) the agent cannot gain by ending an episode
+    /// early, which a zero-mean reward invites (Christiano et al. removed termination instead;
+    /// here the environments stay Gymnasium's). The default.
+    Sigmoid,
+    /// `(r_hat - mean) / std`, zero mean (Christiano et al.'s normalisation).
+    Standardize,
+}
+
 /// How the labeler picks the pair to ask about.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -167,6 +181,8 @@ pub struct AgentConfig {
     pub checkpoint_every: u64,
     /// true: the environment's reward; learned: the predictor's reward ensemble.
     pub reward: RewardSource,
+    /// How the ensemble's predicted reward is turned into the learner's reward.
+    pub learned_reward: LearnedRewardTransform,
     /// Steps per segment published to the labeler (learned reward only).
     pub segment_len: usize,
     /// Segments sampled from each rollout (learned reward only).
@@ -240,6 +256,7 @@ impl Default for AgentConfig {
             total_timesteps: 1_000_000,
             checkpoint_every: 10,
             reward: RewardSource::True,
+            learned_reward: LearnedRewardTransform::Sigmoid,
             segment_len: 50,
             segments_per_rollout: 8,
             ppo: PpoConfig::default(),
