@@ -8,6 +8,7 @@ use std::path::Path;
 use anyhow::Context;
 use rusqlite::{Connection, OptionalExtension, params};
 
+use rlhps_shared::files::unix_ms;
 use rlhps_shared::wire::{MAGIC, PreferenceHeader, WIRE_VERSION};
 
 /// One label as kept for resending.
@@ -22,13 +23,6 @@ pub struct Pending {
 /// The outbox database.
 pub struct Outbox {
     conn: Connection,
-}
-
-fn now_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() as i64)
-        .unwrap_or(0)
 }
 
 fn blob(v: &[f32]) -> Vec<u8> {
@@ -120,14 +114,14 @@ impl Outbox {
     pub fn sent(&self, label_id: u64) -> anyhow::Result<()> {
         self.conn.execute(
             "UPDATE pending SET last_sent_unix_ms = ?2 WHERE label_id = ?1",
-            params![label_id as i64, now_ms()],
+            params![label_id as i64, unix_ms()],
         )?;
         Ok(())
     }
 
     /// Pending labels last sent more than `older_than_ms` ago (never-sent ones first).
     pub fn due(&self, older_than_ms: u64, limit: usize) -> anyhow::Result<Vec<Pending>> {
-        let cutoff = now_ms() - older_than_ms as i64;
+        let cutoff = unix_ms() - older_than_ms as i64;
         let mut stmt = self.conn.prepare(
             "SELECT label_id, z, kind, left_segment_id, right_segment_id, created_unix_ms, robot, len, obs_dim, act_dim, payload
              FROM pending WHERE last_sent_unix_ms <= ?1 ORDER BY last_sent_unix_ms, label_id LIMIT ?2",

@@ -66,19 +66,9 @@ impl PoolItem for PoolSegment {
     }
 }
 
-fn now_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis() as i64)
-        .unwrap_or(0)
-}
-
 fn write_status(path: &Path, status: &Status) {
-    let tmp = path.with_extension("json.tmp");
-    if let Ok(text) = serde_json::to_string_pretty(status)
-        && std::fs::write(&tmp, text).is_ok()
-    {
-        let _ = std::fs::rename(&tmp, path);
+    if let Err(e) = rlhps_shared::files::write_json_atomic(path, status) {
+        warn!("writing {}: {e}", path.display());
     }
 }
 
@@ -309,7 +299,7 @@ pub fn run(
                     label_id: rng.random(),
                     left_segment_id: left.id,
                     right_segment_id: right.id,
-                    created_unix_ms: now_ms(),
+                    created_unix_ms: rlhps_shared::files::unix_ms(),
                     z: z as f32,
                     kind: kind.id(),
                     robot: wire::robot_id(config.env),

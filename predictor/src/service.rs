@@ -259,11 +259,8 @@ fn stored_from(view: &PreferenceView<'_>) -> StoredPreference {
 }
 
 fn write_status(path: &Path, status: &Status) {
-    let tmp = path.with_extension("json.tmp");
-    if let Ok(text) = serde_json::to_string_pretty(status)
-        && std::fs::write(&tmp, text).is_ok()
-    {
-        let _ = std::fs::rename(&tmp, path);
+    if let Err(e) = rlhps_shared::files::write_json_atomic(path, status) {
+        warn!("writing {}: {e}", path.display());
     }
 }
 
