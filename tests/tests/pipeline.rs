@@ -207,13 +207,12 @@ fn pipeline_moves_labels_and_weights_and_survives_kills_and_a_swap() {
         run.db_counts()["labels"].as_u64().unwrap() >= stored_before,
         "labels lost with the predictor"
     );
-    run.wait("newer weights after the predictor restart", 120, |r| {
+    // The restarted predictor first re-publishes its saved weights, then trains on the whole
+    // database: wait for weights trained on at least everything stored before the kill.
+    run.wait("newer weights trained on the whole database", 120, |r| {
         r.predictor("weights_version") > version_before
+            && r.predictor("labels_trained_on") >= stored_before
     });
-    assert!(
-        run.predictor("labels_trained_on") >= stored_before,
-        "the restarted predictor must train on the whole database"
-    );
     run.wait("the agent to receive the newer weights", 120, |r| {
         r.agent_metric("reward/weights_version") > version_before as f64
     });
