@@ -404,6 +404,49 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
         r.labeler("rejected_segments") >= 2
     });
 
+    // Weights of the wrong shape and of another build go to the agent and are refused.
+    run.wait("the agent's first reward weights", 120, |r| {
+        r.agent_metric("reward/weights_version") >= 1.0
+    });
+    let w_pub = services::reward_weights(&node, &run.dir)
+        .unwrap()
+        .publisher_builder()
+        .initial_max_slice_len(64)
+        .create()
+        .unwrap();
+    let w_notify = services::events(&node, &run.dir, "reward-weights")
+        .unwrap()
+        .notifier_builder()
+        .create()
+        .unwrap();
+    let bad_weights = wire::WeightsHeader {
+        magic: MAGIC,
+        version: WIRE_VERSION,
+        weights_version: u64::MAX / 2,
+        obs_dim: obs_dim as u32 + 5,
+        act_dim: act_dim as u32,
+        hidden: 64,
+        members: 3,
+        param_count: 8,
+        ..Default::default()
+    };
+    for h in [
+        bad_weights,
+        wire::WeightsHeader {
+            version: 0,
+            ..bad_weights
+        },
+    ] {
+        let mut s = w_pub.loan_slice_uninit(8).unwrap();
+        *s.user_header_mut() = h;
+        s.write_from_slice(&[0.1; 8]).send().unwrap();
+        let _ = w_notify.notify();
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    run.wait("the agent to count rejected weights", 120, |r| {
+        r.agent_metric("reward/rejected_weights") >= 1.0
+    });
+
     // Nothing crashed, no bad label was stored, and labels keep flowing.
     let before = run.predictor("labels");
     run.wait("more labels after the bad messages", 120, |r| {
