@@ -164,14 +164,13 @@ pub fn run(
     let mut ensemble: Option<RewardEnsemble> = None;
 
     let send = |p: &Pending| -> bool {
-        let sample = match pref_pub.loan_slice_uninit(p.payload.len()) {
+        let mut sample = match pref_pub.loan_slice_uninit(p.payload.len()) {
             Ok(s) => s,
             Err(e) => {
                 warn!("loaning a preference sample: {e:?}");
                 return false;
             }
         };
-        let mut sample = sample;
         *sample.user_header_mut() = p.header;
         let ok = match sample.write_from_slice(&p.payload).send() {
             Ok(delivered) => delivered > 0,
