@@ -9,6 +9,8 @@
 set -u
 run="$1"
 bin="$2"
+# shellcheck source=deploy/lib.sh
+source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 mkdir -p "$run/logs" "$run/pids"
 echo $$ > "$run/pids/supervisor.pid"
 
@@ -18,13 +20,6 @@ declare -A pid backoff since
 stopping=0
 trap 'stopping=1' TERM INT
 
-# A zombie still answers kill -0: read the state from /proc instead.
-alive() {
-  local p="$1" state
-  [ -n "$p" ] && [ -r "/proc/$p/stat" ] || return 1
-  state=$(sed 's/^.*) //' "/proc/$p/stat" 2>/dev/null | cut -d' ' -f1)
-  [ -n "$state" ] && [ "$state" != Z ] && [ "$state" != X ]
-}
 
 start() {
   local name="$1" cmd

@@ -69,6 +69,24 @@ pub struct InitArgs {
     pub labeler: Option<String>,
 }
 
+/// The command-line overrides `train` and `init` share.
+fn apply_overrides(
+    c: &mut RunConfig,
+    env: Option<Robot>,
+    seed: Option<u64>,
+    total_timesteps: Option<u64>,
+) {
+    if let Some(e) = env {
+        c.env = e;
+    }
+    if let Some(s) = seed {
+        c.seed = s;
+    }
+    if let Some(t) = total_timesteps {
+        c.agent.total_timesteps = t;
+    }
+}
+
 fn init_run(a: &InitArgs) -> anyhow::Result<()> {
     let path = a.run.join("config.toml");
     if path.is_file() {
@@ -81,15 +99,7 @@ fn init_run(a: &InitArgs) -> anyhow::Result<()> {
         None => RunConfig::default(),
     };
     c.agent.reward = RewardSource::Learned;
-    if let Some(e) = a.env {
-        c.env = e;
-    }
-    if let Some(s) = a.seed {
-        c.seed = s;
-    }
-    if let Some(t) = a.total_timesteps {
-        c.agent.total_timesteps = t;
-    }
+    apply_overrides(&mut c, a.env, a.seed, a.total_timesteps);
     if let Some(l) = a.labels {
         c.labeler.total_labels = l;
     }
@@ -212,15 +222,7 @@ fn resolve_config(args: &TrainArgs, run: &Path) -> anyhow::Result<RunConfig> {
             None => RunConfig::default(),
         }
     };
-    if let Some(env) = args.env {
-        config.env = env;
-    }
-    if let Some(seed) = args.seed {
-        config.seed = seed;
-    }
-    if let Some(t) = args.total_timesteps {
-        config.agent.total_timesteps = t;
-    }
+    apply_overrides(&mut config, args.env, args.seed, args.total_timesteps);
     match args.reward {
         Some(RewardArg::True) => config.agent.reward = RewardSource::True,
         Some(RewardArg::Learned) => config.agent.reward = RewardSource::Learned,

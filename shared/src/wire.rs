@@ -85,6 +85,30 @@ fn check_finite(what: &'static str, data: &[f32]) -> Result<(), WireError> {
     }
 }
 
+/// Checks `[len, obs_dim, act_dim, robot]` of a clip-carrying header, the payload length it
+/// implies, and that every payload value is finite.
+fn check_shape(
+    what: &'static str,
+    [len, obs_dim, act_dim, robot]: [u32; 4],
+    want: usize,
+    payload: &[f32],
+) -> Result<(), WireError> {
+    if len == 0 || obs_dim == 0 || act_dim == 0 || robot_from_id(robot).is_none() {
+        return Err(WireError::Invalid {
+            what,
+            detail: format!("len {len}, obs_dim {obs_dim}, act_dim {act_dim}, robot {robot}"),
+        });
+    }
+    if payload.len() != want {
+        return Err(WireError::Length {
+            what,
+            got: payload.len(),
+            want,
+        });
+    }
+    check_finite(what, payload)
+}
+
 /// Robot id on the wire.
 pub fn robot_id(robot: Robot) -> u32 {
     Robot::ALL.iter().position(|r| *r == robot).unwrap_or(0) as u32
@@ -150,27 +174,12 @@ impl SegmentHeader {
     pub fn decode<'a>(&self, payload: &'a [f32]) -> Result<SegmentView<'a>, WireError> {
         const WHAT: &str = "segment";
         check_version(self.magic, self.version)?;
-        if self.len == 0
-            || self.obs_dim == 0
-            || self.act_dim == 0
-            || robot_from_id(self.robot).is_none()
-        {
-            return Err(WireError::Invalid {
-                what: WHAT,
-                detail: format!(
-                    "len {}, obs_dim {}, act_dim {}, robot {}",
-                    self.len, self.obs_dim, self.act_dim, self.robot
-                ),
-            });
-        }
-        if payload.len() != self.payload_len() {
-            return Err(WireError::Length {
-                what: WHAT,
-                got: payload.len(),
-                want: self.payload_len(),
-            });
-        }
-        check_finite(WHAT, payload)?;
+        check_shape(
+            WHAT,
+            [self.len, self.obs_dim, self.act_dim, self.robot],
+            self.payload_len(),
+            payload,
+        )?;
         if !self.true_return.is_finite() {
             return Err(WireError::Invalid {
                 what: WHAT,
@@ -303,27 +312,12 @@ impl PreferenceHeader {
             what: WHAT,
             detail: format!("unknown labeler kind {}", self.kind),
         })?;
-        if self.len == 0
-            || self.obs_dim == 0
-            || self.act_dim == 0
-            || robot_from_id(self.robot).is_none()
-        {
-            return Err(WireError::Invalid {
-                what: WHAT,
-                detail: format!(
-                    "len {}, obs_dim {}, act_dim {}",
-                    self.len, self.obs_dim, self.act_dim
-                ),
-            });
-        }
-        if payload.len() != self.payload_len() {
-            return Err(WireError::Length {
-                what: WHAT,
-                got: payload.len(),
-                want: self.payload_len(),
-            });
-        }
-        check_finite(WHAT, payload)?;
+        check_shape(
+            WHAT,
+            [self.len, self.obs_dim, self.act_dim, self.robot],
+            self.payload_len(),
+            payload,
+        )?;
         let (o, a) = (
             self.len as usize * self.obs_dim as usize,
             self.len as usize * self.act_dim as usize,
