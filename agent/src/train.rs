@@ -64,7 +64,7 @@ pub struct InitArgs {
     /// Label budget.
     #[arg(long)]
     pub labels: Option<u64>,
-    /// Labeler kind: oracle or scaled.
+    /// Labeler kind: oracle, scaled, human or estimator.
     #[arg(long)]
     pub labeler: Option<String>,
 }
@@ -107,7 +107,9 @@ fn init_run(a: &InitArgs) -> anyhow::Result<()> {
         c.labeler.kind = rlhps_shared::wire::LabelerKind::ALL
             .into_iter()
             .find(|x| x.name() == k.as_str())
-            .with_context(|| format!("unknown labeler kind '{k}': choose oracle or scaled"))?;
+            .with_context(|| {
+                format!("unknown labeler kind '{k}': choose oracle, scaled, human or estimator")
+            })?;
     }
     c.validate()?;
     std::fs::create_dir_all(&a.run).with_context(|| format!("creating {}", a.run.display()))?;

@@ -3,14 +3,22 @@
 //! # Layout
 //! - [`oracle`]: the synthetic oracle, z in {1, 0, 0.5} (RLHP).
 //! - [`scaled`]: the scaled synthetic oracle, the paper's Algorithm 1 (RLHPS).
+//! - [`estimator`]: RLHPS with Demo: a base teacher, then a regression on its labels.
+//! - [`regression`]: least squares and epsilon-SVR (RBF) with linfa, scikit-learn's defaults.
 //! - [`schedule`]: how many labels are due by an agent timestep.
 //! - [`pool`]: the bounded pool of recent segments and pair selection.
 //! - [`outbox`]: every label made and every label not yet acknowledged, on disk.
+//! - [`teacher`]: the interface every labeler kind answers behind, and the pool's segment.
+//! - [`ports`]: the iceoryx2 ports (segments, acks, weights in; preferences out).
 //! - [`service`]: the process loop.
 
+pub mod estimator;
 pub mod oracle;
 pub mod outbox;
 pub mod pool;
+pub mod ports;
+pub mod regression;
 pub mod scaled;
 pub mod schedule;
 pub mod service;
+pub mod teacher;

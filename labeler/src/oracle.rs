@@ -16,6 +16,10 @@
 
 use std::fmt;
 
+use rlhps_shared::wire::LabelerKind;
+
+use crate::teacher::{Answer, Context, Pair, Teacher, Verdict};
+
 /// Relative tolerance of the tie rule: `|l - r| <= TIE_REL_TOL * max(1, |l|, |r|)`.
 pub const TIE_REL_TOL: f64 = 1e-9;
 
@@ -103,6 +107,24 @@ pub fn oracle_label(left_return: f64, right_return: f64) -> Result<f64, LabelErr
         Winner::Right => 0.0,
         Winner::Equal => 0.5,
     })
+}
+
+/// The RLHP teacher: the clip with the larger true return wins outright.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct OracleTeacher;
+
+impl Teacher for OracleTeacher {
+    fn kind(&self) -> LabelerKind {
+        LabelerKind::Oracle
+    }
+
+    fn answer(&mut self, pair: Pair<'_>, _ctx: &Context<'_>) -> anyhow::Result<Verdict> {
+        Ok(Verdict::Label(Answer {
+            z: oracle_label(pair.left.true_return, pair.right.true_return)?,
+            kind: LabelerKind::Oracle,
+            base_z: None,
+        }))
+    }
 }
 
 #[cfg(test)]

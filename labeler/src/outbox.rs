@@ -20,6 +20,23 @@ pub struct Pending {
     pub payload: Vec<f32>,
 }
 
+/// A label as the outbox recorded it (for the estimator's fit).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MadeLabel {
+    /// Kind that gave it.
+    pub kind: String,
+    /// Weight on the left clip.
+    pub z: f64,
+    /// True returns of both clips (the synthetic teachers' input).
+    pub left_return: f64,
+    /// See `left_return`.
+    pub right_return: f64,
+    /// Steps per clip (0 when the clips were not asked for or not kept).
+    pub len: usize,
+    /// Both clips, `[left obs, left act, right obs, right act]`, when asked for and kept.
+    pub clips: Option<Vec<f32>>,
+}
+
 /// The outbox database.
 pub struct Outbox {
     conn: Connection,
@@ -53,24 +70,39 @@ impl Outbox {
                  left_segment_id INTEGER NOT NULL, right_segment_id INTEGER NOT NULL,
                  created_unix_ms INTEGER NOT NULL, robot INTEGER NOT NULL, len INTEGER NOT NULL,
                  obs_dim INTEGER NOT NULL, act_dim INTEGER NOT NULL, payload BLOB NOT NULL,
-                 last_sent_unix_ms INTEGER NOT NULL);",
+                 last_sent_unix_ms INTEGER NOT NULL);
+             CREATE TABLE IF NOT EXISTS clips (
+                 label_id INTEGER PRIMARY KEY, len INTEGER NOT NULL, obs_dim INTEGER NOT NULL,
+                 act_dim INTEGER NOT NULL, payload BLOB NOT NULL);",
         )
         .with_context(|| format!("creating the outbox schema in {}", path.display()))?;
+        // Outboxes from before the estimator lack `made.base_z`: add it (NULL for old labels).
+        let has_base_z = conn
+            .prepare("SELECT 1 FROM pragma_table_info('made') WHERE name = 'base_z'")?
+            .exists([])?;
+        if !has_base_z {
+            conn.execute_batch("ALTER TABLE made ADD COLUMN base_z REAL")
+                .with_context(|| format!("upgrading the outbox schema in {}", path.display()))?;
+        }
         Ok(Self { conn })
     }
 
-    /// Records a new label and queues it, in one transaction.
+    /// Records a new label, its clips and its message, in one transaction. `base_z` is the
+    /// synthetic base's own answer beside an estimated label.
     pub fn add(
         &mut self,
         p: &Pending,
         kind: &str,
         left_return: f64,
         right_return: f64,
+        base_z: Option<f64>,
     ) -> anyhow::Result<()> {
         let h = &p.header;
         let tx = self.conn.transaction()?;
         tx.execute(
-            "INSERT INTO made VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+            "INSERT INTO made (label_id, kind, z, left_segment_id, right_segment_id, left_return,
+                               right_return, created_unix_ms, base_z)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
             params![
                 h.label_id as i64,
                 kind,
@@ -79,7 +111,18 @@ impl Outbox {
                 h.right_segment_id as i64,
                 left_return,
                 right_return,
-                h.created_unix_ms
+                h.created_unix_ms,
+                base_z
+            ],
+        )?;
+        tx.execute(
+            "INSERT INTO clips VALUES (?1, ?2, ?3, ?4, ?5)",
+            params![
+                h.label_id as i64,
+                h.len,
+                h.obs_dim,
+                h.act_dim,
+                blob(&p.payload)
             ],
         )?;
         tx.execute(
@@ -153,6 +196,46 @@ impl Outbox {
         Ok(self
             .conn
             .query_row("SELECT COUNT(*) FROM made", [], |r| r.get::<_, i64>(0))? as u64)
+    }
+
+    /// Labels made by `kind`.
+    pub fn count_kind(&self, kind: &str) -> anyhow::Result<u64> {
+        Ok(self.conn.query_row(
+            "SELECT COUNT(*) FROM made WHERE kind = ?1",
+            params![kind],
+            |r| r.get::<_, i64>(0),
+        )? as u64)
+    }
+
+    /// Labels made by any kind but `kind`.
+    pub fn count_not_kind(&self, kind: &str) -> anyhow::Result<u64> {
+        Ok(self.conn.query_row(
+            "SELECT COUNT(*) FROM made WHERE kind != ?1",
+            params![kind],
+            |r| r.get::<_, i64>(0),
+        )? as u64)
+    }
+
+    /// Every label made by any kind but `kind`, oldest first, with its clips when `with_clips`
+    /// (labels from before clips were kept have none).
+    pub fn labels_not_kind(&self, kind: &str, with_clips: bool) -> anyhow::Result<Vec<MadeLabel>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT m.kind, m.z, m.left_return, m.right_return, c.len, c.payload
+             FROM made m LEFT JOIN clips c ON c.label_id = m.label_id AND ?2
+             WHERE m.kind != ?1 ORDER BY m.rowid",
+        )?;
+        let rows = stmt.query_map(params![kind, with_clips], |r| {
+            let payload: Option<Vec<u8>> = r.get(5)?;
+            Ok(MadeLabel {
+                kind: r.get(0)?,
+                z: r.get(1)?,
+                left_return: r.get(2)?,
+                right_return: r.get(3)?,
+                len: r.get::<_, Option<i64>>(4)?.unwrap_or(0) as usize,
+                clips: payload.map(|b| floats(&b)),
+            })
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
     }
 
     /// Labels not yet acknowledged.
@@ -231,8 +314,9 @@ mod tests {
         let _ = std::fs::remove_file(&path);
         {
             let mut o = Outbox::open(&path).unwrap();
-            o.add(&pending(u64::MAX - 3), "scaled", 10.0, 4.0).unwrap();
-            o.add(&pending(7), "scaled", 1.0, 2.0).unwrap();
+            o.add(&pending(u64::MAX - 3), "scaled", 10.0, 4.0, None)
+                .unwrap();
+            o.add(&pending(7), "scaled", 1.0, 2.0, None).unwrap();
         }
         let o = Outbox::open(&path).unwrap();
         assert_eq!(

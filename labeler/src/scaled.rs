@@ -39,7 +39,10 @@
 //!   first pair always gets a hard label (`n = 1`).
 //! * **Non-finite returns** are rejected with [`LabelError`] and are **not** added to `R`.
 
+use rlhps_shared::wire::LabelerKind;
+
 use crate::oracle::{LabelError, Winner, is_tie, winner};
+use crate::teacher::{Answer, Context, Pair, Teacher, Verdict};
 
 /// Algorithm 1's scaled synthetic labeler, holding the sorted history `R` of every segment
 /// return labelled so far.
@@ -148,6 +151,21 @@ pub fn scaled_label(left: f64, right: f64, r_min: f64, r_max: f64) -> Result<f64
         ((0.5 * win - 0.5 * r_min) / span).clamp(0.0, 1.0)
     };
     Ok(0.5 + sign * 0.5 * n)
+}
+
+/// The RLHPS teacher: Algorithm 1 on the clips' true returns.
+impl Teacher for ScaledOracle {
+    fn kind(&self) -> LabelerKind {
+        LabelerKind::Scaled
+    }
+
+    fn answer(&mut self, pair: Pair<'_>, _ctx: &Context<'_>) -> anyhow::Result<Verdict> {
+        Ok(Verdict::Label(Answer {
+            z: self.label(pair.left.true_return, pair.right.true_return)?,
+            kind: LabelerKind::Scaled,
+            base_z: None,
+        }))
+    }
 }
 
 #[cfg(test)]

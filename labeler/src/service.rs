@@ -1,27 +1,26 @@
 //! The labeler process: segments in, a bounded pool, pairs on the label schedule, answers by the
-//! labeler kind, preferences out (committed to the outbox first), acks in, resends.
+//! labeler kind (a [`Teacher`]), preferences out (committed to the outbox first), acks in,
+//! resends. [`run`] is the loop; each turn is a few named steps of [`Labeler`].
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
-use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use anyhow::Context as _;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
 use rlhps_shared::config::{PairSelection, RunConfig};
-use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
-use rlhps_shared::services::{self, BACKPRESSURE_TIMEOUT, CONNECTION_REFRESH};
+use rlhps_shared::reward_net::RewardEnsemble;
 use rlhps_shared::wire::{self, LabelerKind, MAGIC, PreferenceHeader, WIRE_VERSION};
 
-use crate::oracle::oracle_label;
 use crate::outbox::{Outbox, Pending};
-use crate::pool::{PoolItem, SegmentPool};
-use crate::scaled::ScaledOracle;
+use crate::pool::SegmentPool;
+use crate::ports::Ports;
 use crate::schedule::LabelSchedule;
+use crate::teacher::{self, Answer, Context, Pair, PoolSegment, Teacher, Verdict};
 
 /// Outbox file in the run folder.
 pub const OUTBOX_FILE: &str = "labeler-outbox.sqlite";
@@ -29,6 +28,8 @@ pub const OUTBOX_FILE: &str = "labeler-outbox.sqlite";
 pub const STATUS_FILE: &str = "labeler-status.json";
 /// Most labels made or resent per loop turn, so acks and segments keep flowing.
 const BURST: usize = 32;
+/// How often the status file is rewritten.
+const STATUS_EVERY: Duration = Duration::from_millis(200);
 
 /// What the labeler reports in `labeler-status.json`.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -51,27 +52,6 @@ pub struct Status {
     pub rejected_labels: u64,
 }
 
-/// A segment as the pool keeps it.
-pub struct PoolSegment {
-    id: u64,
-    true_return: f64,
-    obs: Vec<f32>,
-    act: Vec<f32>,
-    len: usize,
-}
-
-impl PoolItem for PoolSegment {
-    fn id(&self) -> u64 {
-        self.id
-    }
-}
-
-fn write_status(path: &Path, status: &Status) {
-    if let Err(e) = rlhps_shared::files::write_json_atomic(path, status) {
-        warn!("writing {}: {e}", path.display());
-    }
-}
-
 /// Runs the labeler of `run_dir` with answers of `kind` until `stop`.
 pub fn run(
     run_dir: &Path,
@@ -79,189 +59,121 @@ pub fn run(
     kind: LabelerKind,
     stop: &AtomicBool,
 ) -> anyhow::Result<()> {
-    if matches!(kind, LabelerKind::Human | LabelerKind::Estimator) {
-        bail!(
-            "labeler kind '{}' is not built yet: use oracle or scaled",
-            kind.name()
-        );
-    }
-    let lc = &config.labeler;
-    let (obs_dim, act_dim, _) = config.env.dims();
-    let mut outbox = Outbox::open(&run_dir.join(OUTBOX_FILE))?;
-    let mut scaled =
-        ScaledOracle::with_history(outbox.returns()?).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let schedule = LabelSchedule::new(
-        lc.total_labels,
-        lc.initial_fraction,
-        config.agent.total_timesteps,
-    )
-    .map_err(|e| anyhow::anyhow!("labeler schedule: {e}"))?;
-    let mut pool: SegmentPool<PoolSegment> =
-        SegmentPool::new(lc.pool_size).map_err(|e| anyhow::anyhow!("{e}"))?;
-    for (a, b) in outbox.asked_pairs()? {
-        pool.mark_asked_ids(a, b);
-    }
-    let mut rng = ChaCha8Rng::from_os_rng();
-    let mut status = Status {
-        pid: std::process::id(),
-        kind: kind.name().to_string(),
-        labels_made: outbox.made_count()?,
-        pending: outbox.pending_count()?,
-        ..Default::default()
-    };
-    info!(
-        kind = kind.name(),
-        made = status.labels_made,
-        pending = status.pending,
-        "labeler started"
-    );
-
-    let node = services::node(run_dir, &format!("labeler-{}", kind.name()))?;
-    let segs = services::segments(&node, run_dir)?;
-    let seg_sub = segs
-        .subscriber_builder()
-        .buffer_size(services::SEGMENT_BUFFER)
-        .create()
-        .map_err(|e| services::port_err("subscriber", "segments", e))?;
-    let seg_listener = services::events(&node, run_dir, "segments")?
-        .listener_builder()
-        .create()
-        .map_err(|e| services::port_err("listener", "segments", e))?;
-    let ack_sub = services::acks(&node, run_dir)?
-        .subscriber_builder()
-        .buffer_size(services::ACK_BUFFER)
-        .create()
-        .map_err(|e| services::port_err("subscriber", "acks", e))?;
-    let max_len = config.agent.segment_len;
-    let pref_pub = services::preferences(&node, run_dir)?
-        .publisher_builder()
-        .initial_max_slice_len(2 * max_len * (obs_dim + act_dim))
-        .set_backpressure_handler(|info: &BackpressureInfo| {
-            // A stalled or killed predictor must not block the labeler: the label stays in
-            // the outbox and is resent.
-            if info.elapsed_time < BACKPRESSURE_TIMEOUT {
-                BackpressureAction::Retry
-            } else {
-                BackpressureAction::DiscardDataAndFail
-            }
-        })
-        .create()
-        .map_err(|e| services::port_err("publisher", "preferences", e))?;
-    let pref_notifier = services::events(&node, run_dir, "preferences")?
-        .notifier_builder()
-        .create()
-        .map_err(|e| services::port_err("notifier", "preferences", e))?;
-    let weights_sub = services::reward_weights(&node, run_dir)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| services::port_err("subscriber", "reward-weights", e))?;
-    let spec = RewardNetSpec {
-        obs_dim,
-        act_dim,
-        hidden: config.predictor.hidden,
-        members: config.predictor.members,
-    };
-    let mut ensemble: Option<RewardEnsemble> = None;
-
-    let send = |p: &Pending| -> bool {
-        let mut sample = match pref_pub.loan_slice_uninit(p.payload.len()) {
-            Ok(s) => s,
-            Err(e) => {
-                warn!("loaning a preference sample: {e:?}");
-                return false;
-            }
-        };
-        *sample.user_header_mut() = p.header;
-        let ok = match sample.write_from_slice(&p.payload).send() {
-            Ok(delivered) => delivered > 0,
-            Err(e) => {
-                warn!(
-                    label = p.header.label_id,
-                    "sending a preference: {e:?} (kept for resend)"
-                );
-                false
-            }
-        };
-        let _ = pref_notifier.notify();
-        ok
-    };
-
-    let status_path = run_dir.join(STATUS_FILE);
-    let mut last_status = Instant::now() - Duration::from_secs(10);
+    let mut labeler = Labeler::open(run_dir, config, kind)?;
     while !stop.load(Ordering::Relaxed) {
-        let _ = seg_listener.timed_wait(|_| {}, CONNECTION_REFRESH);
+        labeler.ports.wait();
+        labeler.take_segments();
+        labeler.take_acks()?;
+        labeler.take_weights();
+        labeler.ask_due()?;
+        labeler.resend()?;
+        labeler.report(false)?;
+    }
+    labeler.report(true)?;
+    info!(
+        made = labeler.status.labels_made,
+        pending = labeler.status.pending,
+        "labeler stopped"
+    );
+    Ok(())
+}
 
-        // Segments into the pool.
-        loop {
-            let sample = match seg_sub.receive() {
-                Ok(Some(s)) => s,
-                Ok(None) => break,
-                Err(e) => {
-                    warn!("receiving a segment: {e:?}");
-                    break;
-                }
-            };
-            let header = *sample.user_header();
-            match header.decode(sample.payload()) {
-                Ok(v)
-                    if v.header.obs_dim as usize == obs_dim
-                        && v.header.act_dim as usize == act_dim =>
-                {
-                    status.agent_step = status.agent_step.max(v.header.agent_step);
-                    pool.push(PoolSegment {
-                        id: v.header.segment_id,
-                        true_return: v.header.true_return,
-                        obs: v.obs.to_vec(),
-                        act: v.act.to_vec(),
-                        len: v.header.len as usize,
-                    });
-                }
-                Ok(v) => {
-                    status.rejected_segments += 1;
-                    warn!(
-                        segment = v.header.segment_id,
-                        "rejected: dims {}x{} do not fit {}",
-                        v.header.obs_dim,
-                        v.header.act_dim,
-                        config.env
-                    );
-                }
-                Err(e) => {
-                    status.rejected_segments += 1;
-                    warn!(segment = header.segment_id, "rejected segment: {e}");
-                }
-            }
-        }
-        // Acks clear the outbox.
-        while let Ok(Some(sample)) = ack_sub.receive() {
-            match sample.payload().decode() {
-                Ok((id, ack)) => {
-                    if ack == wire::AckStatus::Rejected {
-                        status.rejected_labels += 1;
-                        warn!(label = id, "the predictor rejected a label");
-                    }
-                    outbox.acked(id)?;
-                }
-                Err(e) => warn!("bad ack: {e}"),
-            }
-        }
-        // Latest weights, for disagreement-based selection.
-        while let Ok(Some(sample)) = weights_sub.receive() {
-            let h = *sample.user_header();
-            if h.check(sample.payload()).is_ok()
-                && h.obs_dim as usize == obs_dim
-                && h.act_dim as usize == act_dim
-            {
-                ensemble = RewardEnsemble::from_flat(spec.clone(), sample.payload()).ok();
-            }
-        }
+/// The labeler's state between loop turns.
+pub struct Labeler {
+    config: RunConfig,
+    ports: Ports,
+    outbox: Outbox,
+    pool: SegmentPool<PoolSegment>,
+    schedule: LabelSchedule,
+    teacher: Box<dyn Teacher>,
+    ensemble: Option<RewardEnsemble>,
+    ensemble_version: u64,
+    rng: ChaCha8Rng,
+    status: Status,
+    status_path: PathBuf,
+    last_status: Instant,
+}
 
-        // New labels on the schedule.
-        let due = schedule.due(status.agent_step, status.labels_made) as usize;
-        for _ in 0..due.min(BURST) {
-            let pair = match (lc.selection, &ensemble) {
-                (PairSelection::Disagreement, Some(ens)) => {
-                    pool.disagreement_pair(&mut rng, lc.disagreement_candidates, |s| {
+impl Labeler {
+    /// Opens the outbox, restores what earlier labelers of the run asked, builds the teacher of
+    /// `kind` and opens the ports.
+    pub fn open(run_dir: &Path, config: RunConfig, kind: LabelerKind) -> anyhow::Result<Self> {
+        let lc = &config.labeler;
+        let outbox = Outbox::open(&run_dir.join(OUTBOX_FILE))?;
+        let teacher = teacher::build(kind, &config, &outbox)?;
+        let schedule = LabelSchedule::new(
+            lc.total_labels,
+            lc.initial_fraction,
+            config.agent.total_timesteps,
+        )
+        .map_err(|e| anyhow::anyhow!("labeler schedule: {e}"))?;
+        let mut pool = SegmentPool::new(lc.pool_size).map_err(|e| anyhow::anyhow!("{e}"))?;
+        for (a, b) in outbox.asked_pairs()? {
+            pool.mark_asked_ids(a, b);
+        }
+        let status = Status {
+            pid: std::process::id(),
+            kind: kind.name().to_string(),
+            labels_made: outbox.made_count()?,
+            pending: outbox.pending_count()?,
+            ..Default::default()
+        };
+        info!(
+            kind = kind.name(),
+            made = status.labels_made,
+            pending = status.pending,
+            "labeler started"
+        );
+        let ports = Ports::open(run_dir, &config, &format!("labeler-{}", kind.name()))?;
+        Ok(Self {
+            config,
+            ports,
+            outbox,
+            pool,
+            schedule,
+            teacher,
+            ensemble: None,
+            ensemble_version: 0,
+            rng: ChaCha8Rng::from_os_rng(),
+            status,
+            status_path: run_dir.join(STATUS_FILE),
+            last_status: Instant::now() - STATUS_EVERY,
+        })
+    }
+
+    /// New segments into the pool.
+    fn take_segments(&mut self) {
+        for s in self.ports.segments() {
+            self.pool.push(s);
+        }
+        self.status.agent_step = self.ports.received.agent_step;
+        self.status.rejected_segments = self.ports.received.rejected_segments;
+    }
+
+    /// Acks clear the outbox.
+    fn take_acks(&mut self) -> anyhow::Result<()> {
+        for id in self.ports.acks() {
+            self.outbox.acked(id)?;
+        }
+        self.status.rejected_labels = self.ports.received.rejected_labels;
+        Ok(())
+    }
+
+    /// The newest reward ensemble, for disagreement-based selection and the estimator.
+    fn take_weights(&mut self) {
+        if let Some(e) = self.ports.newest_weights() {
+            self.ensemble = Some(e);
+            self.ensemble_version += 1;
+        }
+    }
+
+    /// A pair of pool indices to ask next, by the configured selection rule.
+    fn pick_pair(&mut self) -> Option<(usize, usize)> {
+        let lc = &self.config.labeler;
+        match (lc.selection, &self.ensemble) {
+            (PairSelection::Disagreement, Some(ens)) => {
+                self.pool
+                    .disagreement_pair(&mut self.rng, lc.disagreement_candidates, |s| {
                         ens.member_step_rewards(&s.obs, &s.act, s.len)
                             .ok()
                             .map(|m| {
@@ -270,76 +182,138 @@ pub fn run(
                                     .collect()
                             })
                     })
-                }
-                _ => pool.random_pair(&mut rng),
-            };
-            let Some((i, j)) = pair else { break };
-            let (Some(left), Some(right)) = (pool.get(i), pool.get(j)) else {
-                break;
-            };
-            if left.len != right.len {
-                pool.mark_asked(i, j);
-                continue;
             }
-            let z = match kind {
-                LabelerKind::Oracle => oracle_label(left.true_return, right.true_return),
-                _ => scaled.label(left.true_return, right.true_return),
-            }
-            .map_err(|e| anyhow::anyhow!("labelling: {e}"))?;
-            let mut payload = Vec::with_capacity(2 * left.len * (obs_dim + act_dim));
-            payload.extend_from_slice(&left.obs);
-            payload.extend_from_slice(&left.act);
-            payload.extend_from_slice(&right.obs);
-            payload.extend_from_slice(&right.act);
-            let p = Pending {
-                header: PreferenceHeader {
-                    magic: MAGIC,
-                    version: WIRE_VERSION,
-                    label_id: rng.random(),
-                    left_segment_id: left.id,
-                    right_segment_id: right.id,
-                    created_unix_ms: rlhps_shared::files::unix_ms(),
-                    z: z as f32,
-                    kind: kind.id(),
-                    robot: wire::robot_id(config.env),
-                    len: left.len as u32,
-                    obs_dim: obs_dim as u32,
-                    act_dim: act_dim as u32,
-                },
-                payload,
-            };
-            let (lr, rr) = (left.true_return, right.true_return);
-            // Durable before it leaves: a kill after this line loses nothing.
-            outbox
-                .add(&p, kind.name(), lr, rr)
-                .context("recording a label")?;
-            pool.mark_asked(i, j);
-            status.labels_made += 1;
-            if send(&p) {
-                outbox.sent(p.header.label_id)?;
-            }
-        }
-        // Resend what is not acknowledged.
-        for p in outbox.due(lc.resend_after_ms, BURST)? {
-            if send(&p) {
-                outbox.sent(p.header.label_id)?;
-            }
-        }
-
-        if last_status.elapsed() >= Duration::from_millis(200) {
-            status.pending = outbox.pending_count()?;
-            status.pool = pool.len();
-            write_status(&status_path, &status);
-            last_status = Instant::now();
+            _ => self.pool.random_pair(&mut self.rng),
         }
     }
-    status.pending = outbox.pending_count()?;
-    status.pool = pool.len();
-    write_status(&status_path, &status);
-    info!(
-        made = status.labels_made,
-        pending = status.pending,
-        "labeler stopped"
-    );
-    Ok(())
+
+    /// Asks the teacher for the labels the schedule has due, committing and sending each.
+    fn ask_due(&mut self) -> anyhow::Result<()> {
+        let due = self
+            .schedule
+            .due(self.status.agent_step, self.status.labels_made) as usize;
+        for _ in 0..due.min(BURST) {
+            let Some((i, j)) = self.pick_pair() else {
+                break;
+            };
+            let label_id: u64 = self.rng.random();
+            let (Some(left), Some(right)) = (self.pool.get(i), self.pool.get(j)) else {
+                break;
+            };
+            let labelled = if left.len != right.len {
+                None
+            } else {
+                let ctx = Context {
+                    labels_made: self.status.labels_made,
+                    budget: self.config.labeler.total_labels,
+                    ensemble: self.ensemble.as_ref(),
+                    ensemble_version: self.ensemble_version,
+                    outbox: &self.outbox,
+                };
+                match self
+                    .teacher
+                    .answer(Pair { left, right }, &ctx)
+                    .context("labelling")?
+                {
+                    Verdict::Label(a) => Some((
+                        message(&self.config, label_id, left, right, a),
+                        a,
+                        left.true_return,
+                        right.true_return,
+                    )),
+                    Verdict::Skip => None,
+                }
+            };
+            self.pool.mark_asked(i, j);
+            if let Some((p, answer, lr, rr)) = labelled {
+                self.commit_and_send(&p, answer, lr, rr)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Commits a label to the outbox, then sends it.
+    fn commit_and_send(
+        &mut self,
+        p: &Pending,
+        answer: Answer,
+        left_return: f64,
+        right_return: f64,
+    ) -> anyhow::Result<()> {
+        // Durable before it leaves: a kill after this line loses nothing.
+        self.outbox
+            .add(
+                p,
+                answer.kind.name(),
+                left_return,
+                right_return,
+                answer.base_z,
+            )
+            .context("recording a label")?;
+        self.status.labels_made += 1;
+        if self.ports.send(p) {
+            self.outbox.sent(p.header.label_id)?;
+        }
+        Ok(())
+    }
+
+    /// Resends what is not acknowledged.
+    fn resend(&mut self) -> anyhow::Result<()> {
+        for p in self
+            .outbox
+            .due(self.config.labeler.resend_after_ms, BURST)?
+        {
+            if self.ports.send(&p) {
+                self.outbox.sent(p.header.label_id)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Rewrites the status file every [`STATUS_EVERY`] (or now, with `now`).
+    fn report(&mut self, now: bool) -> anyhow::Result<()> {
+        if !now && self.last_status.elapsed() < STATUS_EVERY {
+            return Ok(());
+        }
+        self.status.pending = self.outbox.pending_count()?;
+        self.status.pool = self.pool.len();
+        if let Err(e) = rlhps_shared::files::write_json_atomic(&self.status_path, &self.status) {
+            warn!("writing {}: {e}", self.status_path.display());
+        }
+        self.last_status = Instant::now();
+        Ok(())
+    }
+}
+
+/// The preference message for an answer.
+fn message(
+    config: &RunConfig,
+    label_id: u64,
+    left: &PoolSegment,
+    right: &PoolSegment,
+    a: Answer,
+) -> Pending {
+    let (obs_dim, act_dim, _) = config.env.dims();
+    let mut payload = Vec::with_capacity(2 * left.len * (obs_dim + act_dim));
+    payload.extend_from_slice(&left.obs);
+    payload.extend_from_slice(&left.act);
+    payload.extend_from_slice(&right.obs);
+    payload.extend_from_slice(&right.act);
+    Pending {
+        header: PreferenceHeader {
+            magic: MAGIC,
+            version: WIRE_VERSION,
+            label_id,
+            left_segment_id: left.id,
+            right_segment_id: right.id,
+            created_unix_ms: rlhps_shared::files::unix_ms(),
+            z: a.z as f32,
+            kind: a.kind.id(),
+            robot: wire::robot_id(config.env),
+            len: left.len as u32,
+            obs_dim: obs_dim as u32,
+            act_dim: act_dim as u32,
+        },
+        payload,
+    }
 }

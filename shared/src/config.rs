@@ -118,6 +118,83 @@ pub struct LabelerConfig {
     pub disagreement_candidates: usize,
     /// Resend a preference not acknowledged after this many milliseconds.
     pub resend_after_ms: u64,
+    /// The human-demonstration estimator (`kind = "estimator"`).
+    pub estimator: EstimatorConfig,
+}
+
+/// Who answers before the estimator takes over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorBase {
+    /// Algorithm 1 (RLHPS with Demo, the paper's).
+    Scaled,
+    /// The hard synthetic oracle.
+    Oracle,
+    /// A person in the browser.
+    Human,
+}
+
+impl EstimatorBase {
+    /// The labeler kind that answers as the base.
+    pub fn kind(self) -> crate::wire::LabelerKind {
+        match self {
+            EstimatorBase::Scaled => crate::wire::LabelerKind::Scaled,
+            EstimatorBase::Oracle => crate::wire::LabelerKind::Oracle,
+            EstimatorBase::Human => crate::wire::LabelerKind::Human,
+        }
+    }
+}
+
+/// The estimator's regression model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorModel {
+    /// Ordinary least squares.
+    Linear,
+    /// Epsilon-SVR with a Gaussian (RBF) kernel, scikit-learn's defaults (the paper's).
+    SvrRbf,
+}
+
+/// What the estimator's regression reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorFeatures {
+    /// The two clips' true returns (the paper's; synthetic bases only).
+    Returns,
+    /// What exists with a real person: the reward ensemble's predicted returns of both clips and
+    /// the difference of the clips' mean observations.
+    Clip,
+}
+
+/// `[labeler.estimator]`: RLHPS with Demo.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// Who answers until (1 - predict_share) x budget labels exist.
+    pub base: EstimatorBase,
+    /// Share of the budget the estimator answers (the paper: 0.3 and 0.5), in [0, 1).
+    pub predict_share: f64,
+    /// Regression model.
+    pub model: EstimatorModel,
+    /// Regression features.
+    pub features: EstimatorFeatures,
+    /// SVR's C (scikit-learn's default 1).
+    pub svr_c: f64,
+    /// SVR's epsilon-insensitive tube (scikit-learn's default 0.1).
+    pub svr_epsilon: f64,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            base: EstimatorBase::Scaled,
+            predict_share: 0.3,
+            model: EstimatorModel::SvrRbf,
+            features: EstimatorFeatures::Returns,
+            svr_c: 1.0,
+            svr_epsilon: 0.1,
+        }
+    }
 }
 
 /// `[predictor]`: the reward ensemble and its training.
@@ -152,6 +229,7 @@ impl Default for LabelerConfig {
             selection: PairSelection::Random,
             disagreement_candidates: 16,
             resend_after_ms: 2000,
+            estimator: EstimatorConfig::default(),
         }
     }
 }
@@ -388,6 +466,32 @@ impl RunConfig {
                     l.initial_fraction, l.pool_size, l.total_labels
                 ),
                 "the fraction must lie in [0, 1], the pool hold at least 2 segments, the budget be at least 1",
+            );
+        }
+        let e = &l.estimator;
+        if !(0.0..1.0).contains(&e.predict_share) {
+            return invalid(
+                "labeler.estimator.predict_share",
+                e.predict_share.to_string(),
+                "must lie in [0, 1) (the paper: 0.3 or 0.5)",
+            );
+        }
+        if !(e.svr_c > 0.0
+            && e.svr_c.is_finite()
+            && e.svr_epsilon >= 0.0
+            && e.svr_epsilon.is_finite())
+        {
+            return invalid(
+                "labeler.estimator.svr_c / svr_epsilon",
+                format!("{} / {}", e.svr_c, e.svr_epsilon),
+                "C must be positive and epsilon at least 0",
+            );
+        }
+        if e.features == EstimatorFeatures::Returns && e.base == EstimatorBase::Human {
+            return invalid(
+                "labeler.estimator.features",
+                "\"returns\" with base = \"human\"".into(),
+                "true returns exist only for a synthetic base: use features = \"clip\" with a person",
             );
         }
         let p = &self.predictor;

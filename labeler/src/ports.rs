@@ -1,0 +1,211 @@
+//! The labeler's iceoryx2 ports in the run's domain: segments and acks in, the newest reward
+//! weights in, preferences out. Decoding and validation happen here, so the loop only sees
+//! messages that fit the run.
+
+use std::path::Path;
+
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+use tracing::warn;
+
+use rlhps_shared::config::RunConfig;
+use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
+use rlhps_shared::services::{self, BACKPRESSURE_TIMEOUT, CONNECTION_REFRESH, Ipc};
+use rlhps_shared::wire::{self, PreferenceHeader, SegmentHeader, WeightsHeader};
+
+use crate::outbox::Pending;
+use crate::teacher::PoolSegment;
+
+/// What the ports refused or received, for the status file.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Received {
+    /// Newest agent timestep seen on a segment.
+    pub agent_step: u64,
+    /// Segments refused (bad version, dimensions, NaN).
+    pub rejected_segments: u64,
+    /// Labels the predictor acknowledged as rejected.
+    pub rejected_labels: u64,
+}
+
+/// The labeler's ports.
+pub struct Ports {
+    _node: Node<Ipc>,
+    segments: iceoryx2::port::subscriber::Subscriber<Ipc, [f32], SegmentHeader>,
+    segment_listener: iceoryx2::port::listener::Listener<Ipc>,
+    acks: iceoryx2::port::subscriber::Subscriber<Ipc, wire::Ack, ()>,
+    preferences: iceoryx2::port::publisher::Publisher<Ipc, [f32], PreferenceHeader>,
+    preference_notifier: iceoryx2::port::notifier::Notifier<Ipc>,
+    weights: iceoryx2::port::subscriber::Subscriber<Ipc, [f32], WeightsHeader>,
+    spec: RewardNetSpec,
+    /// Counters.
+    pub received: Received,
+}
+
+impl Ports {
+    /// Opens the ports of a labeler named `name` in `run_dir`'s domain.
+    pub fn open(run_dir: &Path, config: &RunConfig, name: &str) -> anyhow::Result<Self> {
+        let (obs_dim, act_dim, _) = config.env.dims();
+        let node = services::node(run_dir, name)?;
+        let segments = services::segments(&node, run_dir)?
+            .subscriber_builder()
+            .buffer_size(services::SEGMENT_BUFFER)
+            .create()
+            .map_err(|e| services::port_err("subscriber", "segments", e))?;
+        let segment_listener = services::events(&node, run_dir, "segments")?
+            .listener_builder()
+            .create()
+            .map_err(|e| services::port_err("listener", "segments", e))?;
+        let acks = services::acks(&node, run_dir)?
+            .subscriber_builder()
+            .buffer_size(services::ACK_BUFFER)
+            .create()
+            .map_err(|e| services::port_err("subscriber", "acks", e))?;
+        let preferences = services::preferences(&node, run_dir)?
+            .publisher_builder()
+            .initial_max_slice_len(2 * config.agent.segment_len * (obs_dim + act_dim))
+            .set_backpressure_handler(|info: &BackpressureInfo| {
+                // A stalled or killed predictor must not block the labeler: the label stays in
+                // the outbox and is resent.
+                if info.elapsed_time < BACKPRESSURE_TIMEOUT {
+                    BackpressureAction::Retry
+                } else {
+                    BackpressureAction::DiscardDataAndFail
+                }
+            })
+            .create()
+            .map_err(|e| services::port_err("publisher", "preferences", e))?;
+        let preference_notifier = services::events(&node, run_dir, "preferences")?
+            .notifier_builder()
+            .create()
+            .map_err(|e| services::port_err("notifier", "preferences", e))?;
+        let weights = services::reward_weights(&node, run_dir)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| services::port_err("subscriber", "reward-weights", e))?;
+        Ok(Self {
+            _node: node,
+            segments,
+            segment_listener,
+            acks,
+            preferences,
+            preference_notifier,
+            weights,
+            spec: RewardNetSpec {
+                obs_dim,
+                act_dim,
+                hidden: config.predictor.hidden,
+                members: config.predictor.members,
+            },
+            received: Received::default(),
+        })
+    }
+
+    /// Waits for the next segment event, at most [`CONNECTION_REFRESH`].
+    pub fn wait(&self) {
+        let _ = self.segment_listener.timed_wait(|_| {}, CONNECTION_REFRESH);
+    }
+
+    /// Every segment that arrived and fits the run; the others are counted and logged.
+    pub fn segments(&mut self) -> Vec<PoolSegment> {
+        let mut out = Vec::new();
+        loop {
+            let sample = match self.segments.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => {
+                    warn!("receiving a segment: {e:?}");
+                    break;
+                }
+            };
+            let header = *sample.user_header();
+            match header.decode(sample.payload()) {
+                Ok(v)
+                    if v.header.obs_dim as usize == self.spec.obs_dim
+                        && v.header.act_dim as usize == self.spec.act_dim =>
+                {
+                    self.received.agent_step = self.received.agent_step.max(v.header.agent_step);
+                    out.push(PoolSegment {
+                        id: v.header.segment_id,
+                        true_return: v.header.true_return,
+                        obs: v.obs.to_vec(),
+                        act: v.act.to_vec(),
+                        len: v.header.len as usize,
+                    });
+                }
+                Ok(v) => {
+                    self.received.rejected_segments += 1;
+                    warn!(
+                        segment = v.header.segment_id,
+                        "rejected: dims {}x{} do not fit {}x{}",
+                        v.header.obs_dim,
+                        v.header.act_dim,
+                        self.spec.obs_dim,
+                        self.spec.act_dim
+                    );
+                }
+                Err(e) => {
+                    self.received.rejected_segments += 1;
+                    warn!(segment = header.segment_id, "rejected segment: {e}");
+                }
+            }
+        }
+        out
+    }
+
+    /// Label ids the predictor acknowledged since the last call (rejected ones are counted).
+    pub fn acks(&mut self) -> Vec<u64> {
+        let mut out = Vec::new();
+        while let Ok(Some(sample)) = self.acks.receive() {
+            match sample.payload().decode() {
+                Ok((id, ack)) => {
+                    if ack == wire::AckStatus::Rejected {
+                        self.received.rejected_labels += 1;
+                        warn!(label = id, "the predictor rejected a label");
+                    }
+                    out.push(id);
+                }
+                Err(e) => warn!("bad ack: {e}"),
+            }
+        }
+        out
+    }
+
+    /// The newest valid reward ensemble published since the last call, if any.
+    pub fn newest_weights(&mut self) -> Option<RewardEnsemble> {
+        let mut newest = None;
+        while let Ok(Some(sample)) = self.weights.receive() {
+            let h = *sample.user_header();
+            if h.check(sample.payload()).is_ok()
+                && h.obs_dim as usize == self.spec.obs_dim
+                && h.act_dim as usize == self.spec.act_dim
+            {
+                newest = RewardEnsemble::from_flat(self.spec.clone(), sample.payload()).ok();
+            }
+        }
+        newest
+    }
+
+    /// Publishes one preference; true when a subscriber took it.
+    pub fn send(&self, p: &Pending) -> bool {
+        let mut sample = match self.preferences.loan_slice_uninit(p.payload.len()) {
+            Ok(s) => s,
+            Err(e) => {
+                warn!("loaning a preference sample: {e:?}");
+                return false;
+            }
+        };
+        *sample.user_header_mut() = p.header;
+        let ok = match sample.write_from_slice(&p.payload).send() {
+            Ok(delivered) => delivered > 0,
+            Err(e) => {
+                warn!(
+                    label = p.header.label_id,
+                    "sending a preference: {e:?} (kept for resend)"
+                );
+                false
+            }
+        };
+        let _ = self.preference_notifier.notify();
+        ok
+    }
+}

@@ -1,0 +1,114 @@
+//! The one interface every labeler kind answers behind: a [`Teacher`] gets a pair of segments
+//! from the pool and returns a [`Verdict`]. The process loop (`service`) owns the pool, the
+//! schedule, the outbox and the ports; a kind only decides the answer.
+
+use rlhps_shared::reward_net::RewardEnsemble;
+use rlhps_shared::wire::LabelerKind;
+
+use crate::outbox::Outbox;
+
+/// A segment as the pool keeps it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoolSegment {
+    /// The agent's segment id.
+    pub id: u64,
+    /// Sum of the true rewards (synthetic teachers only; never shown to a person).
+    pub true_return: f64,
+    /// `[len, obs_dim]`.
+    pub obs: Vec<f32>,
+    /// `[len, act_dim]`.
+    pub act: Vec<f32>,
+    /// Steps.
+    pub len: usize,
+}
+
+impl crate::pool::PoolItem for PoolSegment {
+    fn id(&self) -> u64 {
+        self.id
+    }
+}
+
+/// A pair to answer: z is the weight on `left`.
+#[derive(Debug, Clone, Copy)]
+pub struct Pair<'a> {
+    /// The left (first) clip.
+    pub left: &'a PoolSegment,
+    /// The right (second) clip.
+    pub right: &'a PoolSegment,
+}
+
+/// What a teacher may consult besides the pair.
+pub struct Context<'a> {
+    /// Labels made in this run so far, every kind and labeler generation.
+    pub labels_made: u64,
+    /// The run's label budget.
+    pub budget: u64,
+    /// The newest reward ensemble from the predictor, once one arrived.
+    pub ensemble: Option<&'a RewardEnsemble>,
+    /// How many ensembles arrived so far (changes whenever `ensemble` does).
+    pub ensemble_version: u64,
+    /// Every label made so far, on disk.
+    pub outbox: &'a Outbox,
+}
+
+/// One label.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Answer {
+    /// Weight on the left clip, in [0, 1].
+    pub z: f64,
+    /// Who gave it (an estimator's base answers as itself).
+    pub kind: LabelerKind,
+    /// For an estimated label whose base is synthetic: the base's own z for the same pair.
+    pub base_z: Option<f64>,
+}
+
+/// A teacher's decision on a pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Verdict {
+    /// A label.
+    Label(Answer),
+    /// No label for this pair (it does not use up the budget).
+    Skip,
+}
+
+/// A labeler kind.
+pub trait Teacher {
+    /// The kind, as the status file and the logs name it.
+    fn kind(&self) -> LabelerKind;
+
+    /// Answers `pair`.
+    fn answer(&mut self, pair: Pair<'_>, ctx: &Context<'_>) -> anyhow::Result<Verdict>;
+}
+
+/// The teacher of `kind` for a run, restored from the outbox (the scaled oracle's history).
+pub fn build(
+    kind: LabelerKind,
+    config: &rlhps_shared::config::RunConfig,
+    outbox: &Outbox,
+) -> anyhow::Result<Box<dyn Teacher>> {
+    Ok(match kind {
+        LabelerKind::Oracle => Box::new(crate::oracle::OracleTeacher),
+        LabelerKind::Scaled => Box::new(crate::scaled::ScaledOracle::with_history(
+            outbox.returns()?,
+        )?),
+        LabelerKind::Estimator => {
+            let e = &config.labeler.estimator;
+            let base = e.base.kind();
+            anyhow::ensure!(
+                base != LabelerKind::Estimator,
+                "the estimator's base cannot be the estimator"
+            );
+            let (obs_dim, act_dim, _) = config.env.dims();
+            Box::new(crate::estimator::Estimator::new(
+                e.clone(),
+                build(base, config, outbox)?,
+                obs_dim,
+                act_dim,
+            )?)
+        }
+        LabelerKind::Human => anyhow::bail!(
+            "labeler kind '{}' is not built yet: use oracle or scaled",
+            kind.name()
+        ),
+    })
+}
