@@ -25,7 +25,10 @@ start() {
   local name="$1" cmd
   case "$name" in
     predictor) cmd=("$bin/rlhps-predictor" run --run "$run") ;;
-    labeler) cmd=("$bin/rlhps-labeler" --run "$run" --kind "$(cat "$run/labeler.kind")") ;;
+    labeler)
+      cmd=("$bin/rlhps-labeler" --run "$run" --kind "$(cat "$run/labeler.kind")")
+      # Options of the kind given to swap-labeler (one argument a line).
+      if [ -f "$run/labeler.args" ]; then mapfile -t extra < "$run/labeler.args"; cmd+=("${extra[@]}"); fi ;;
     agent)
       if [ -f "$run/checkpoint.safetensors" ]; then
         cmd=("$bin/rlhps-agent" train --run "$run" --resume --quiet)

@@ -24,8 +24,22 @@ pub fn script() -> PathBuf {
         .join("gymnasium_oracle.py")
 }
 
-/// Sends `request` to the oracle and returns its answer.
+/// Sends `request` to the Gymnasium oracle and returns its answer.
 pub fn ask(request: &Value) -> anyhow::Result<Value> {
+    ask_script(&script(), request)
+}
+
+/// Sends `request` to the oracle script `oracle/<name>` (run in the oracle virtualenv).
+pub fn ask_named(name: &str, request: &Value) -> anyhow::Result<Value> {
+    ask_script(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("oracle")
+            .join(name),
+        request,
+    )
+}
+
+fn ask_script(script: &std::path::Path, request: &Value) -> anyhow::Result<Value> {
     let python = python();
     if !python.is_file() {
         bail!(
@@ -34,7 +48,7 @@ pub fn ask(request: &Value) -> anyhow::Result<Value> {
         );
     }
     let mut child = Command::new(&python)
-        .arg(script())
+        .arg(script)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -50,7 +64,8 @@ pub fn ask(request: &Value) -> anyhow::Result<Value> {
     let out = child.wait_with_output().context("waiting for the oracle")?;
     if !out.status.success() {
         bail!(
-            "the Gymnasium oracle failed ({}): {}",
+            "the oracle {} failed ({}): {}",
+            script.display(),
             out.status,
             String::from_utf8_lossy(&out.stderr)
         );

@@ -1,0 +1,203 @@
+//! A run of the real binaries started with `deploy/rlhps run --detach` for one test, in its own
+//! folder and so its own iceoryx2 domain, stopped when dropped; helpers to wait on and inspect it.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use crate::util::{bin, read_metrics, test_dir};
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A run started with `deploy/rlhps run --detach`, stopped when dropped.
+pub struct Run {
+    /// The run folder.
+    pub dir: PathBuf,
+}
+
+impl Run {
+    /// A short Hopper run with labeler `kind` and a budget of `labels`.
+    pub fn start(name: &str, kind: &str, labels: u64) -> Run {
+        Self::start_with(name, &Self::config(kind, labels, 2_000_000, 0.02))
+    }
+
+    /// The test config: Hopper, small PPO rollouts, `steps` in all, labeler `kind` with a
+    /// budget of `labels`, `initial` of it up front.
+    pub fn config(kind: &str, labels: u64, steps: u64, initial: f64) -> String {
+        format!(
+            "env = \"hopper\"\nseed = 11\n[agent]\ntotal_timesteps = {steps}\ncheckpoint_every = 1\nsegment_len = 25\nsegments_per_rollout = 6\n\
+             [agent.ppo]\nnum_steps = 1024\nnum_minibatches = 16\nupdate_epochs = 4\n\
+             [labeler]\nkind = \"{kind}\"\ntotal_labels = {labels}\ninitial_fraction = {initial}\nresend_after_ms = 300\n\
+             [predictor]\nmin_labels = 8\nepochs_per_round = 2\n"
+        )
+    }
+
+    /// A run of the config text `config`.
+    pub fn start_with(name: &str, config_text: &str) -> Run {
+        let root = test_dir(name);
+        let config = root.join("test.toml");
+        std::fs::write(&config, config_text).unwrap();
+        let dir = root.join("run");
+        let bin_dir = bin("rlhps-agent").parent().unwrap().to_path_buf();
+        let out = Command::new(repo().join("deploy/rlhps"))
+            .args([
+                "run",
+                "--run",
+                dir.to_str().unwrap(),
+                "--config",
+                config.to_str().unwrap(),
+                "--detach",
+            ])
+            .env("RLHPS_BIN_DIR", &bin_dir)
+            .output()
+            .expect("running deploy/rlhps run");
+        assert!(
+            out.status.success(),
+            "deploy/rlhps run failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Run { dir }
+    }
+
+    /// Runs `deploy/rlhps ARGS` with the test binaries.
+    pub fn deploy(&self, args: &[&str]) -> std::process::Output {
+        Command::new(repo().join("deploy/rlhps"))
+            .args(args)
+            .env("RLHPS_BIN_DIR", bin("rlhps-agent").parent().unwrap())
+            .output()
+            .expect("running deploy/rlhps")
+    }
+
+    /// The pid file of process `name`.
+    pub fn pid(&self, name: &str) -> Option<u32> {
+        std::fs::read_to_string(self.dir.join("pids").join(format!("{name}.pid")))
+            .ok()?
+            .trim()
+            .parse()
+            .ok()
+    }
+
+    /// A JSON status file of the run.
+    pub fn status(&self, file: &str) -> Value {
+        std::fs::read_to_string(self.dir.join(file))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(Value::Null)
+    }
+
+    /// A number from predictor-status.json.
+    pub fn predictor(&self, key: &str) -> u64 {
+        self.status("predictor-status.json")[key]
+            .as_u64()
+            .unwrap_or(0)
+    }
+
+    /// A number from labeler-status.json.
+    pub fn labeler(&self, key: &str) -> u64 {
+        self.status("labeler-status.json")[key]
+            .as_u64()
+            .unwrap_or(0)
+    }
+
+    /// `rlhps-predictor status` of the run.
+    pub fn db_counts(&self) -> Value {
+        let out = Command::new(bin("rlhps-predictor"))
+            .args(["status", "--run", self.dir.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    }
+
+    /// Highest value of `key` in the agent's metrics.
+    pub fn agent_metric(&self, key: &str) -> f64 {
+        let path = self.dir.join("metrics.csv");
+        if !path.exists() {
+            return f64::NAN;
+        }
+        read_metrics(&path)
+            .iter()
+            .filter(|r| r.key == key)
+            .map(|r| r.value)
+            .fold(f64::NAN, f64::max)
+    }
+
+    /// Waits until `cond` holds, at most `secs`; panics with the logs' tails.
+    pub fn wait(&self, what: &str, secs: u64, mut cond: impl FnMut(&Run) -> bool) {
+        let start = Instant::now();
+        while !cond(self) {
+            if start.elapsed() > Duration::from_secs(secs) {
+                let log = |n: &str| {
+                    std::fs::read_to_string(self.dir.join("logs").join(format!("{n}.log")))
+                        .unwrap_or_default()
+                };
+                let tail = |s: String| {
+                    s.lines()
+                        .rev()
+                        .take(15)
+                        .collect::<Vec<_>>()
+                        .into_iter()
+                        .rev()
+                        .collect::<Vec<_>>()
+                        .join("\n")
+                };
+                panic!(
+                    "timed out after {secs} s waiting for {what}\nsupervisor:\n{}\npredictor:\n{}\nlabeler:\n{}\nagent:\n{}",
+                    tail(log("supervisor")),
+                    tail(log("predictor")),
+                    tail(log("labeler")),
+                    tail(log("agent"))
+                );
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// kill -9 of process `name`; its old pid.
+    pub fn kill9(&self, name: &str) -> u32 {
+        let pid = self
+            .pid(name)
+            .unwrap_or_else(|| panic!("{name} has no pid file"));
+        assert!(
+            Command::new("kill")
+                .args(["-KILL", &pid.to_string()])
+                .status()
+                .unwrap()
+                .success()
+        );
+        pid
+    }
+
+    /// Waits for a new process `name` after `old`.
+    pub fn wait_restarted(&self, name: &str, old: u32) {
+        self.wait(&format!("a new {name}"), 60, |r| {
+            r.pid(name).is_some_and(|p| p != old && alive(p))
+        });
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        let _ = self.deploy(&["stop", self.dir.to_str().unwrap_or("")]);
+    }
+}
+
+/// Whether `pid` is a live (not zombie) process.
+pub fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            s.rsplit(") ")
+                .next()
+                .is_some_and(|rest| !rest.starts_with('Z'))
+        })
+        .unwrap_or(false)
+}
