@@ -4,6 +4,7 @@
 //! - [`oracle`]: the synthetic oracle, z in {1, 0, 0.5} (RLHP).
 //! - [`scaled`]: the scaled synthetic oracle, the paper's Algorithm 1 (RLHPS).
 //! - [`estimator`]: RLHPS with Demo: a base teacher, then a regression on its labels.
+//! - [`mse`]: the paper's table of the estimator's MSE, from the labels of real runs.
 //! - [`regression`]: least squares and epsilon-SVR (RBF) with linfa, scikit-learn's defaults.
 //! - [`schedule`]: how many labels are due by an agent timestep.
 //! - [`pool`]: the bounded pool of recent segments and pair selection.
@@ -13,6 +14,7 @@
 //! - [`service`]: the process loop.
 
 pub mod estimator;
+pub mod mse;
 pub mod oracle;
 pub mod outbox;
 pub mod pool;
