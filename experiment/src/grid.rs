@@ -1,0 +1,440 @@
+//! The grid file (TOML): which robots, conditions and seeds at which step budget, and where the
+//! run folders go. Every run is one folder `<folder>/<robot>__<condition>__s<seed>`.
+//!
+//! ```toml
+//! name = "paper"                  # optional: default the file's stem
+//! folder = "runs/paper"           # run folders (relative paths: to the repository root)
+//! steps = 1000000                 # agent.total_timesteps of every run
+//! robots = ["hopper", "walker2d"]
+//! conditions = ["ppo", "rlhp-700", "rlhps-1400", "demo30-1400"]
+//! seeds = [1, 2, 3]
+//!
+//! [[extra]]                       # more runs: another block of robots x conditions x seeds
+//! robots = ["hopper"]
+//! conditions = ["rlhps-1400"]
+//! seeds = [4, 5]
+//!
+//! [config]                        # optional: run-config fields for every run (deploy/configs/default.toml)
+//! agent.ppo.num_steps = 1024
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use serde::Deserialize;
+
+/// The robots a run can use (`rlhps_shared::envs::Robot`'s names).
+pub const ROBOTS: [&str; 5] = ["hopper", "walker2d", "halfcheetah", "swimmer", "ant"];
+
+/// Minutes without progress after which a run is stopped and recorded as failed (stalled).
+pub const DEFAULT_STALL_MINUTES: u64 = 20;
+
+/// The grid file as written.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GridFile {
+    name: Option<String>,
+    folder: PathBuf,
+    steps: u64,
+    #[serde(default)]
+    robots: Vec<String>,
+    #[serde(default)]
+    conditions: Vec<String>,
+    #[serde(default)]
+    seeds: Vec<u64>,
+    #[serde(default)]
+    extra: Vec<Block>,
+    stall_minutes: Option<u64>,
+    #[serde(default)]
+    config: toml::Table,
+}
+
+/// One block of robots x conditions x seeds.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Block {
+    robots: Vec<String>,
+    conditions: Vec<String>,
+    seeds: Vec<u64>,
+}
+
+/// A loaded grid.
+#[derive(Debug, Clone)]
+pub struct Grid {
+    /// Name (results go to `results/<name>/`).
+    pub name: String,
+    /// Folder of the run folders (absolute).
+    pub folder: PathBuf,
+    /// Step budget of every run.
+    pub steps: u64,
+    /// Every run, in the order they are started (seed-major: all seed 1 first).
+    pub runs: Vec<RunSpec>,
+    /// Minutes without progress before a run counts as stalled.
+    pub stall_minutes: u64,
+    /// Run-config fields for every run.
+    pub config: toml::Table,
+}
+
+/// What is being compared: the paper's conditions.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Condition {
+    /// PPO with the environment's true reward, the agent alone.
+    Ppo,
+    /// The three-process pipeline with a labeler kind and a label budget.
+    Pipeline {
+        /// `oracle` (RLHP), `scaled` (RLHPS) or `estimator` (RLHPS with Demo).
+        kind: &'static str,
+        /// Label budget.
+        labels: u64,
+        /// With `estimator`: the share of the budget the estimator answers (0.3 for demo30).
+        predict_share: Option<f64>,
+    },
+}
+
+impl Condition {
+    /// Parses a condition name: `ppo`, `rlhp-N`, `rlhps-N`, `demoP-N` (P % of N labels estimated).
+    pub fn parse(name: &str) -> anyhow::Result<Condition> {
+        let bad = || {
+            anyhow::anyhow!(
+                "unknown condition '{name}': use ppo, rlhp-<labels>, rlhps-<labels> or demo<percent>-<labels> (e.g. demo30-1400)"
+            )
+        };
+        if name == "ppo" {
+            return Ok(Condition::Ppo);
+        }
+        let (head, labels) = name.split_once('-').ok_or_else(bad)?;
+        let labels: u64 = labels.parse().map_err(|_| bad())?;
+        if labels == 0 {
+            return Err(bad());
+        }
+        match head {
+            "rlhp" => Ok(Condition::Pipeline {
+                kind: "oracle",
+                labels,
+                predict_share: None,
+            }),
+            "rlhps" => Ok(Condition::Pipeline {
+                kind: "scaled",
+                labels,
+                predict_share: None,
+            }),
+            _ => {
+                let pct: u32 = head
+                    .strip_prefix("demo")
+                    .and_then(|p| p.parse().ok())
+                    .ok_or_else(bad)?;
+                if pct == 0 || pct >= 100 {
+                    return Err(bad());
+                }
+                Ok(Condition::Pipeline {
+                    kind: "estimator",
+                    labels,
+                    predict_share: Some(f64::from(pct) / 100.0),
+                })
+            }
+        }
+    }
+
+    /// The run-config fields this condition sets (merged over the grid's `[config]`).
+    pub fn config_fields(&self) -> toml::Table {
+        let mut t = toml::Table::new();
+        match self {
+            Condition::Ppo => set(&mut t, &["agent", "reward"], "true".into()),
+            Condition::Pipeline {
+                kind,
+                predict_share,
+                ..
+            } => {
+                if let Some(share) = predict_share {
+                    set(&mut t, &["labeler", "kind"], (*kind).into());
+                    set(&mut t, &["labeler", "estimator", "base"], "scaled".into());
+                    set(
+                        &mut t,
+                        &["labeler", "estimator", "predict_share"],
+                        (*share).into(),
+                    );
+                }
+            }
+        }
+        t
+    }
+}
+
+/// Sets a dotted path in a TOML table, creating the tables on the way.
+fn set(t: &mut toml::Table, path: &[&str], value: toml::Value) {
+    let (last, parents) = path.split_last().expect("a non-empty path");
+    let mut cur = t;
+    for p in parents {
+        let entry = cur
+            .entry((*p).to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        if !entry.is_table() {
+            *entry = toml::Value::Table(toml::Table::new());
+        }
+        cur = entry.as_table_mut().expect("just made a table");
+    }
+    cur.insert((*last).to_string(), value);
+}
+
+/// Merges `over` into `base`, table by table (values of `over` win).
+pub fn merge(base: &mut toml::Table, over: &toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// One run of the grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    /// Robot name.
+    pub robot: String,
+    /// Condition name as in the grid (`rlhps-1400`).
+    pub condition: String,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl RunSpec {
+    /// The folder name: `<robot>__<condition>__s<seed>`.
+    pub fn name(&self) -> String {
+        format!("{}__{}__s{}", self.robot, self.condition, self.seed)
+    }
+
+    /// Parses a folder name made by [`RunSpec::name`].
+    pub fn from_name(name: &str) -> Option<RunSpec> {
+        let mut parts = name.split("__");
+        let robot = parts.next()?.to_string();
+        let condition = parts.next()?.to_string();
+        let seed = parts.next()?.strip_prefix('s')?.parse().ok()?;
+        if parts.next().is_some() || robot.is_empty() || condition.is_empty() {
+            return None;
+        }
+        Some(RunSpec {
+            robot,
+            condition,
+            seed,
+        })
+    }
+
+    /// The parsed condition (the grid checked it on load).
+    pub fn parsed(&self) -> Condition {
+        Condition::parse(&self.condition).unwrap_or(Condition::Ppo)
+    }
+}
+
+impl Grid {
+    /// Loads and checks a grid file; relative folders are taken from `root`.
+    pub fn load(path: &Path, root: &Path) -> anyhow::Result<Grid> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading the grid file {}", path.display()))?;
+        let file: GridFile = toml::from_str(&text).with_context(|| {
+            format!(
+                "grid file {} is not valid (fields: name, folder, steps, robots, conditions, seeds, [[extra]], stall_minutes, [config]; see deploy/experiments/paper.toml)",
+                path.display()
+            )
+        })?;
+        let name = match file.name {
+            Some(n) => n,
+            None => path
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .map(str::to_string)
+                .context("the grid file has no name: add name = \"...\"")?,
+        };
+        if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
+            bail!("grid name '{name}' must be a plain folder name");
+        }
+        if file.steps == 0 {
+            bail!("grid {}: steps must be at least 1", path.display());
+        }
+        let mut blocks = vec![Block {
+            robots: file.robots,
+            conditions: file.conditions,
+            seeds: file.seeds,
+        }];
+        blocks.extend(file.extra);
+        let mut runs: Vec<(usize, usize, usize, RunSpec)> = Vec::new();
+        let mut robot_order: Vec<String> = Vec::new();
+        let mut cond_order: Vec<String> = Vec::new();
+        for b in &blocks {
+            for r in &b.robots {
+                if !ROBOTS.contains(&r.as_str()) {
+                    bail!(
+                        "grid {}: unknown robot '{r}': choose from {}",
+                        path.display(),
+                        ROBOTS.join(", ")
+                    );
+                }
+                if !robot_order.contains(r) {
+                    robot_order.push(r.clone());
+                }
+            }
+            for c in &b.conditions {
+                Condition::parse(c).with_context(|| format!("grid {}", path.display()))?;
+                if !cond_order.contains(c) {
+                    cond_order.push(c.clone());
+                }
+            }
+        }
+        for b in &blocks {
+            for &seed in &b.seeds {
+                for r in &b.robots {
+                    for c in &b.conditions {
+                        let spec = RunSpec {
+                            robot: r.clone(),
+                            condition: c.clone(),
+                            seed,
+                        };
+                        if runs.iter().any(|(_, _, _, s)| *s == spec) {
+                            continue;
+                        }
+                        let ri = robot_order.iter().position(|x| x == r).unwrap_or(0);
+                        let ci = cond_order.iter().position(|x| x == c).unwrap_or(0);
+                        runs.push((seed as usize, ri, ci, spec));
+                    }
+                }
+            }
+        }
+        if runs.is_empty() {
+            bail!(
+                "grid {} has no runs: give robots, conditions and seeds",
+                path.display()
+            );
+        }
+        // Seed-major: a grid stopped half way has every robot and condition at the first seeds.
+        runs.sort_by_key(|(s, r, c, _)| (*s, *r, *c));
+        let folder = if file.folder.is_absolute() {
+            file.folder
+        } else {
+            root.join(file.folder)
+        };
+        Ok(Grid {
+            name,
+            folder,
+            steps: file.steps,
+            runs: runs.into_iter().map(|(_, _, _, s)| s).collect(),
+            stall_minutes: file.stall_minutes.unwrap_or(DEFAULT_STALL_MINUTES).max(1),
+            config: file.config,
+        })
+    }
+
+    /// The run folder of `spec`.
+    pub fn run_dir(&self, spec: &RunSpec) -> PathBuf {
+        self.folder.join(spec.name())
+    }
+
+    /// The grid's own bookkeeping folder (locks, runner logs, failures, attempts).
+    pub fn state_dir(&self) -> PathBuf {
+        self.folder.join(".experiment")
+    }
+
+    /// The run config fields of a condition: the grid's `[config]` with the condition's over it.
+    pub fn run_config(&self, spec: &RunSpec) -> toml::Table {
+        let mut t = self.config.clone();
+        merge(&mut t, &spec.parsed().config_fields());
+        t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_the_papers_conditions() {
+        assert_eq!(Condition::parse("ppo").unwrap(), Condition::Ppo);
+        assert_eq!(
+            Condition::parse("rlhp-700").unwrap(),
+            Condition::Pipeline {
+                kind: "oracle",
+                labels: 700,
+                predict_share: None
+            }
+        );
+        assert_eq!(
+            Condition::parse("rlhps-1400").unwrap(),
+            Condition::Pipeline {
+                kind: "scaled",
+                labels: 1400,
+                predict_share: None
+            }
+        );
+        assert_eq!(
+            Condition::parse("demo30-1400").unwrap(),
+            Condition::Pipeline {
+                kind: "estimator",
+                labels: 1400,
+                predict_share: Some(0.3)
+            }
+        );
+        for bad in [
+            "rlhp",
+            "rlhp-0",
+            "rlhpx-700",
+            "demo-1400",
+            "demo100-1400",
+            "ppo-1",
+        ] {
+            assert!(Condition::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn demo_conditions_pass_the_estimator_through_the_config() {
+        let t = Condition::parse("demo50-1400").unwrap().config_fields();
+        let text = toml::to_string(&t).unwrap();
+        let back: toml::Table = toml::from_str(&text).unwrap();
+        assert_eq!(back["labeler"]["kind"].as_str(), Some("estimator"));
+        assert_eq!(
+            back["labeler"]["estimator"]["base"].as_str(),
+            Some("scaled")
+        );
+        assert_eq!(
+            back["labeler"]["estimator"]["predict_share"].as_float(),
+            Some(0.5)
+        );
+    }
+
+    #[test]
+    fn names_round_trip() {
+        let s = RunSpec {
+            robot: "hopper".into(),
+            condition: "rlhps-1400".into(),
+            seed: 3,
+        };
+        assert_eq!(s.name(), "hopper__rlhps-1400__s3");
+        assert_eq!(RunSpec::from_name(&s.name()), Some(s));
+        assert_eq!(RunSpec::from_name("hopper__ppo"), None);
+        assert_eq!(RunSpec::from_name("hopper__ppo__1"), None);
+    }
+
+    #[test]
+    fn the_shipped_grids_load() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let paper = Grid::load(&root.join("deploy/experiments/paper.toml"), &root).unwrap();
+        assert_eq!(paper.name, "paper");
+        assert_eq!(paper.steps, 1_000_000);
+        // 5 robots x 7 conditions x 3 seeds + 2 robots x 4 label conditions x 2 more seeds.
+        assert_eq!(paper.runs.len(), 5 * 7 * 3 + 2 * 4 * 2);
+        assert_eq!(paper.runs[0].seed, 1);
+        assert_eq!(paper.runs.last().unwrap().seed, 5);
+        assert!(paper.folder.ends_with("runs/paper"));
+        let smoke = Grid::load(&root.join("deploy/experiments/smoke.toml"), &root).unwrap();
+        assert!(smoke.runs.len() >= 2);
+    }
+
+    #[test]
+    fn merges_condition_over_grid_config() {
+        let mut base: toml::Table =
+            toml::from_str("[agent]\nreward = \"learned\"\n[agent.ppo]\nnum_steps = 1024\n")
+                .unwrap();
+        merge(&mut base, &Condition::Ppo.config_fields());
+        assert_eq!(base["agent"]["reward"].as_str(), Some("true"));
+        assert_eq!(base["agent"]["ppo"]["num_steps"].as_integer(), Some(1024));
+    }
+}

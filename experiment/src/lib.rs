@@ -1,0 +1,25 @@
+//! `rlhps-experiment`: the paper's comparison, by the product. A grid of robots x conditions x
+//! seeds runs as one folder per run (the real three-process pipeline, or PPO alone), resumable and
+//! supervised; each finished run leaves a small summary; the report rebuilds every table and plot
+//! from the summaries alone.
+//!
+//! # Layout
+//!
+//! - [`grid`]: the grid file, the conditions (`ppo`, `rlhp-N`, `rlhps-N`, `demoP-N`), run names;
+//! - [`progress`]: what a run folder says about its progress (budget, last step, who runs it);
+//! - [`state`]: the grid's bookkeeping (`.experiment/`: attempts, locks, runner logs);
+//! - [`runner`]: running a grid (children, signals, stall watchdog, failures);
+//! - [`status`]: done / running / failed / left and the ETA;
+//! - [`summary`]: `summary.json` of a finished run;
+//! - [`stats`]: IQM, stratified bootstrap, probability of improvement (rliable);
+//! - [`report`]: learning-curve PNGs and the markdown tables.
+#![deny(missing_docs)]
+
+pub mod grid;
+pub mod progress;
+pub mod report;
+pub mod runner;
+pub mod state;
+pub mod stats;
+pub mod status;
+pub mod summary;

@@ -1,0 +1,211 @@
+//! What a run folder says about its progress, read cheaply (the tail of `metrics.csv`, the config's
+//! budget, the supervisor's pid), without trusting any marker file another runner may write.
+
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::time::SystemTime;
+
+/// The default `agent.total_timesteps` (deploy/configs/default.toml).
+const DEFAULT_TOTAL_TIMESTEPS: u64 = 1_000_000;
+
+/// The default `agent.ppo.num_steps`.
+const DEFAULT_NUM_STEPS: u64 = 2048;
+
+/// The run's `agent.total_timesteps` and `agent.ppo.num_steps` from its `config.toml` (None: no
+/// config yet).
+pub fn budget(run: &Path) -> Option<(u64, u64)> {
+    let text = std::fs::read_to_string(run.join("config.toml")).ok()?;
+    let t: toml::Table = toml::from_str(&text).ok()?;
+    let agent = t.get("agent");
+    let int = |v: Option<&toml::Value>| {
+        v.and_then(toml::Value::as_integer)
+            .and_then(|v| u64::try_from(v).ok())
+    };
+    let total =
+        int(agent.and_then(|a| a.get("total_timesteps"))).unwrap_or(DEFAULT_TOTAL_TIMESTEPS);
+    let num_steps = int(agent
+        .and_then(|a| a.get("ppo"))
+        .and_then(|p| p.get("num_steps")))
+    .unwrap_or(DEFAULT_NUM_STEPS)
+    .max(1);
+    Some((total, num_steps))
+}
+
+/// The last step of a complete run: the agent trains `total_timesteps / num_steps` whole
+/// iterations (CleanRL's floor), so PPO alone ends at 999 424 of 1 000 000 with 2048-step rollouts.
+pub fn target_steps(run: &Path) -> Option<u64> {
+    let (total, num_steps) = budget(run)?;
+    Some((total / num_steps).max(1) * num_steps)
+}
+
+/// The last `global_step` in the run's `metrics.csv` (0 when there is none).
+pub fn last_step(run: &Path) -> u64 {
+    let Ok(mut f) = std::fs::File::open(run.join("metrics.csv")) else {
+        return 0;
+    };
+    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let start = len.saturating_sub(4096);
+    let mut tail = String::new();
+    if f.seek(SeekFrom::Start(start)).is_err() {
+        return 0;
+    }
+    let mut bytes = Vec::new();
+    if f.read_to_end(&mut bytes).is_err() {
+        return 0;
+    }
+    tail.push_str(&String::from_utf8_lossy(&bytes));
+    // The last line may be half written: only whole lines (ending in a newline) of 4 fields count.
+    if !tail.ends_with('\n')
+        && let Some(i) = tail.rfind('\n')
+    {
+        tail.truncate(i + 1);
+    }
+    tail.lines()
+        .rev()
+        .filter(|l| l.split(',').count() == 4)
+        .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
+        .next()
+        .unwrap_or(0)
+}
+
+/// The run's agent reached its budget.
+pub fn is_complete(run: &Path) -> bool {
+    match target_steps(run) {
+        Some(t) => last_step(run) >= t,
+        None => false,
+    }
+}
+
+/// Fraction of the budget done, in [0, 1].
+pub fn fraction(run: &Path) -> f64 {
+    match target_steps(run) {
+        Some(t) if t > 0 => (last_step(run) as f64 / t as f64).min(1.0),
+        _ => 0.0,
+    }
+}
+
+/// The newest modification time of the files a live run keeps writing.
+pub fn last_activity(run: &Path) -> Option<SystemTime> {
+    [
+        "metrics.csv",
+        "predictor-status.json",
+        "labeler-status.json",
+        "checkpoint.safetensors",
+    ]
+    .iter()
+    .filter_map(|f| std::fs::metadata(run.join(f)).ok()?.modified().ok())
+    .max()
+}
+
+/// Some process works on the run: its supervisor is alive, or an `rlhps-agent` is training it
+/// (PPO alone has no supervisor; an agent told to stop may still be checkpointing).
+pub fn running_elsewhere(run: &Path) -> bool {
+    supervisor_alive(run) || agent_alive(run)
+}
+
+/// An `rlhps-agent` process has `--run` pointing at this folder.
+pub fn agent_alive(run: &Path) -> bool {
+    let Ok(want) = run.canonicalize() else {
+        return false;
+    };
+    let Ok(procs) = std::fs::read_dir("/proc") else {
+        return false;
+    };
+    for p in procs.flatten() {
+        let Some(pid) = p.file_name().to_str().and_then(|n| n.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+        if !args.first().is_some_and(|a| a.ends_with(b"rlhps-agent")) {
+            continue;
+        }
+        let Some(i) = args.iter().position(|a| *a == b"--run") else {
+            continue;
+        };
+        let Some(arg) = args.get(i + 1).and_then(|a| std::str::from_utf8(a).ok()) else {
+            continue;
+        };
+        let mut path = PathBuf::from(arg);
+        if path.is_relative() {
+            let Ok(cwd) = std::fs::read_link(format!("/proc/{pid}/cwd")) else {
+                continue;
+            };
+            path = cwd.join(path);
+        }
+        if path.canonicalize().is_ok_and(|p| p == want) && alive(pid) {
+            return true;
+        }
+    }
+    false
+}
+
+/// The run's supervisor (`deploy/supervisor.sh`) is alive.
+pub fn supervisor_alive(run: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(run.join("pids/supervisor.pid")) else {
+        return false;
+    };
+    let Ok(pid) = text.trim().parse::<u32>() else {
+        return false;
+    };
+    alive(pid)
+}
+
+/// The process exists and is not a zombie (as deploy/lib.sh's `alive`).
+pub fn alive(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    let state = stat
+        .rsplit_once(") ")
+        .and_then(|(_, rest)| rest.split(' ').next());
+    !matches!(state, None | Some("Z") | Some("X"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_budget_and_last_step() {
+        let dir = std::env::temp_dir().join(format!("rlhps-exp-progress-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(target_steps(&dir), None);
+        assert!(!is_complete(&dir));
+        std::fs::write(dir.join("config.toml"), "[agent]\ntotal_timesteps = 4096\n").unwrap();
+        assert_eq!(target_steps(&dir), Some(4096));
+        let mut csv = String::from("global_step,wall_time,key,value\n");
+        for s in (0..=2048).step_by(16) {
+            csv.push_str(&format!("{s},1.0,charts/episodic_return,{s}.5\n"));
+        }
+        // A half-written last line must not count.
+        csv.push_str("40");
+        std::fs::write(dir.join("metrics.csv"), &csv).unwrap();
+        assert_eq!(last_step(&dir), 2048);
+        assert!(!is_complete(&dir));
+        assert!((fraction(&dir) - 0.5).abs() < 1e-12);
+        csv.push_str("96,1.0,charts/SPS,1\n");
+        std::fs::write(dir.join("metrics.csv"), &csv).unwrap();
+        assert_eq!(last_step(&dir), 4096);
+        assert!(is_complete(&dir));
+        std::fs::write(dir.join("config.toml"), "env = \"hopper\"\n").unwrap();
+        // 1 000 000 / 2048 = 488 whole iterations.
+        assert_eq!(target_steps(&dir), Some(999_424));
+        std::fs::write(
+            dir.join("config.toml"),
+            "[agent]\ntotal_timesteps = 5000\n[agent.ppo]\nnum_steps = 1024\n",
+        )
+        .unwrap();
+        assert_eq!(target_steps(&dir), Some(4096));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn alive_knows_itself() {
+        assert!(alive(std::process::id()));
+        assert!(!alive(u32::MAX));
+    }
+}

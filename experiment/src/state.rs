@@ -1,0 +1,218 @@
+//! The grid's own bookkeeping, beside the run folders in `<folder>/.experiment/`:
+//!
+//! - `<run>.json`: every attempt at the run (commit, start, seconds, outcome, reason);
+//! - `<run>.lock`: held (flock) by the runner working on the run, so two runners never share one;
+//! - `<run>.log`: what `deploy/rlhps run` / `rlhps-agent train` printed, appended per attempt;
+//! - `runner.json`: the pid and `--jobs` of the runner that last started (for the ETA).
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+
+/// How an attempt ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Outcome {
+    /// Still running (or its runner died without a word).
+    Running,
+    /// The agent reached its budget.
+    Done,
+    /// Stopped by Ctrl-C / SIGTERM; a later runner resumes it.
+    Interrupted,
+    /// Failed: exited without finishing, or made no progress for too long.
+    Failed,
+}
+
+/// One attempt at a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Attempt {
+    /// `git rev-parse HEAD` of the repository when the runner started (`-dirty` if modified).
+    pub commit: Option<String>,
+    /// Unix seconds at the start.
+    pub started: u64,
+    /// Seconds it ran (0 while running).
+    pub secs: f64,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Why it failed: the exit status and the tail of the logs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+/// Every attempt at one run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Attempts {
+    /// Oldest first.
+    pub attempts: Vec<Attempt>,
+}
+
+impl Attempts {
+    /// Seconds of the attempts that ended.
+    pub fn finished_secs(&self) -> f64 {
+        self.attempts
+            .iter()
+            .filter(|a| a.outcome != Outcome::Running)
+            .map(|a| a.secs)
+            .sum()
+    }
+
+    /// The commit of the latest attempt that knew it.
+    pub fn last_commit(&self) -> Option<String> {
+        self.attempts.iter().rev().find_map(|a| a.commit.clone())
+    }
+
+    /// The latest attempt.
+    pub fn last(&self) -> Option<&Attempt> {
+        self.attempts.last()
+    }
+}
+
+/// The `.experiment/` folder of a grid.
+#[derive(Debug, Clone)]
+pub struct StateDir {
+    dir: PathBuf,
+}
+
+impl StateDir {
+    /// The state folder `dir` (created on first write).
+    pub fn new(dir: PathBuf) -> StateDir {
+        StateDir { dir }
+    }
+
+    /// The state folder that belongs to a run folder: `<run>/../.experiment`.
+    pub fn of_run(run: &Path) -> Option<StateDir> {
+        Some(StateDir::new(run.parent()?.join(".experiment")))
+    }
+
+    fn path(&self, run: &str, ext: &str) -> PathBuf {
+        self.dir.join(format!("{run}.{ext}"))
+    }
+
+    /// The runner's log of a run.
+    pub fn log_path(&self, run: &str) -> PathBuf {
+        self.path(run, "log")
+    }
+
+    /// The attempts at a run (none recorded: empty).
+    pub fn attempts(&self, run: &str) -> Attempts {
+        std::fs::read_to_string(self.path(run, "json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or_default()
+    }
+
+    /// Writes the attempts at a run (atomically: temp file, then rename).
+    pub fn save_attempts(&self, run: &str, a: &Attempts) -> anyhow::Result<()> {
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("creating {}", self.dir.display()))?;
+        let p = self.path(run, "json");
+        let tmp = self.path(run, "json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(a)? + "\n")
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &p).with_context(|| format!("writing {}", p.display()))?;
+        Ok(())
+    }
+
+    /// Takes the run's lock; None when another runner holds it.
+    pub fn try_lock(&self, run: &str) -> anyhow::Result<Option<File>> {
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("creating {}", self.dir.display()))?;
+        let p = self.path(run, "lock");
+        let f = File::options()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&p)
+            .with_context(|| format!("opening {}", p.display()))?;
+        match f.try_lock() {
+            Ok(()) => Ok(Some(f)),
+            Err(std::fs::TryLockError::WouldBlock) => Ok(None),
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(e).with_context(|| format!("locking {}", p.display()))
+            }
+        }
+    }
+
+    /// Some runner holds the run's lock now.
+    pub fn locked(&self, run: &str) -> bool {
+        let p = self.path(run, "lock");
+        let Ok(f) = File::options().write(true).open(&p) else {
+            return false;
+        };
+        match f.try_lock() {
+            Ok(()) => false,
+            Err(std::fs::TryLockError::WouldBlock) => true,
+            Err(std::fs::TryLockError::Error(_)) => false,
+        }
+    }
+
+    /// Records the runner that works on the grid now.
+    pub fn save_runner(&self, jobs: usize) -> anyhow::Result<()> {
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("creating {}", self.dir.display()))?;
+        let p = self.dir.join("runner.json");
+        let v = serde_json::json!({ "pid": std::process::id(), "jobs": jobs });
+        std::fs::write(&p, v.to_string()).with_context(|| format!("writing {}", p.display()))?;
+        Ok(())
+    }
+
+    /// `--jobs` of a live runner of this grid, if one is alive.
+    pub fn live_runner_jobs(&self) -> Option<usize> {
+        let t = std::fs::read_to_string(self.dir.join("runner.json")).ok()?;
+        let v: serde_json::Value = serde_json::from_str(&t).ok()?;
+        let pid = u32::try_from(v.get("pid")?.as_u64()?).ok()?;
+        if !crate::progress::alive(pid) {
+            return None;
+        }
+        usize::try_from(v.get("jobs")?.as_u64()?).ok()
+    }
+}
+
+/// Unix seconds now.
+pub fn now() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_lock_is_exclusive_and_released_on_drop() {
+        let dir = std::env::temp_dir().join(format!("rlhps-exp-state-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let s = StateDir::new(dir.clone());
+        assert!(!s.locked("a"));
+        let held = s.try_lock("a").unwrap();
+        assert!(held.is_some());
+        assert!(s.locked("a"));
+        assert!(s.try_lock("a").unwrap().is_none());
+        drop(held);
+        assert!(!s.locked("a"));
+        let mut a = Attempts::default();
+        a.attempts.push(Attempt {
+            commit: Some("abc".into()),
+            started: 1,
+            secs: 2.5,
+            outcome: Outcome::Interrupted,
+            reason: None,
+        });
+        a.attempts.push(Attempt {
+            commit: None,
+            started: 9,
+            secs: 0.0,
+            outcome: Outcome::Running,
+            reason: None,
+        });
+        s.save_attempts("a", &a).unwrap();
+        assert_eq!(s.attempts("a"), a);
+        assert_eq!(a.finished_secs(), 2.5);
+        assert_eq!(a.last_commit().as_deref(), Some("abc"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

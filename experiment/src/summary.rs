@@ -1,0 +1,358 @@
+//! The summary of a finished run (`summary.json` in its folder, copied to
+//! `results/<grid>/<run>.json`): small enough to commit, enough to rebuild every table and plot.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::grid::RunSpec;
+use crate::state::Attempts;
+
+/// Version of the summary layout.
+pub const FORMAT: u32 = 1;
+
+/// Most points of the stored learning curve.
+pub const CURVE_POINTS: usize = 200;
+
+/// Share of the last training episodes averaged into `final_return`.
+pub const FINAL_SHARE: f64 = 0.1;
+
+/// Gaps between metrics rows longer than this are pauses (a stopped run), not work.
+const PAUSE_SECS: f64 = 600.0;
+
+/// The summary of one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Layout version ([`FORMAT`]).
+    pub format: u32,
+    /// Grid the run belongs to (the results subfolder).
+    pub grid: String,
+    /// Run folder name, `<robot>__<condition>__s<seed>`.
+    pub name: String,
+    /// Robot.
+    pub robot: String,
+    /// Condition (`ppo`, `rlhp-700`, `rlhps-1400`, `demo30-1400`, ...).
+    pub condition: String,
+    /// Seed.
+    pub seed: u64,
+    /// The agent's step budget (`agent.total_timesteps`).
+    pub total_timesteps: u64,
+    /// The last step the agent logged.
+    pub steps: u64,
+    /// Training episodes finished.
+    pub episodes: u64,
+    /// Mean true return of the last 10 % of training episodes.
+    pub final_return: f64,
+    /// Episodes averaged into `final_return`.
+    pub final_episodes: u64,
+    /// The agent's last `charts/recent_return` (mean true return of its recent episodes).
+    pub recent_return: Option<f64>,
+    /// Labels in the preference database, by labeler kind (empty for PPO).
+    pub labels: BTreeMap<String, u64>,
+    /// Seconds the run took (the runner's attempts; else the metrics' span without pauses).
+    pub wall_secs: f64,
+    /// The commit the run ran (`git rev-parse HEAD` when the runner started it), if known.
+    pub commit: Option<String>,
+    /// True episodic return against timesteps, binned to at most [`CURVE_POINTS`] points.
+    pub curve: Curve,
+    /// The run's `config.toml`, verbatim.
+    pub config: String,
+}
+
+/// A learning curve: `returns[i]` is the mean true return of the episodes that ended in bin `i`,
+/// at the mean step `steps[i]` of those episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Curve {
+    /// Environment steps.
+    pub steps: Vec<u64>,
+    /// Mean true episodic return.
+    pub returns: Vec<f64>,
+}
+
+/// What `metrics.csv` holds for a summary.
+struct Metrics {
+    /// (step, true episodic return).
+    episodes: Vec<(u64, f64)>,
+    last_recent: Option<f64>,
+    last_step: u64,
+    active_secs: f64,
+}
+
+fn read_metrics(path: &Path) -> anyhow::Result<Metrics> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading {} (is this a run folder?)", path.display()))?;
+    let mut m = Metrics {
+        episodes: Vec::new(),
+        last_recent: None,
+        last_step: 0,
+        active_secs: 0.0,
+    };
+    let mut prev_wall: Option<f64> = None;
+    for line in text.lines().skip(1) {
+        let mut f = line.split(',');
+        let (Some(step), Some(wall), Some(key), Some(value)) =
+            (f.next(), f.next(), f.next(), f.next())
+        else {
+            continue;
+        };
+        let (Ok(step), Ok(wall), Ok(value)) = (
+            step.parse::<u64>(),
+            wall.parse::<f64>(),
+            value.parse::<f64>(),
+        ) else {
+            continue;
+        };
+        m.last_step = m.last_step.max(step);
+        if let Some(p) = prev_wall {
+            let d = wall - p;
+            if d > 0.0 && d < PAUSE_SECS {
+                m.active_secs += d;
+            }
+        }
+        prev_wall = Some(wall);
+        match key {
+            "charts/episodic_return" if value.is_finite() => m.episodes.push((step, value)),
+            "charts/recent_return" if value.is_finite() => m.last_recent = Some(value),
+            _ => {}
+        }
+    }
+    Ok(m)
+}
+
+/// Bins `(step, return)` pairs into at most `points` bins of equal width over `[0, total]`.
+pub fn bin_curve(episodes: &[(u64, f64)], total: u64, points: usize) -> Curve {
+    let points = points.max(1);
+    let width = (total.max(1) as f64 / points as f64).max(1.0);
+    let mut sums = vec![(0.0f64, 0.0f64, 0u64); points];
+    for &(s, r) in episodes {
+        let i = ((s as f64 / width) as usize).min(points - 1);
+        sums[i].0 += s as f64;
+        sums[i].1 += r;
+        sums[i].2 += 1;
+    }
+    let mut c = Curve {
+        steps: Vec::new(),
+        returns: Vec::new(),
+    };
+    for (ss, rs, n) in sums {
+        if n > 0 {
+            c.steps.push((ss / n as f64).round() as u64);
+            c.returns.push(round3(rs / n as f64));
+        }
+    }
+    c
+}
+
+fn round3(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
+}
+
+/// Labels by kind: the predictor's status file, else its database.
+fn labels_by_kind(run: &Path) -> BTreeMap<String, u64> {
+    let from_status = std::fs::read_to_string(run.join("predictor-status.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| {
+            let by = v.get("by_kind")?.as_object()?;
+            Some(
+                by.iter()
+                    .filter_map(|(k, n)| Some((k.clone(), n.as_u64()?)))
+                    .collect::<BTreeMap<_, _>>(),
+            )
+        });
+    if let Some(m) = from_status {
+        return m;
+    }
+    let db = run.join("preferences.sqlite");
+    if !db.is_file() {
+        return BTreeMap::new();
+    }
+    let read = || -> rusqlite::Result<BTreeMap<String, u64>> {
+        let c =
+            rusqlite::Connection::open_with_flags(&db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)?;
+        let mut st =
+            c.prepare("SELECT labeler_kind, COUNT(*) FROM preferences GROUP BY labeler_kind")?;
+        let rows = st.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)?)))?;
+        rows.map(|r| r.map(|(k, n)| (k, n.max(0) as u64))).collect()
+    };
+    match read() {
+        Ok(m) => m,
+        Err(e) => {
+            tracing::warn!("cannot count the labels in {}: {e}", db.display());
+            BTreeMap::new()
+        }
+    }
+}
+
+/// Builds the summary of a finished run folder. `grid` names the results subfolder; `attempts`
+/// (the runner's record, if any) gives the commit and the wall time.
+pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Result<Summary> {
+    let name = run
+        .file_name()
+        .and_then(|n| n.to_str())
+        .with_context(|| format!("{} has no folder name", run.display()))?
+        .to_string();
+    let spec = RunSpec::from_name(&name).with_context(|| {
+        format!("{name} is not named <robot>__<condition>__s<seed> as grid runs are")
+    })?;
+    let config_path = run.join("config.toml");
+    let config = std::fs::read_to_string(&config_path).with_context(|| {
+        format!(
+            "reading {} (a run folder has one once it started)",
+            config_path.display()
+        )
+    })?;
+    let total = crate::progress::budget(run).map_or(0, |b| b.0);
+    let target = crate::progress::target_steps(run).unwrap_or(0);
+    let m = read_metrics(&run.join("metrics.csv"))?;
+    if target == 0 || m.last_step < target {
+        bail!(
+            "{} is not finished: step {} of {target}; carry it on with deploy/rlhps experiment",
+            run.display(),
+            m.last_step
+        );
+    }
+    if m.episodes.is_empty() {
+        bail!(
+            "{} finished no episode: nothing to summarise",
+            run.display()
+        );
+    }
+    let n_final =
+        ((m.episodes.len() as f64 * FINAL_SHARE).ceil() as usize).clamp(1, m.episodes.len());
+    let tail = &m.episodes[m.episodes.len() - n_final..];
+    let final_return = tail.iter().map(|e| e.1).sum::<f64>() / n_final as f64;
+    let (wall_secs, commit) = match attempts {
+        Some(a) if a.finished_secs() > 0.0 => (a.finished_secs(), a.last_commit()),
+        Some(a) => (m.active_secs, a.last_commit()),
+        None => (m.active_secs, None),
+    };
+    Ok(Summary {
+        format: FORMAT,
+        grid: grid.to_string(),
+        name,
+        robot: spec.robot,
+        condition: spec.condition,
+        seed: spec.seed,
+        total_timesteps: total,
+        steps: m.last_step,
+        episodes: m.episodes.len() as u64,
+        final_return: round3(final_return),
+        final_episodes: n_final as u64,
+        recent_return: m.last_recent.map(round3),
+        labels: labels_by_kind(run),
+        wall_secs: (wall_secs * 10.0).round() / 10.0,
+        commit,
+        curve: bin_curve(&m.episodes, total, CURVE_POINTS),
+        config,
+    })
+}
+
+/// Writes `summary.json` into the run folder and a copy to `results/<grid>/<name>.json`.
+pub fn write(s: &Summary, run: &Path, results: Option<&Path>) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(s)? + "\n";
+    let p = run.join("summary.json");
+    std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
+    if let Some(dir) = results {
+        let dir = dir.join(&s.grid);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let p = dir.join(format!("{}.json", s.name));
+        std::fs::write(&p, &text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Reads every `*.json` summary under `dir` (any depth), sorted by grid and name.
+pub fn load_all(dir: &Path) -> anyhow::Result<Vec<Summary>> {
+    fn walk(dir: &Path, out: &mut Vec<Summary>) -> anyhow::Result<()> {
+        let rd = std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?;
+        for e in rd {
+            let p = e?.path();
+            if p.is_dir() {
+                walk(&p, out)?;
+            } else if p.extension().is_some_and(|x| x == "json") {
+                let text = std::fs::read_to_string(&p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                let s: Summary = serde_json::from_str(&text).with_context(|| {
+                    format!(
+                        "{} is not a run summary: rebuild it with rlhps-experiment summarize RUN_DIR",
+                        p.display()
+                    )
+                })?;
+                out.push(s);
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    walk(dir, &mut out)?;
+    out.sort_by(|a, b| (&a.grid, &a.name).cmp(&(&b.grid, &b.name)));
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bins_to_at_most_the_given_points_at_mean_steps() {
+        let eps: Vec<(u64, f64)> = (1..=1000).map(|i| (i * 10, i as f64)).collect();
+        let c = bin_curve(&eps, 10_000, 200);
+        assert_eq!(c.steps.len(), 200);
+        // First bin [0, 50): episodes at 10..40 with returns 1..4.
+        assert_eq!(c.steps[0], 25);
+        assert!((c.returns[0] - 2.5).abs() < 1e-9);
+        // The last episode (step 10 000 = total) falls into the last bin.
+        assert_eq!(*c.steps.last().unwrap(), 9975);
+        let few = bin_curve(&[(5, 1.0), (9000, 3.0)], 10_000, 200);
+        assert_eq!(few.steps, vec![5, 9000]);
+    }
+
+    #[test]
+    fn summarises_a_finished_folder_and_refuses_an_unfinished_one() {
+        let root = std::env::temp_dir().join(format!("rlhps-exp-summary-{}", std::process::id()));
+        let run = root.join("hopper__rlhps-64__s2");
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&run).unwrap();
+        let config =
+            "[agent]\ntotal_timesteps = 1000\n[agent.ppo]\nnum_steps = 100\nnum_minibatches = 2\n";
+        std::fs::write(run.join("config.toml"), config).unwrap();
+        let mut csv = String::from("global_step,wall_time,key,value\n");
+        for i in 1..=20u64 {
+            csv.push_str(&format!(
+                "{},{}.0,charts/episodic_return,{}\n",
+                i * 50,
+                100 + i,
+                i
+            ));
+        }
+        csv.push_str("1000,2000.0,charts/recent_return,19.5\n");
+        std::fs::write(run.join("metrics.csv"), &csv).unwrap();
+        std::fs::write(
+            run.join("predictor-status.json"),
+            r#"{"labels": 64, "by_kind": {"scaled": 60, "oracle": 4}}"#,
+        )
+        .unwrap();
+        let s = build(&run, "smoke", None).unwrap();
+        assert_eq!(
+            (s.robot.as_str(), s.condition.as_str(), s.seed),
+            ("hopper", "rlhps-64", 2)
+        );
+        assert_eq!(s.episodes, 20);
+        // The last 10 % of 20 episodes: returns 19 and 20.
+        assert_eq!(s.final_episodes, 2);
+        assert!((s.final_return - 19.5).abs() < 1e-9);
+        assert_eq!(s.recent_return, Some(19.5));
+        assert_eq!(s.labels["scaled"], 60);
+        // 19 one-second gaps, the 1879 s pause excluded.
+        assert!((s.wall_secs - 19.0).abs() < 1e-9);
+        write(&s, &run, Some(&root.join("results"))).unwrap();
+        let back = load_all(&root.join("results")).unwrap();
+        assert_eq!(back, vec![s]);
+        std::fs::write(run.join("config.toml"), config.replace("1000", "2000")).unwrap();
+        assert!(build(&run, "smoke", None).is_err());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+}
