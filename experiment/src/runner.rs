@@ -212,8 +212,8 @@ pub fn failure_tail(state: &StateDir, spec: &RunSpec, dir: &Path) -> String {
         picked.into_iter().skip(skip).collect()
     };
     for l in read_tail(&state.log_path(&spec.name()), REASON_LINES, false) {
-        // The pipeline's periodic status line says nothing about a failure.
-        if !l.starts_with("[rlhps] step ") {
+        // The pipeline's periodic status line and the attempt's header say nothing of a failure.
+        if !l.starts_with("[rlhps] step ") && !l.starts_with("=== ") {
             out.push(l);
         }
     }
@@ -517,6 +517,41 @@ fn record_end(
     }
 }
 
+/// Stops what a pipeline run left behind when its supervisor died without stopping it (a process
+/// whose pid file is in the run folder and whose command line names the folder).
+fn reap_leftovers(dir: &Path) {
+    let Some(dir_s) = dir.to_str() else { return };
+    let mut left = Vec::new();
+    for name in ["agent", "labeler", "predictor", "supervisor"] {
+        let Ok(t) = std::fs::read_to_string(dir.join("pids").join(format!("{name}.pid"))) else {
+            continue;
+        };
+        let Ok(pid) = t.trim().parse::<u32>() else {
+            continue;
+        };
+        let ours = std::fs::read(format!("/proc/{pid}/cmdline"))
+            .map(|c| String::from_utf8_lossy(&c).contains(dir_s))
+            .unwrap_or(false);
+        if ours && progress::alive(pid) {
+            warn!(
+                "{}: {name} (pid {pid}) outlived its run: SIGTERM",
+                dir.display()
+            );
+            send(pid, libc::SIGTERM);
+            left.push(pid);
+        }
+    }
+    let t = Instant::now();
+    while left.iter().any(|p| progress::alive(*p)) && t.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(POLL);
+    }
+    for p in left {
+        if progress::alive(p) {
+            send(p, libc::SIGKILL);
+        }
+    }
+}
+
 fn finish(
     grid: &Grid,
     setup: &Setup,
@@ -528,6 +563,7 @@ fn finish(
 ) {
     let name = a.spec.name();
     let secs = a.started.elapsed().as_secs_f64();
+    reap_leftovers(&a.dir);
     if progress::is_complete(&a.dir) {
         record_end(state, &a.spec, Some(a.attempt), secs, Outcome::Done, None);
         info!("{name}: done in {secs:.0} s");

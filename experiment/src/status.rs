@@ -29,10 +29,12 @@ pub fn run_state(grid: &Grid, spec: &RunSpec) -> RunState {
     let state = StateDir::new(grid.state_dir());
     let name = spec.name();
     if progress::is_complete(&dir) {
-        let secs = summary_secs(&dir).or_else(|| {
-            let a = state.attempts(&name);
-            (a.finished_secs() > 0.0).then(|| a.finished_secs())
-        });
+        let secs = summary_secs(&dir)
+            .or_else(|| {
+                let a = state.attempts(&name);
+                (a.finished_secs() > 0.0).then(|| a.finished_secs())
+            })
+            .or_else(|| crate::summary::active_secs(&dir));
         return RunState::Done { secs };
     }
     if state.locked(&name) || progress::running_elsewhere(&dir) {

@@ -149,6 +149,14 @@ fn round3(x: f64) -> f64 {
     (x * 1000.0).round() / 1000.0
 }
 
+/// Seconds of work in a run's `metrics.csv` (its span without pauses), for runs no runner timed.
+pub fn active_secs(run: &Path) -> Option<f64> {
+    read_metrics(&run.join("metrics.csv"))
+        .ok()
+        .map(|m| m.active_secs)
+        .filter(|s| *s > 0.0)
+}
+
 /// Labels by kind: the predictor's status file, else its database.
 fn labels_by_kind(run: &Path) -> BTreeMap<String, u64> {
     let from_status = std::fs::read_to_string(run.join("predictor-status.json"))

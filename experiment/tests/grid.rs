@@ -211,6 +211,11 @@ fn smoke_grid_stops_resumes_and_runs_nothing_twice() {
             assert!(s["labels"].as_object().unwrap().is_empty());
         }
     }
+    // The logs of the agent and the predictor carry no colour codes.
+    for log in ["agent", "predictor"] {
+        let t = std::fs::read_to_string(second.join("logs").join(format!("{log}.log"))).unwrap();
+        assert!(!t.contains('\u{1b}'), "colour codes in {log}.log");
+    }
     // A third invocation starts nothing.
     let out = output(deploy(&a.iter().map(String::as_str).collect::<Vec<_>>()));
     assert!(out.status.success(), "{}", text(&out));
@@ -332,4 +337,27 @@ fn the_report_is_rebuilt_from_committed_summaries_alone() {
     }
     assert!(out.join("fixture-hopper.png").is_file());
     let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_failed_start_leaves_no_folder_and_status_knows_a_run_folder() {
+    let root = test_dir("hygiene");
+    let run = root.join("never");
+    let o = output(deploy(&[
+        "run",
+        "--run",
+        run.to_str().unwrap(),
+        "--env",
+        "nosuchrobot",
+    ]));
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(
+        !run.exists(),
+        "deploy/rlhps run left {} behind",
+        run.display()
+    );
+    let o = output(deploy(&["status", root.to_str().unwrap()]));
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("not a run folder"), "{}", text(&o));
+    let _ = std::fs::remove_dir_all(&root);
 }
