@@ -3,7 +3,10 @@
 # folder, logs each to logs/<name>.log, restarts a crashed one with exponential backoff (1 s to
 # 30 s, reset after a minute of good running), restarts the labeler at once with the kind in
 # labeler.kind when swap-labeler asks, and on SIGTERM/SIGINT stops all three with SIGTERM and
-# reaps them (SIGKILL after 30 s). It exits when the agent finishes its budget.
+# reaps them (SIGKILL after 30 s). It exits when the agent finishes its budget. A process that
+# exits with status 78 (EX_CONFIG: misconfigured, e.g. an unknown labeler kind, a port in use, a
+# renderer that cannot start) is never restarted: its reason goes to RUN_DIR/fatal, the whole run
+# stops, and the supervisor exits with 78.
 #
 #   deploy/supervisor.sh RUN_DIR BIN_DIR        (started by `deploy/rlhps run`)
 set -u
@@ -13,6 +16,8 @@ bin="$2"
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 mkdir -p "$run/logs" "$run/pids"
 echo $$ > "$run/pids/supervisor.pid"
+rm -f "$run/fatal"
+fatal=0
 
 log() { printf '%s supervisor: %s\n' "$(date -u +%FT%TZ)" "$*" >> "$run/logs/supervisor.log"; }
 
@@ -49,6 +54,15 @@ while [ "$stopping" = 0 ]; do
     p="${pid[$name]}"
     alive "$p" && continue
     wait "$p" 2>/dev/null; rc=$?
+    if [ "$rc" = 78 ]; then
+      reason="$(sed 's/\x1b\[[0-9;]*m//g' "$run/logs/$name.log" 2>/dev/null | grep -a 'misconfigured' | tail -1 | sed 's/.*misconfigured, not restarting: //')"
+      printf '%s: %s\n' "$name" "${reason:-misconfigured (see $run/logs/$name.log)}" > "$run/fatal"
+      rm -f "$run/swap-requested"
+      log "$name is misconfigured (exit 78), not restarting it; stopping the run: $reason"
+      fatal=1
+      stopping=1
+      break
+    fi
     if [ "$name" = agent ] && [ "$rc" = 0 ] && [ ! -f "$run/agent-restart-requested" ]; then
       log "agent finished its budget"
       stopping=1
@@ -88,3 +102,4 @@ for name in agent labeler predictor; do
 done
 rm -f "$run/pids/supervisor.pid"
 log "stopped"
+[ "$fatal" = 0 ] || exit 78

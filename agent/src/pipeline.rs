@@ -156,13 +156,20 @@ impl Pipeline {
             // Prefer a window inside one episode; early on (a falling Hopper lives ~20 steps)
             // there may be none, and a window across a reset is still a valid clip of scored
             // steps for the reward model and the oracle.
+            let crosses = |s: usize| ends.iter().any(|&e| e >= s && e < s + len - 1);
             let mut s = self.rng.random_range(0..=n - len);
             for _ in 0..16 {
-                if !ends.iter().any(|&e| e >= s && e < s + len - 1) {
+                if !crosses(s) {
                     break;
                 }
                 s = self.rng.random_range(0..=n - len);
             }
+            // Marked so that the human labeler never shows it (qpos jumps at the reset).
+            let flags = if crosses(s) {
+                wire::SEGMENT_CROSSES_RESET
+            } else {
+                0
+            };
             let range = s..s + len;
             let true_return: f64 = raw.true_rewards[range.clone()].iter().sum();
             let header = SegmentHeader {
@@ -176,7 +183,7 @@ impl Pipeline {
                 obs_dim: obs_dim as u32,
                 act_dim: act_dim as u32,
                 nq: nq as u32,
-                reserved: 0,
+                flags,
             };
             self.next_id += 1;
             let mut sample = self

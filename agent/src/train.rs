@@ -107,7 +107,7 @@ fn init_run(a: &InitArgs) -> anyhow::Result<()> {
         c.labeler.kind = rlhps_shared::wire::LabelerKind::ALL
             .into_iter()
             .find(|x| x.name() == k.as_str())
-            .with_context(|| format!("unknown labeler kind '{k}': choose oracle or scaled"))?;
+            .with_context(|| format!("unknown labeler kind '{k}': choose oracle, scaled or human"))?;
     }
     c.validate()?;
     std::fs::create_dir_all(&a.run).with_context(|| format!("creating {}", a.run.display()))?;

@@ -5,29 +5,37 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use anyhow::Context;
+use rlhps_labeler::error::{EXIT_MISCONFIGURED, is_misconfigured, misconfigured};
 use clap::Parser;
 
 use rlhps_shared::config::RunConfig;
 use rlhps_shared::wire::LabelerKind;
 
-/// rlhps-labeler: pairs segments and answers preferences (oracle, scaled).
+/// rlhps-labeler: pairs segments and answers preferences (oracle, scaled, or a person in the
+/// browser: human). A misconfiguration exits with status 78, which the supervisor does not restart.
 #[derive(Parser)]
 #[command(version, about)]
 struct Args {
     /// Run folder (holds config.toml).
     #[arg(long)]
     run: PathBuf,
-    /// Labeler kind, overriding the config: oracle (RLHP) or scaled (RLHPS).
+    /// Labeler kind, overriding the config: oracle (RLHP), scaled (RLHPS) or human (a page).
     #[arg(long)]
     kind: Option<String>,
+    /// Token the labeling page requires (kind human), overriding labeler.human.token.
+    #[arg(long)]
+    token: Option<String>,
 }
 
 fn parse_kind(s: &str) -> anyhow::Result<LabelerKind> {
     LabelerKind::ALL
         .into_iter()
         .find(|k| k.name() == s)
-        .with_context(|| format!("unknown labeler kind '{s}': choose oracle or scaled"))
+        .ok_or_else(|| {
+            misconfigured(format!(
+                "unknown labeler kind '{s}': choose oracle, scaled or human"
+            ))
+        })
 }
 
 fn main() -> ExitCode {
@@ -39,8 +47,14 @@ fn main() -> ExitCode {
         .init();
     let args = Args::parse();
     let result = (|| {
-        let config = RunConfig::load(&args.run.join("config.toml"))
-            .context("the run folder needs its config.toml (deploy/rlhps run writes it)")?;
+        let mut config = RunConfig::load(&args.run.join("config.toml")).map_err(|e| {
+            misconfigured(format!(
+                "{e} (the run folder needs its config.toml: deploy/rlhps run writes it)"
+            ))
+        })?;
+        if let Some(t) = &args.token {
+            config.labeler.human.token = t.clone();
+        }
         let kind = match &args.kind {
             Some(k) => parse_kind(k)?,
             None => config.labeler.kind,
@@ -53,6 +67,10 @@ fn main() -> ExitCode {
     })();
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if is_misconfigured(&e) => {
+            tracing::error!("misconfigured, not restarting: {e:#}");
+            ExitCode::from(EXIT_MISCONFIGURED)
+        }
         Err(e) => {
             tracing::error!("{e:#}");
             ExitCode::FAILURE

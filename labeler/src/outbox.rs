@@ -155,6 +155,15 @@ impl Outbox {
             .query_row("SELECT COUNT(*) FROM made", [], |r| r.get::<_, i64>(0))? as u64)
     }
 
+    /// Labels made so far by labeler kind `kind` (e.g. "human").
+    pub fn made_count_of(&self, kind: &str) -> anyhow::Result<u64> {
+        Ok(self.conn.query_row(
+            "SELECT COUNT(*) FROM made WHERE kind = ?1",
+            params![kind],
+            |r| r.get::<_, i64>(0),
+        )? as u64)
+    }
+
     /// Labels not yet acknowledged.
     pub fn pending_count(&self) -> anyhow::Result<u64> {
         Ok(self

@@ -5,7 +5,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -17,6 +17,7 @@ use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
 use rlhps_shared::services::{self, BACKPRESSURE_TIMEOUT, CONNECTION_REFRESH};
 use rlhps_shared::wire::{self, LabelerKind, MAGIC, PreferenceHeader, WIRE_VERSION};
 
+use crate::human::{HumanLabeler, HumanSegment};
 use crate::oracle::oracle_label;
 use crate::outbox::{Outbox, Pending};
 use crate::pool::{PoolItem, SegmentPool};
@@ -49,6 +50,15 @@ pub struct Status {
     pub rejected_segments: u64,
     /// Labels the predictor refused.
     pub rejected_labels: u64,
+    /// The labeling page (kind human).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub url: Option<String>,
+    /// Pairs rendered and waiting for the person (kind human).
+    #[serde(default)]
+    pub ready_pairs: usize,
+    /// Segments not shown to the person because they cross an episode reset (kind human).
+    #[serde(default)]
+    pub skipped_across_reset: u64,
 }
 
 /// A segment as the pool keeps it.
@@ -58,6 +68,9 @@ pub struct PoolSegment {
     obs: Vec<f32>,
     act: Vec<f32>,
     len: usize,
+    /// `[len, nq]`, kept for the human kind only (the others never draw).
+    qpos: Vec<f32>,
+    arrived: Instant,
 }
 
 impl PoolItem for PoolSegment {
@@ -79,15 +92,25 @@ pub fn run(
     kind: LabelerKind,
     stop: &AtomicBool,
 ) -> anyhow::Result<()> {
-    if matches!(kind, LabelerKind::Human | LabelerKind::Estimator) {
-        bail!(
-            "labeler kind '{}' is not built yet: use oracle or scaled",
+    if kind == LabelerKind::Estimator {
+        return Err(crate::error::misconfigured(format!(
+            "labeler kind '{}' is not built yet: use oracle, scaled or human",
             kind.name()
-        );
+        )));
     }
     let lc = &config.labeler;
     let (obs_dim, act_dim, _) = config.env.dims();
     let mut outbox = Outbox::open(&run_dir.join(OUTBOX_FILE))?;
+    let human = if kind == LabelerKind::Human {
+        Some(HumanLabeler::start(
+            run_dir,
+            &config,
+            &run_dir.join(OUTBOX_FILE),
+            None,
+        )?)
+    } else {
+        None
+    };
     let mut scaled =
         ScaledOracle::with_history(outbox.returns()?).map_err(|e| anyhow::anyhow!("{e}"))?;
     let schedule = LabelSchedule::new(
@@ -107,6 +130,7 @@ pub fn run(
         kind: kind.name().to_string(),
         labels_made: outbox.made_count()?,
         pending: outbox.pending_count()?,
+        url: human.as_ref().map(|h| h.url().to_string()),
         ..Default::default()
     };
     info!(
@@ -208,12 +232,23 @@ pub fn run(
                         && v.header.act_dim as usize == act_dim =>
                 {
                     status.agent_step = status.agent_step.max(v.header.agent_step);
+                    if human.is_some() && !v.header.in_one_episode() {
+                        // A clip across a reset is a teleport: never shown to a person.
+                        status.skipped_across_reset += 1;
+                        continue;
+                    }
                     pool.push(PoolSegment {
                         id: v.header.segment_id,
                         true_return: v.header.true_return,
                         obs: v.obs.to_vec(),
                         act: v.act.to_vec(),
                         len: v.header.len as usize,
+                        qpos: if human.is_some() {
+                            v.qpos.to_vec()
+                        } else {
+                            Vec::new()
+                        },
+                        arrived: Instant::now(),
                     });
                 }
                 Ok(v) => {
@@ -256,8 +291,38 @@ pub fn run(
             }
         }
 
+        // The person: pairs rendered ahead, up to the budget, whatever the schedule says; the
+        // answers are committed to the outbox by the page's server and sent by the resend below.
+        if let Some(h) = &human {
+            h.set_agent_step(status.agent_step);
+            for _ in 0..h.wants(status.labels_made) {
+                let Some((i, j)) = pool.random_pair(&mut rng) else {
+                    break;
+                };
+                let (Some(left), Some(right)) = (pool.get(i), pool.get(j)) else {
+                    break;
+                };
+                if left.len == right.len {
+                    let seg = |s: &PoolSegment| HumanSegment {
+                        id: s.id,
+                        true_return: s.true_return,
+                        len: s.len,
+                        obs: s.obs.clone(),
+                        act: s.act.clone(),
+                        qpos: s.qpos.clone(),
+                        arrived: s.arrived,
+                    };
+                    h.offer(seg(left), seg(right));
+                }
+                pool.mark_asked(i, j);
+            }
+        }
         // New labels on the schedule.
-        let due = schedule.due(status.agent_step, status.labels_made) as usize;
+        let due = if human.is_some() {
+            0
+        } else {
+            schedule.due(status.agent_step, status.labels_made) as usize
+        };
         for _ in 0..due.min(BURST) {
             let pair = match (lc.selection, &ensemble) {
                 (PairSelection::Disagreement, Some(ens)) => {
@@ -327,6 +392,10 @@ pub fn run(
         }
 
         if last_status.elapsed() >= Duration::from_millis(200) {
+            status.labels_made = outbox.made_count()?;
+            if let Some(h) = &human {
+                status.ready_pairs = h.counts().ready;
+            }
             status.pending = outbox.pending_count()?;
             status.pool = pool.len();
             write_status(&status_path, &status);

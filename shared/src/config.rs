@@ -118,6 +118,39 @@ pub struct LabelerConfig {
     pub disagreement_candidates: usize,
     /// Resend a preference not acknowledged after this many milliseconds.
     pub resend_after_ms: u64,
+    /// `[labeler.human]`: the labeling page of `kind = "human"`.
+    pub human: HumanConfig,
+}
+
+/// `[labeler.human]`: the page a person labels on (served by the labeler).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HumanConfig {
+    /// Address to listen on; anything but loopback needs `token`.
+    pub bind: String,
+    /// TCP port (0: any free port; the URL is in labeler-status.json).
+    pub port: u16,
+    /// Token every request must carry (required off loopback; `rlhps-labeler --token` overrides).
+    pub token: String,
+    /// Pixels across one clip (rendered at the size shown).
+    pub width: usize,
+    /// Pixels down one clip.
+    pub height: usize,
+    /// Pairs rendered ahead of the person (3 s an answer needs 1; more absorbs a busy CPU).
+    pub ready_ahead: usize,
+}
+
+impl Default for HumanConfig {
+    fn default() -> Self {
+        Self {
+            bind: "127.0.0.1".into(),
+            port: 8750,
+            token: String::new(),
+            width: 320,
+            height: 240,
+            ready_ahead: 3,
+        }
+    }
 }
 
 /// `[predictor]`: the reward ensemble and its training.
@@ -152,6 +185,7 @@ impl Default for LabelerConfig {
             selection: PairSelection::Random,
             disagreement_candidates: 16,
             resend_after_ms: 2000,
+            human: HumanConfig::default(),
         }
     }
 }

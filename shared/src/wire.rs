@@ -21,7 +21,7 @@ use crate::envs::Robot;
 /// `b"RLHP"`: the first field of every header.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"RLHP");
 /// Bumped whenever a header or payload layout changes.
-pub const WIRE_VERSION: u32 = 1;
+pub const WIRE_VERSION: u32 = 2;
 
 /// A message that must not be used, and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -144,9 +144,15 @@ pub struct SegmentHeader {
     pub act_dim: u32,
     /// qpos length.
     pub nq: u32,
-    /// Keeps the layout free of implicit padding.
-    pub reserved: u32,
+    /// Bit set of `SEGMENT_*` flags ([`SEGMENT_CROSSES_RESET`]); also keeps the layout free of
+    /// implicit padding.
+    pub flags: u32,
 }
+
+/// [`SegmentHeader::flags`] bit: the window crosses an episode reset, so its qpos jumps (a
+/// teleport on screen). Fine for the reward model and the synthetic oracles; never shown to a
+/// person.
+pub const SEGMENT_CROSSES_RESET: u32 = 1;
 
 /// A segment decoded from a payload, borrowing it.
 #[derive(Debug, Clone, Copy)]
@@ -164,6 +170,11 @@ pub struct SegmentView<'a> {
 }
 
 impl SegmentHeader {
+    /// Whether the segment lies inside one episode (may be shown to a person).
+    pub fn in_one_episode(&self) -> bool {
+        self.flags & SEGMENT_CROSSES_RESET == 0
+    }
+
     /// Floats in the payload this header describes.
     pub fn payload_len(&self) -> usize {
         let len = self.len as usize;

@@ -386,7 +386,7 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
         obs_dim: obs_dim as u32,
         act_dim: act_dim as u32,
         nq: nq as u32,
-        reserved: 0,
+        flags: 0,
     };
     for (h, bad_at) in [
         (seg, Some(1usize)),

@@ -1,0 +1,273 @@
+//! The `human` labeler kind: a person answers in the browser, on a page this process serves.
+//!
+//! # Layout
+//! - [`queue`]: the pairs rendered ahead, open on pages, answered or skipped.
+//! - [`render`]: the render thread (MuJoCo offscreen, `rlhps_render`).
+//! - [`server`]: the HTTP server (axum on a tokio thread), the page and the answer path.
+//!
+//! The labeler loop offers pairs ([`HumanLabeler::offer`]) whenever fewer than `ready_ahead`
+//! are rendered and the budget allows, independent of the label schedule: the person may answer
+//! faster than the schedule, up to the budget, and the agent never waits for the person. An
+//! answer is committed to the outbox by the HTTP handler before the page hears "saved"; the
+//! loop's resend path then delivers it to the predictor, at least once, like every other label.
+
+pub mod queue;
+pub mod render;
+pub mod server;
+
+use std::net::{IpAddr, SocketAddr, TcpListener};
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use anyhow::Context;
+use rand::Rng;
+use tracing::{info, warn};
+
+use rlhps_render::RenderSize;
+use rlhps_shared::config::RunConfig;
+
+use crate::error::misconfigured;
+use crate::outbox::Outbox;
+use queue::{Clip, PairQueue, QueueCounts};
+use render::{ReadyTimes, RenderJob, RenderThread};
+use server::Shared;
+
+/// A segment as offered to the person: what the outbox needs and the qpos to draw.
+pub struct HumanSegment {
+    /// Segment id.
+    pub id: u64,
+    /// True return (kept in the outbox for the scaled oracle's history; never shown).
+    pub true_return: f64,
+    /// Steps.
+    pub len: usize,
+    /// Observations.
+    pub obs: Vec<f32>,
+    /// Actions.
+    pub act: Vec<f32>,
+    /// `[len, nq]`.
+    pub qpos: Vec<f32>,
+    /// When it arrived.
+    pub arrived: Instant,
+}
+
+/// The running human labeler: render thread, HTTP server, shared state.
+pub struct HumanLabeler {
+    shared: Arc<Shared>,
+    render: RenderThread,
+    ready_ahead: usize,
+    url: String,
+    ready_times: ReadyTimes,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    http: Option<JoinHandle<()>>,
+}
+
+impl HumanLabeler {
+    /// Starts the renderer and the server for the run in `run_dir`, its outbox at `outbox_path`.
+    /// `token` overrides `labeler.human.token`. Every failure here is a misconfiguration (the
+    /// error says what to change) and stops the labeler for good.
+    pub fn start(
+        run_dir: &Path,
+        config: &RunConfig,
+        outbox_path: &Path,
+        token: Option<String>,
+    ) -> anyhow::Result<Self> {
+        let h = &config.labeler.human;
+        let token = token.unwrap_or_else(|| h.token.clone());
+        let token = (!token.is_empty()).then_some(token);
+        let ip: IpAddr = h.bind.parse().map_err(|_| {
+            misconfigured(format!(
+                "labeler.human.bind = '{}' is not an IP address: use 127.0.0.1 (this machine only) or an address of this machine",
+                h.bind
+            ))
+        })?;
+        if !ip.is_loopback() && token.is_none() {
+            return Err(misconfigured(format!(
+                "labeler.human.bind = {ip} is reachable from other machines: set labeler.human.token (or rlhps-labeler --token) to a secret, or bind 127.0.0.1"
+            )));
+        }
+        if let Some(t) = &token
+            && (t.len() < 8 || !t.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'))
+        {
+            return Err(misconfigured(
+                "labeler.human.token must be at least 8 letters, digits, '-' or '_'",
+            ));
+        }
+        if h.ready_ahead == 0 {
+            return Err(misconfigured(
+                "labeler.human.ready_ahead must be at least 1",
+            ));
+        }
+        let listener = TcpListener::bind(SocketAddr::new(ip, h.port)).map_err(|e| {
+            misconfigured(format!(
+                "cannot listen on {ip}:{}: {e} (another labeler or program has the port? set labeler.human.port to a free port, or 0 for any)",
+                h.port
+            ))
+        })?;
+        listener
+            .set_nonblocking(true)
+            .context("making the listener non-blocking")?;
+        let addr = listener.local_addr()?;
+
+        let queue = Arc::new(Mutex::new(PairQueue::new()));
+        let ready_times: ReadyTimes = Arc::default();
+        let size = RenderSize {
+            width: h.width,
+            height: h.height,
+        };
+        let render = RenderThread::start(config.env, size, queue.clone(), ready_times.clone())
+            .map_err(misconfigured)?;
+        let shared = Arc::new(Shared {
+            queue,
+            outbox: Mutex::new(Outbox::open(outbox_path)?),
+            token: token.clone(),
+            robot: config.env,
+            total_labels: config.labeler.total_labels,
+            total_timesteps: config.agent.total_timesteps,
+            agent_step: Mutex::new(0),
+            predictor_status: run_dir.join("predictor-status.json"),
+            dt: render.dt,
+            size: (h.width, h.height),
+        });
+        let host = if ip.is_unspecified() {
+            "127.0.0.1".to_string()
+        } else {
+            match ip {
+                IpAddr::V6(v6) => format!("[{v6}]"),
+                IpAddr::V4(v4) => v4.to_string(),
+            }
+        };
+        let url = match &token {
+            Some(t) => format!("http://{host}:{}/?token={t}", addr.port()),
+            None => format!("http://{host}:{}/", addr.port()),
+        };
+
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let app = server::app(shared.clone());
+        let http = std::thread::Builder::new()
+            .name("human-http".into())
+            .spawn(move || {
+                let rt = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt,
+                    Err(e) => {
+                        warn!("starting the page's runtime: {e}");
+                        return;
+                    }
+                };
+                rt.block_on(async move {
+                    let listener = match tokio::net::TcpListener::from_std(listener) {
+                        Ok(l) => l,
+                        Err(e) => {
+                            warn!("listening: {e}");
+                            return;
+                        }
+                    };
+                    let served = axum::serve(listener, app)
+                        .with_graceful_shutdown(async {
+                            let _ = rx.await;
+                        })
+                        .await;
+                    if let Err(e) = served {
+                        warn!("the labeling page stopped: {e}");
+                    }
+                });
+            })?;
+        info!(%url, "labeling page ready");
+        Ok(Self {
+            shared,
+            render,
+            ready_ahead: h.ready_ahead,
+            url,
+            ready_times,
+            shutdown: Some(tx),
+            http: Some(http),
+        })
+    }
+
+    /// The page's address (with the token, if any).
+    pub fn url(&self) -> &str {
+        &self.url
+    }
+
+    /// Ready, open and rendering pairs.
+    pub fn counts(&self) -> QueueCounts {
+        self.shared
+            .queue
+            .lock()
+            .map(|q| q.counts())
+            .unwrap_or_default()
+    }
+
+    /// Milliseconds from arrival to ready of every pair rendered so far.
+    pub fn ready_times(&self) -> Vec<f64> {
+        self.ready_times.lock().map(|t| t.clone()).unwrap_or_default()
+    }
+
+    /// Pairs to offer now: up to `ready_ahead` rendered or rendering, and no more than the
+    /// budget left after `made` labels and the pairs already out.
+    pub fn wants(&self, made: u64) -> usize {
+        let c = self.counts();
+        let out = c.ready + c.rendering + c.open;
+        let budget_left = self.shared.total_labels.saturating_sub(made) as usize;
+        self.ready_ahead
+            .saturating_sub(c.ready + c.rendering)
+            .min(budget_left.saturating_sub(out))
+    }
+
+    /// Newest agent timestep, for the page.
+    pub fn set_agent_step(&self, step: u64) {
+        if let Ok(mut s) = self.shared.agent_step.lock() {
+            *s = step;
+        }
+    }
+
+    /// Offers a pair (both inside one episode, of equal length) for rendering and showing.
+    pub fn offer(&self, left: HumanSegment, right: HumanSegment) {
+        let offered_at = left.arrived.max(right.arrived);
+        let clip = |s: HumanSegment| {
+            (
+                Clip {
+                    segment_id: s.id,
+                    true_return: s.true_return,
+                    len: s.len,
+                    obs: s.obs,
+                    act: s.act,
+                    jpeg: Arc::default(),
+                    frames: 0,
+                    fps: 0.0,
+                },
+                s.qpos,
+            )
+        };
+        let job = RenderJob {
+            id: rand::rng().random(),
+            left: clip(left),
+            right: clip(right),
+            offered_at,
+        };
+        if let Ok(mut q) = self.shared.queue.lock() {
+            q.rendering_started();
+        }
+        if !self.render.submit(job) {
+            warn!("the render thread is gone; the pair is dropped");
+            if let Ok(mut q) = self.shared.queue.lock() {
+                q.rendering_failed();
+            }
+        }
+    }
+}
+
+impl Drop for HumanLabeler {
+    fn drop(&mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        if let Some(h) = self.http.take() {
+            let _ = h.join();
+        }
+    }
+}
