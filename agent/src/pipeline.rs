@@ -149,26 +149,29 @@ impl Pipeline {
         if n < len {
             return Ok(());
         }
-        // dones: step t ended an episode -> no window may contain t and t + 1.
-        let ends: Vec<usize> = (0..n).filter(|&t| raw.done[t]).collect();
+        // dones: step t ended an episode -> no window may contain t and t + 1. next_end[s] is
+        // the first t >= s that ended an episode, so the window at s lies inside one episode
+        // iff next_end[s] >= s + len - 1 (an episode may end on its last step).
+        let mut next_end = vec![usize::MAX; n + 1];
+        for t in (0..n).rev() {
+            next_end[t] = if raw.done[t] { t } else { next_end[t + 1] };
+        }
+        let inside: Vec<usize> = (0..=n - len)
+            .filter(|&s| next_end[s] >= s + len - 1)
+            .collect();
         let mut sent = 0;
         while sent < cfg.segments_per_rollout {
-            // Prefer a window inside one episode; early on (a falling Hopper lives ~20 steps)
-            // there may be none, and a window across a reset is still a valid clip of scored
-            // steps for the reward model and the oracle.
-            let crosses = |s: usize| ends.iter().any(|&e| e >= s && e < s + len - 1);
-            let mut s = self.rng.random_range(0..=n - len);
-            for _ in 0..16 {
-                if !crosses(s) {
-                    break;
-                }
-                s = self.rng.random_range(0..=n - len);
-            }
-            // Marked so that the human labeler never shows it (qpos jumps at the reset).
-            let flags = if crosses(s) {
-                wire::SEGMENT_CROSSES_RESET
+            // Uniform over the windows inside one episode (a person may only see those). Early
+            // on (a falling Hopper lives ~20 steps) there may be none, and a window across a
+            // reset is still a valid clip of scored steps for the reward model and the oracle:
+            // it is flagged, and the human labeler never shows it.
+            let (s, flags) = if inside.is_empty() {
+                (
+                    self.rng.random_range(0..=n - len),
+                    wire::SEGMENT_CROSSES_RESET,
+                )
             } else {
-                0
+                (inside[self.rng.random_range(0..inside.len())], 0)
             };
             let range = s..s + len;
             let true_return: f64 = raw.true_rewards[range.clone()].iter().sum();

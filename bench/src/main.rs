@@ -26,6 +26,7 @@ use serde::Serialize;
 use serde_json::json;
 
 mod pipeline;
+mod render;
 
 #[derive(Parser)]
 #[command(about = "RLHPS-rs benchmarks (figures and ratios measured in one run)")]
@@ -36,6 +37,30 @@ struct Args {
 
 #[derive(Subcommand)]
 enum What {
+    /// The human labeler's clips: frames/s per robot, and pairs ready ahead of a scripted person.
+    Render {
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Frames timed per robot.
+        #[arg(long, default_value_t = 120)]
+        frames: usize,
+        /// Frame width (the page's default).
+        #[arg(long, default_value_t = 320)]
+        width: usize,
+        /// Frame height.
+        #[arg(long, default_value_t = 240)]
+        height: usize,
+        /// Also run the scripted person on a real run for this many minutes (0: skip).
+        #[arg(long, default_value_t = 0.0)]
+        minutes: f64,
+        /// Seconds the scripted person takes per answer.
+        #[arg(long, default_value_t = 3.0)]
+        answer_every: f64,
+        /// Only these robots (default: all five).
+        #[arg(long, value_delimiter = ',')]
+        robots: Vec<Robot>,
+    },
     /// Agent SPS inside the three-process run against PPO alone; segment and weights latency.
     Pipeline {
         /// Print one JSON object instead of the table.
@@ -355,8 +380,77 @@ fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn bench_render(
+    json: bool,
+    frames: usize,
+    width: usize,
+    height: usize,
+    minutes: f64,
+    answer_every: f64,
+    robots: Vec<Robot>,
+) -> anyhow::Result<()> {
+    let robots = if robots.is_empty() {
+        Robot::ALL.to_vec()
+    } else {
+        robots
+    };
+    let size = rlhps_render::RenderSize { width, height };
+    let rows = render::frames(&robots, frames, size)?;
+    let pairs = if minutes > 0.0 {
+        let exe = std::env::current_exe().context("bench path")?;
+        let bin_dir = exe.parent().context("binary folder")?.to_path_buf();
+        let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        Some(render::pairs(&repo, &bin_dir, minutes, answer_every)?)
+    } else {
+        None
+    };
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({"benchmark": "render", "width": width, "height": height, "frames": rows, "pairs": pairs}))?
+        );
+        return Ok(());
+    }
+    println!("offscreen MuJoCo frames at {width}x{height}, one thread (offsamples 0, shadowsize 1024)");
+    println!(
+        "{:<12} {:>10} {:>16} {:>14}",
+        "robot", "frames/s", "frames/s + JPEG", "KiB/frame"
+    );
+    for r in &rows {
+        println!(
+            "{:<12} {:>10.1} {:>16.1} {:>14.1}",
+            r.robot, r.frames_per_s, r.frames_per_s_with_jpeg, r.jpeg_kib_per_frame
+        );
+    }
+    if let Some(p) = pairs {
+        println!(
+            "scripted person, one answer every {} s, {} answers on a real Hopper run:",
+            p.answer_every_s, p.answers
+        );
+        println!(
+            "  pairs ready ahead min/median/max {:?}; asked with none ready: {}; first pair after {:.1} s",
+            p.ready_ahead_min_median_max, p.times_no_pair_ready, p.first_pair_s
+        );
+        println!(
+            "  segment arrival -> both clips ready (ms, median, p99): {}; renderer hand-over -> ready: {}; pairs rendered {}",
+            p.arrival_to_ready_ms, p.render_ms, p.rendered_pairs
+        );
+    }
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Args::parse().what {
+        What::Render {
+            json,
+            frames,
+            width,
+            height,
+            minutes,
+            answer_every,
+            robots,
+        } => bench_render(json, frames, width, height, minutes, answer_every, robots),
         What::Pipeline { json, iterations } => bench_pipeline(json, iterations),
         What::Ppo {
             json,

@@ -59,6 +59,25 @@ pub struct Status {
     /// Segments not shown to the person because they cross an episode reset (kind human).
     #[serde(default)]
     pub skipped_across_reset: u64,
+    /// Pairs rendered since start (kind human).
+    #[serde(default)]
+    pub rendered_pairs: usize,
+    /// Median and p99 ms from a pair's newer segment arriving to both clips ready (kind human).
+    #[serde(default)]
+    pub arrival_to_ready_ms: [f64; 2],
+    /// Median and p99 ms from a pair's hand-over to the renderer to both clips ready.
+    #[serde(default)]
+    pub render_ms: [f64; 2],
+}
+
+/// Median and 99th percentile (nearest rank) of `v`; zeros when empty.
+fn median_p99(mut v: Vec<f64>) -> [f64; 2] {
+    if v.is_empty() {
+        return [0.0, 0.0];
+    }
+    v.sort_by(f64::total_cmp);
+    let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    [rank(0.5), rank(0.99)]
 }
 
 /// A segment as the pool keeps it.
@@ -294,7 +313,7 @@ pub fn run(
         // The person: pairs rendered ahead, up to the budget, whatever the schedule says; the
         // answers are committed to the outbox by the page's server and sent by the resend below.
         if let Some(h) = &human {
-            h.set_agent_step(status.agent_step);
+            h.set_loop_status(status.agent_step, status.skipped_across_reset);
             for _ in 0..h.wants(status.labels_made) {
                 let Some((i, j)) = pool.random_pair(&mut rng) else {
                     break;
@@ -395,6 +414,10 @@ pub fn run(
             status.labels_made = outbox.made_count()?;
             if let Some(h) = &human {
                 status.ready_pairs = h.counts().ready;
+                let times = h.ready_times();
+                status.rendered_pairs = times.len();
+                status.arrival_to_ready_ms = median_p99(times.iter().map(|t| t.0).collect());
+                status.render_ms = median_p99(times.iter().map(|t| t.1).collect());
             }
             status.pending = outbox.pending_count()?;
             status.pool = pool.len();

@@ -126,6 +126,7 @@ impl HumanLabeler {
             total_labels: config.labeler.total_labels,
             total_timesteps: config.agent.total_timesteps,
             agent_step: Mutex::new(0),
+            skipped_across_reset: Default::default(),
             predictor_status: run_dir.join("predictor-status.json"),
             dt: render.dt,
             size: (h.width, h.height),
@@ -202,8 +203,8 @@ impl HumanLabeler {
             .unwrap_or_default()
     }
 
-    /// Milliseconds from arrival to ready of every pair rendered so far.
-    pub fn ready_times(&self) -> Vec<f64> {
+    /// (arrival to ready, hand-over to ready) in ms of every pair rendered so far.
+    pub fn ready_times(&self) -> Vec<(f64, f64)> {
         self.ready_times.lock().map(|t| t.clone()).unwrap_or_default()
     }
 
@@ -218,11 +219,14 @@ impl HumanLabeler {
             .min(budget_left.saturating_sub(out))
     }
 
-    /// Newest agent timestep, for the page.
-    pub fn set_agent_step(&self, step: u64) {
+    /// Newest agent timestep and the segments skipped across a reset, for the page.
+    pub fn set_loop_status(&self, agent_step: u64, skipped_across_reset: u64) {
         if let Ok(mut s) = self.shared.agent_step.lock() {
-            *s = step;
+            *s = agent_step;
         }
+        self.shared
+            .skipped_across_reset
+            .store(skipped_across_reset, std::sync::atomic::Ordering::Relaxed);
     }
 
     /// Offers a pair (both inside one episode, of equal length) for rendering and showing.
@@ -248,6 +252,7 @@ impl HumanLabeler {
             left: clip(left),
             right: clip(right),
             offered_at,
+            submitted_at: Instant::now(),
         };
         if let Ok(mut q) = self.shared.queue.lock() {
             q.rendering_started();
@@ -266,8 +271,17 @@ impl Drop for HumanLabeler {
         if let Some(tx) = self.shutdown.take() {
             let _ = tx.send(());
         }
+        // Graceful: requests in flight finish. A browser's idle keep-alive connection must not
+        // hold the labeler up, so wait at most a few seconds, then leave the thread to exit
+        // with the process.
         if let Some(h) = self.http.take() {
-            let _ = h.join();
+            let deadline = Instant::now() + std::time::Duration::from_secs(3);
+            while !h.is_finished() && Instant::now() < deadline {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            if h.is_finished() {
+                let _ = h.join();
+            }
         }
     }
 }

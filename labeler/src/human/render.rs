@@ -25,10 +25,13 @@ pub struct RenderJob {
     pub right: (Clip, Vec<f32>),
     /// When the newer of its two segments arrived.
     pub offered_at: Instant,
+    /// When it was handed to the render thread.
+    pub submitted_at: Instant,
 }
 
-/// Milliseconds from a pair's arrival to both clips ready, one entry a pair (for measuring).
-pub type ReadyTimes = Arc<Mutex<Vec<f64>>>;
+/// Per pair rendered: milliseconds from the arrival of its newer segment to both clips ready,
+/// and from its hand-over to the render thread to both clips ready (for measuring).
+pub type ReadyTimes = Arc<Mutex<Vec<(f64, f64)>>>;
 
 /// The render thread's handle; dropping it ends the thread after the job in hand.
 pub struct RenderThread {
@@ -99,7 +102,7 @@ fn render_loop(
     renderer: &mut ClipRenderer,
     rx: &Receiver<RenderJob>,
     queue: &Mutex<PairQueue>,
-    ready_times: &Mutex<Vec<f64>>,
+    ready_times: &Mutex<Vec<(f64, f64)>>,
 ) {
     info!(robot = renderer.robot().name(), "render thread started");
     while let Ok(job) = rx.recv() {
@@ -137,7 +140,10 @@ fn render_loop(
         });
         drop(q);
         if let Ok(mut t) = ready_times.lock() {
-            t.push(now.duration_since(job.offered_at).as_secs_f64() * 1e3);
+            t.push((
+                now.duration_since(job.offered_at).as_secs_f64() * 1e3,
+                now.duration_since(job.submitted_at).as_secs_f64() * 1e3,
+            ));
         }
         tracing::debug!(
             pair = job.id,

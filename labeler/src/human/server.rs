@@ -63,6 +63,8 @@ pub struct Shared {
     pub total_timesteps: u64,
     /// Newest agent timestep the labeler has seen.
     pub agent_step: Mutex<u64>,
+    /// Segments not shown because they cross an episode reset.
+    pub skipped_across_reset: std::sync::atomic::AtomicU64,
     /// `predictor-status.json`.
     pub predictor_status: PathBuf,
     /// Seconds of robot time per environment step (Gymnasium's dt).
@@ -235,6 +237,7 @@ fn progress_json(s: &Shared) -> Value {
         "total_timesteps": s.total_timesteps,
         "val_accuracy": predictor["val_accuracy"],
         "weights_version": predictor["weights_version"],
+        "skipped_across_reset": s.skipped_across_reset.load(std::sync::atomic::Ordering::Relaxed),
         "ready": counts.ready,
         "open": counts.open,
         "rendering": counts.rendering,

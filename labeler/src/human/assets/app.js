@@ -64,7 +64,10 @@
       showProgress(d.progress);
       if (!d.pair) {
         state.pair = null;
-        status("rendering the next pair (waiting for the agent's segments)…");
+        const p = d.progress || {};
+        status(p.labels >= p.budget
+          ? "the label budget is used up: thank you"
+          : `rendering the next pair (waiting for the agent's clips that lie inside one episode; ${p.skipped_across_reset || 0} crossed a reset and are not shown)…`);
         waitTimer = setTimeout(loadPair, 500);
         return;
       }

@@ -1,0 +1,680 @@
+//! A person labels in the browser: a real short run (`deploy/rlhps run --labeler human`) and
+//! real headless Chromium (Debian's `chromium` + `chromium-driver`, over WebDriver with
+//! fantoccini). The page plays two clips whose frames change; the slider at 0.8 and Submit put a
+//! label with z = 0.8 and kind `human` into the predictor's `preferences.sqlite`; each bad input
+//! is refused with a 4xx that the page shows and changes nothing; a reload keeps the open pair,
+//! two pages get two pairs; human -> scaled -> human keeps every answer; a token-protected
+//! labeler answers 401 without its token and serves the page with it; misconfigurations (port in
+//! use, off-loopback without a token, unknown kind) stop `deploy/rlhps run` at once with the
+//! reason.
+//!
+//! `RLHPS_SCREENSHOTS=DIR` saves the page's screenshots there (docs/ has the committed ones).
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fantoccini::{Client, ClientBuilder, Locator};
+use rlhps_tests::util::{bin, test_dir};
+use serde_json::{Value, json};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn deploy(args: &[&str]) -> std::process::Output {
+    Command::new(repo().join("deploy/rlhps"))
+        .args(args)
+        .env("RLHPS_BIN_DIR", bin("rlhps-agent").parent().unwrap())
+        .output()
+        .expect("running deploy/rlhps")
+}
+
+fn config(kind: &str, port: u16, extra: &str) -> String {
+    format!(
+        "env = \"hopper\"\nseed = 5\n[agent]\ntotal_timesteps = 400000\ncheckpoint_every = 50\nsegment_len = 25\nsegments_per_rollout = 8\n\
+         [agent.ppo]\nnum_steps = 1024\nnum_minibatches = 16\nupdate_epochs = 2\n\
+         [labeler]\nkind = \"{kind}\"\ntotal_labels = 40\ninitial_fraction = 0.1\nresend_after_ms = 300\n\
+         [labeler.human]\nport = {port}\n{extra}\n\
+         [predictor]\nmin_labels = 2\nepochs_per_round = 1\n"
+    )
+}
+
+/// A run under `deploy/rlhps run --detach`, stopped when dropped.
+struct Run {
+    dir: PathBuf,
+    /// What `deploy/rlhps run` printed on stderr.
+    stderr: String,
+}
+
+impl Run {
+    fn start(name: &str, kind: &str, extra: &str) -> Run {
+        let root = test_dir(name);
+        let cfg = root.join("test.toml");
+        std::fs::write(&cfg, config(kind, 0, extra)).unwrap();
+        let dir = root.join("run");
+        let out = deploy(&[
+            "run",
+            "--run",
+            dir.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--detach",
+        ]);
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(out.status.success(), "deploy/rlhps run failed: {stderr}");
+        Run { dir, stderr }
+    }
+
+    fn status(&self, file: &str) -> Value {
+        std::fs::read_to_string(self.dir.join(file))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(Value::Null)
+    }
+
+    fn url(&self) -> String {
+        self.status("labeler-status.json")["url"]
+            .as_str()
+            .unwrap_or("")
+            .to_string()
+    }
+
+    /// (z, kind) of every label in the predictor's database.
+    fn labels(&self) -> Vec<(f64, String)> {
+        let path = self.dir.join("preferences.sqlite");
+        let Ok(conn) =
+            rusqlite::Connection::open_with_flags(&path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+        else {
+            return vec![];
+        };
+        let Ok(mut stmt) = conn.prepare("SELECT z, labeler_kind FROM preferences ORDER BY seq")
+        else {
+            return vec![];
+        };
+        stmt.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+            .map(|rows| rows.filter_map(Result::ok).collect())
+            .unwrap_or_default()
+    }
+
+    fn human_labels(&self) -> usize {
+        self.labels().iter().filter(|(_, k)| k == "human").count()
+    }
+
+    /// Labels in the labeler's outbox (every label made).
+    fn made(&self) -> i64 {
+        let path = self.dir.join("labeler-outbox.sqlite");
+        rusqlite::Connection::open_with_flags(&path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+            .and_then(|c| c.query_row("SELECT COUNT(*) FROM made", [], |r| r.get(0)))
+            .unwrap_or(-1)
+    }
+
+    fn log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join("logs").join(format!("{name}.log")))
+            .unwrap_or_default()
+    }
+
+    fn wait(&self, what: &str, secs: u64, mut cond: impl FnMut(&Run) -> bool) {
+        let start = Instant::now();
+        while !cond(self) {
+            assert!(
+                start.elapsed() < Duration::from_secs(secs),
+                "timed out after {secs} s waiting for {what}\nsupervisor:\n{}\nlabeler:\n{}\npredictor:\n{}",
+                tail(&self.log("supervisor")),
+                tail(&self.log("labeler")),
+                tail(&self.log("predictor"))
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        let _ = deploy(&["stop", self.dir.to_str().unwrap_or("")]);
+    }
+}
+
+fn tail(s: &str) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(15)..].join("\n")
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// chromedriver on a free port, killed when dropped.
+struct Driver {
+    child: Child,
+    port: u16,
+    _profile: PathBuf,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn chromedriver() -> Driver {
+    for exe in ["/usr/bin/chromium", "/usr/bin/chromedriver"] {
+        assert!(
+            Path::new(exe).is_file(),
+            "{exe} is missing: run deploy/rlhps setup (it installs Debian's chromium and chromium-driver)"
+        );
+    }
+    let port = free_port();
+    let child = Command::new("/usr/bin/chromedriver")
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting chromedriver");
+    let start = Instant::now();
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "chromedriver did not listen"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Driver {
+        child,
+        port,
+        _profile: test_dir("chromium-profile"),
+    }
+}
+
+async fn browser(driver: &Driver) -> Client {
+    let mut caps = serde_json::Map::new();
+    caps.insert(
+        "goog:chromeOptions".into(),
+        json!({
+            "binary": "/usr/bin/chromium",
+            "args": [
+                "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--disable-background-networking", "--disable-component-update", "--no-first-run",
+                "--window-size=1000,900",
+                format!("--user-data-dir={}", driver._profile.display()),
+            ],
+        }),
+    );
+    ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&format!("http://127.0.0.1:{}", driver.port))
+        .await
+        .expect("a Chromium session over WebDriver")
+}
+
+async fn js(c: &Client, script: &str) -> Value {
+    c.execute(script, vec![])
+        .await
+        .unwrap_or_else(|e| panic!("script failed: {e}\n{script}"))
+}
+
+async fn wait_js(c: &Client, what: &str, secs: u64, script: &str) -> Value {
+    let start = Instant::now();
+    loop {
+        let v = js(c, script).await;
+        if !v.is_null() && v != json!(false) {
+            return v;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(secs),
+            "timed out after {secs} s waiting for {what}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// The id of the pair the page shows, once both clips are loaded and drawing.
+async fn shown_pair(c: &Client) -> String {
+    wait_js(
+        c,
+        "a pair on the page",
+        90,
+        "const s = window.rlhps && window.rlhps.state; return s && s.pair && s.left && s.framesDrawn > 2 ? s.pair.id : null;",
+    )
+    .await
+    .as_str()
+    .unwrap()
+    .to_string()
+}
+
+async fn screenshot(c: &Client, name: &str) {
+    if let Ok(dir) = std::env::var("RLHPS_SCREENSHOTS") {
+        let png = c.screenshot().await.expect("screenshot");
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(Path::new(&dir).join(name), png).unwrap();
+    }
+}
+
+/// POSTs from the page (its cookies, its error display) and returns `[status, message shown]`.
+async fn page_post(c: &Client, path: &str, body: &str, content_type: &str) -> (u64, String) {
+    let script = format!(
+        "return window.rlhps.post({}, {}, {}).then(r => [r.status, document.getElementById('error').textContent]);",
+        json!(path),
+        json!(body),
+        json!(content_type)
+    );
+    let v = js(c, &script).await;
+    (
+        v[0].as_u64().unwrap_or(0),
+        v[1].as_str().unwrap_or("").to_string(),
+    )
+}
+
+/// A raw HTTP/1.1 GET: (status, body).
+fn http_get(url_base: &str, path: &str, header: &str) -> (u16, String) {
+    let hostport = url_base
+        .trim_start_matches("http://")
+        .split('/')
+        .next()
+        .unwrap();
+    let mut s = TcpStream::connect(hostport).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(
+        s,
+        "GET {path} HTTP/1.1\r\nHost: {hostport}\r\n{header}Connection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut out = String::new();
+    let _ = s.read_to_string(&mut out);
+    let status = out
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    (status, out)
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn a_person_labels_in_chromium_while_training_runs() {
+    let run = Run::start("human", "human", "");
+    let url = run.url();
+    assert!(url.starts_with("http://127.0.0.1:"), "url {url:?}");
+    assert!(
+        run.stderr.contains(&format!("label in your browser: {url}")),
+        "deploy/rlhps run prints the URL: {}",
+        run.stderr
+    );
+    let status = deploy(&["status", run.dir.to_str().unwrap()]);
+    assert!(
+        String::from_utf8_lossy(&status.stdout).contains(&format!("labeling page: {url}")),
+        "deploy/rlhps status shows the URL"
+    );
+
+    let driver = chromedriver();
+    let c = browser(&driver).await;
+    c.goto(&url).await.unwrap();
+    let first = shown_pair(&c).await;
+
+    // Two clips whose frames change, drawn in step (one clock, one frame index).
+    let snap = "return [document.getElementById('left').toDataURL('image/png'), document.getElementById('right').toDataURL('image/png'), window.rlhps.state.lastIndex];";
+    let a = js(&c, snap).await;
+    let start = Instant::now();
+    let (mut left_changed, mut right_changed) = (false, false);
+    while !(left_changed && right_changed) {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the clips' frames do not change"
+        );
+        tokio::time::sleep(Duration::from_millis(70)).await;
+        let b = js(&c, snap).await;
+        left_changed |= a[0] != b[0];
+        right_changed |= a[1] != b[1];
+    }
+    assert_ne!(a[0], a[1], "two different clips");
+    let text = c
+        .find(Locator::Css("body"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    for want in [
+        "1 = left absolutely preferred",
+        "0.5 = no difference",
+        "0 = right absolutely preferred",
+        "real time",
+        "of 40",
+        "agent timestep",
+        "validation accuracy",
+    ] {
+        assert!(text.contains(want), "page lacks '{want}':\n{text}");
+    }
+    assert!(
+        !text.to_lowercase().contains("return"),
+        "the page never shows a return:\n{text}"
+    );
+    // Slow motion: the playback line follows the speed.
+    c.find(Locator::Css("#speeds button[data-speed='0.25']"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let playback = c
+        .find(Locator::Id("playback"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(playback.contains("0.25× real time"), "{playback}");
+    screenshot(&c, "human-page.png").await;
+
+    // Reload: the open pair stays.
+    c.refresh().await.unwrap();
+    assert_eq!(shown_pair(&c).await, first, "a reload shows the open pair");
+
+    // Slider to 0.8, Submit: saved, and the predictor stores z = 0.8, kind human.
+    js(
+        &c,
+        "const z = document.getElementById('z'); z.value = '0.8'; z.dispatchEvent(new Event('input')); return true;",
+    )
+    .await;
+    let zval = c
+        .find(Locator::Id("zval"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(zval, "0.80");
+    let session = js(&c, "return window.rlhps.session;").await;
+    let made_before = run.made();
+    c.find(Locator::Id("submit"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_js(
+        &c,
+        "'saved' on the page",
+        20,
+        "return document.getElementById('status').textContent.startsWith('saved: z = 0.80');",
+    )
+    .await;
+    assert_eq!(
+        run.made(),
+        made_before + 1,
+        "in the outbox when the page says saved"
+    );
+    run.wait("the human label in preferences.sqlite", 30, |r| {
+        r.labels()
+            .iter()
+            .any(|(z, k)| k == "human" && (z - 0.8).abs() < 1e-6)
+    });
+    let second = shown_pair(&c).await;
+    assert_ne!(second, first, "the next pair after an answer");
+
+    // Bad inputs: a 4xx with a message on the page, and nothing changes.
+    let made = run.made();
+    let body = |pair: &str, z: Value| json!({"session": session, "pair": pair, "z": z}).to_string();
+    let replay = body(&first, json!(0.8));
+    let huge = format!("{{\"pad\": \"{}\"}}", "x".repeat(4000));
+    let cases: Vec<(&str, String, &str, u64, &str)> = vec![
+        (
+            "z above 1",
+            body(&second, json!(1.5)),
+            "application/json",
+            400,
+            "outside [0, 1]",
+        ),
+        (
+            "z below 0",
+            body(&second, json!(-0.1)),
+            "application/json",
+            400,
+            "outside [0, 1]",
+        ),
+        (
+            "z not a number",
+            body(&second, json!("abc")),
+            "application/json",
+            400,
+            "must be a number",
+        ),
+        (
+            "unknown pair",
+            body("12345", json!(0.5)),
+            "application/json",
+            404,
+            "unknown",
+        ),
+        (
+            "not a pair id",
+            body("x'; drop", json!(0.5)),
+            "application/json",
+            400,
+            "not a pair id",
+        ),
+        (
+            "replayed answer",
+            replay.clone(),
+            "application/json",
+            409,
+            "already answered",
+        ),
+        (
+            "body over the limit",
+            huge,
+            "application/json",
+            413,
+            "over 1024 bytes",
+        ),
+        (
+            "wrong content type",
+            body(&second, json!(0.5)),
+            "text/plain",
+            415,
+            "application/json",
+        ),
+        (
+            "not JSON",
+            "z=0.5".to_string(),
+            "application/json",
+            400,
+            "JSON object",
+        ),
+    ];
+    for (what, b, ct, want, msg) in &cases {
+        let (status, shown) = page_post(&c, "api/answer", b, ct).await;
+        assert_eq!(status, *want, "{what}: {shown}");
+        assert!(shown.contains(msg), "{what}: page shows '{shown}'");
+        if *what == "z above 1" {
+            screenshot(&c, "human-page-error.png").await;
+        }
+    }
+    assert_eq!(run.made(), made, "refused requests change nothing");
+    assert_eq!(shown_pair(&c).await, second, "still the same pair");
+
+    // Two pages at once: another tab gets another pair, and cannot answer this tab's pair.
+    let tab1 = c.window().await.unwrap();
+    let tab2 = c.new_window(true).await.unwrap();
+    c.switch_to_window(tab2.handle).await.unwrap();
+    c.goto(&url).await.unwrap();
+    let other = shown_pair(&c).await;
+    assert_ne!(other, second, "two pages, two pairs");
+    let session2 = js(&c, "return window.rlhps.session;").await;
+    assert_ne!(session2, session);
+    let cross = json!({"session": session2, "pair": second, "z": 0.3}).to_string();
+    let (status, shown) = page_post(&c, "api/answer", &cross, "application/json").await;
+    assert_eq!(status, 409, "{shown}");
+    assert!(shown.contains("open on another page"), "{shown}");
+    // Tab 2 answers its own pair with the keyboard-equivalent button.
+    c.find(Locator::Id("btn-right"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_js(
+        &c,
+        "tab 2's answer saved",
+        20,
+        "return document.getElementById('status').textContent.startsWith('saved: z = 0.00');",
+    )
+    .await;
+    c.switch_to_window(tab1).await.unwrap();
+    // "Can't tell": no label, another pair.
+    let made = run.made();
+    c.find(Locator::Id("btn-skip"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    wait_js(
+        &c,
+        "skip",
+        20,
+        "return document.getElementById('status').textContent.startsWith('skipped');",
+    )
+    .await;
+    assert_eq!(run.made(), made, "skip makes no label");
+
+    // human -> scaled -> human keeps every answer.
+    run.wait("both human answers in the database", 30, |r| {
+        r.human_labels() >= 2
+    });
+    let out = deploy(&["swap-labeler", run.dir.to_str().unwrap(), "--kind", "scaled"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    run.wait("scaled labels", 90, |r| {
+        r.labels().iter().any(|(_, k)| k == "scaled")
+    });
+    let out = deploy(&["swap-labeler", run.dir.to_str().unwrap(), "--kind", "human"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("label in your browser: http://"), "{err}");
+    assert_eq!(run.human_labels(), 2, "every answer kept across the swaps");
+    let url2 = run.url();
+    c.goto(&url2).await.unwrap();
+    shown_pair(&c).await;
+    c.find(Locator::Id("btn-left"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    run.wait("a third human label after swapping back", 30, |r| {
+        r.human_labels() == 3
+    });
+
+    // A token-protected labeler: 401 without the token, the page with it.
+    let root = test_dir("human-token");
+    let dir = root.join("run");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("config.toml"), config("human", 0, "")).unwrap();
+    let mut labeler = Command::new(bin("rlhps-labeler"))
+        .args(["--run", dir.to_str().unwrap(), "--token", "s3cret-token-42"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let turl = loop {
+        let s: Value = std::fs::read_to_string(dir.join("labeler-status.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(Value::Null);
+        if let Some(u) = s["url"].as_str() {
+            break u.to_string();
+        }
+        assert!(start.elapsed() < Duration::from_secs(30), "no token labeler");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(turl.ends_with("/?token=s3cret-token-42"), "{turl}");
+    let base = turl.split("/?").next().unwrap().to_string();
+    for (path, header) in [
+        ("/", ""),
+        ("/api/progress", ""),
+        ("/app.js", "Authorization: Bearer wrong-token-00\r\n"),
+        ("/api/pair?session=abcdefgh", "Cookie: rlhps_token=s3cret-token-41\r\n"),
+    ] {
+        let (status, text) = http_get(&base, path, header);
+        assert_eq!(status, 401, "{path} {header}: {text}");
+    }
+    let (status, _) = http_get(
+        &base,
+        "/api/progress",
+        "Authorization: Bearer s3cret-token-42\r\n",
+    );
+    assert_eq!(status, 200);
+    c.goto(&format!("{base}/")).await.unwrap();
+    let body = c.find(Locator::Css("body")).await.unwrap().text().await.unwrap();
+    assert!(body.contains("needs its token"), "{body}");
+    c.goto(&turl).await.unwrap();
+    wait_js(
+        &c,
+        "the token page's progress",
+        20,
+        "return document.getElementById('progress').textContent.includes('of 40');",
+    )
+    .await;
+    let _ = labeler.kill();
+    let _ = labeler.wait();
+    c.close().await.unwrap();
+}
+
+/// Misconfigurations stop the run at once, with the reason, and are never restarted.
+#[test]
+fn misconfigured_human_labeler_stops_the_run_with_the_reason() {
+    // The port is taken.
+    let taken = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port();
+    let root = test_dir("human-port");
+    let cfg = root.join("test.toml");
+    std::fs::write(&cfg, config("human", port, "")).unwrap();
+    let dir = root.join("run");
+    let start = Instant::now();
+    let out = deploy(&[
+        "run",
+        "--run",
+        dir.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("misconfigured") && err.contains(&format!("cannot listen on 127.0.0.1:{port}")),
+        "{err}"
+    );
+    assert!(start.elapsed() < Duration::from_secs(60), "stopped at once");
+    let sup = std::fs::read_to_string(dir.join("logs/supervisor.log")).unwrap();
+    assert!(!sup.contains("restarting in"), "never restarted:\n{sup}");
+    drop(taken);
+
+    // Off loopback without a token; an unknown kind: exit 78 with the fix.
+    let dir2 = root.join("run2");
+    std::fs::create_dir_all(&dir2).unwrap();
+    for (toml, args, want) in [
+        (
+            config("human", 0, "bind = \"0.0.0.0\""),
+            vec![],
+            "set labeler.human.token",
+        ),
+        (config("human", 0, ""), vec!["--kind", "robot"], "unknown labeler kind 'robot'"),
+    ] {
+        std::fs::write(dir2.join("config.toml"), toml).unwrap();
+        let out = Command::new(bin("rlhps-labeler"))
+            .arg("--run")
+            .arg(&dir2)
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(78), "{err}");
+        assert!(err.contains(want), "{err}");
+    }
+}
