@@ -149,20 +149,30 @@ impl Pipeline {
         if n < len {
             return Ok(());
         }
-        // dones: step t ended an episode -> no window may contain t and t + 1.
-        let ends: Vec<usize> = (0..n).filter(|&t| raw.done[t]).collect();
+        // dones: step t ended an episode -> no window may contain t and t + 1. next_end[s] is
+        // the first t >= s that ended an episode, so the window at s lies inside one episode
+        // iff next_end[s] >= s + len - 1 (an episode may end on its last step).
+        let mut next_end = vec![usize::MAX; n + 1];
+        for t in (0..n).rev() {
+            next_end[t] = if raw.done[t] { t } else { next_end[t + 1] };
+        }
+        let inside: Vec<usize> = (0..=n - len)
+            .filter(|&s| next_end[s] >= s + len - 1)
+            .collect();
         let mut sent = 0;
         while sent < cfg.segments_per_rollout {
-            // Prefer a window inside one episode; early on (a falling Hopper lives ~20 steps)
-            // there may be none, and a window across a reset is still a valid clip of scored
-            // steps for the reward model and the oracle.
-            let mut s = self.rng.random_range(0..=n - len);
-            for _ in 0..16 {
-                if !ends.iter().any(|&e| e >= s && e < s + len - 1) {
-                    break;
-                }
-                s = self.rng.random_range(0..=n - len);
-            }
+            // Uniform over the windows inside one episode (a person may only see those). Early
+            // on (a falling Hopper lives ~20 steps) there may be none, and a window across a
+            // reset is still a valid clip of scored steps for the reward model and the oracle:
+            // it is flagged, and the human labeler never shows it.
+            let (s, flags) = if inside.is_empty() {
+                (
+                    self.rng.random_range(0..=n - len),
+                    wire::SEGMENT_CROSSES_RESET,
+                )
+            } else {
+                (inside[self.rng.random_range(0..inside.len())], 0)
+            };
             let range = s..s + len;
             let true_return: f64 = raw.true_rewards[range.clone()].iter().sum();
             let header = SegmentHeader {
@@ -176,7 +186,7 @@ impl Pipeline {
                 obs_dim: obs_dim as u32,
                 act_dim: act_dim as u32,
                 nq: nq as u32,
-                reserved: 0,
+                flags,
             };
             self.next_id += 1;
             let mut sample = self

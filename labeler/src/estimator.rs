@@ -215,15 +215,42 @@ impl Estimator {
     }
 }
 
+impl Estimator {
+    /// Whether the base answers now: until (1 - share) x budget labels exist, and again once
+    /// the estimator's share is used up.
+    fn base_answers(&self, ctx: &Context<'_>) -> anyhow::Result<bool> {
+        let share = estimated_share(ctx.budget, self.config.predict_share);
+        let estimated = ctx.outbox.count_kind(LabelerKind::Estimator.name())?;
+        Ok(ctx.labels_made < ctx.budget - share || estimated >= share)
+    }
+}
+
 impl Teacher for Estimator {
     fn kind(&self) -> LabelerKind {
         LabelerKind::Estimator
     }
 
+    fn wanted(&self, scheduled: u64, ctx: &Context<'_>) -> u64 {
+        match self.base_answers(ctx) {
+            Ok(true) => self.base.wanted(scheduled, ctx),
+            _ => scheduled,
+        }
+    }
+
+    fn accepts(&self, segment: &crate::teacher::PoolSegment) -> bool {
+        self.base.accepts(segment)
+    }
+
+    fn keeps_qpos(&self) -> bool {
+        self.base.keeps_qpos()
+    }
+
+    fn report(&self, status: &mut crate::service::Status) {
+        self.base.report(status);
+    }
+
     fn answer(&mut self, pair: Pair<'_>, ctx: &Context<'_>) -> anyhow::Result<Verdict> {
-        let share = estimated_share(ctx.budget, self.config.predict_share);
-        let estimated = ctx.outbox.count_kind(LabelerKind::Estimator.name())?;
-        if ctx.labels_made < ctx.budget - share || estimated >= share {
+        if self.base_answers(ctx)? {
             return self.base.answer(pair, ctx);
         }
         let synthetic = self.synthetic_base();
@@ -251,7 +278,7 @@ impl Teacher for Estimator {
         let base_z = if self.synthetic_base() {
             match self.base.answer(pair, ctx)? {
                 Verdict::Label(a) => Some(a.z),
-                Verdict::Skip => None,
+                Verdict::Skip | Verdict::Offered => None,
             }
         } else {
             None
@@ -321,6 +348,9 @@ mod tests {
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect(),
             len: LEN,
+            qpos: Vec::new(),
+            in_one_episode: true,
+            arrived: std::time::Instant::now(),
         }
     }
 
@@ -373,7 +403,7 @@ mod tests {
     fn answer_of(v: Verdict) -> Answer {
         match v {
             Verdict::Label(a) => a,
-            Verdict::Skip => panic!("skipped"),
+            Verdict::Skip | Verdict::Offered => panic!("no label"),
         }
     }
 

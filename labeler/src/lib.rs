@@ -8,12 +8,16 @@
 //! - [`regression`]: least squares and epsilon-SVR (RBF) with linfa, scikit-learn's defaults.
 //! - [`schedule`]: how many labels are due by an agent timestep.
 //! - [`pool`]: the bounded pool of recent segments and pair selection.
+//! - [`human`]: a person in the browser: render thread, HTTP server, the page.
+//! - [`error`]: misconfigurations, which stop the labeler for good.
 //! - [`outbox`]: every label made and every label not yet acknowledged, on disk.
 //! - [`teacher`]: the interface every labeler kind answers behind, and the pool's segment.
 //! - [`ports`]: the iceoryx2 ports (segments, acks, weights in; preferences out).
 //! - [`service`]: the process loop.
 
+pub mod error;
 pub mod estimator;
+pub mod human;
 pub mod mse;
 pub mod oracle;
 pub mod outbox;

@@ -7,19 +7,22 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
+use rlhps_labeler::error::{EXIT_MISCONFIGURED, is_misconfigured, misconfigured};
 
 use rlhps_shared::config::{EstimatorBase, EstimatorFeatures, EstimatorModel, RunConfig};
 use rlhps_shared::wire::LabelerKind;
 
-/// rlhps-labeler: pairs segments and answers preferences (oracle, scaled, estimator).
+/// rlhps-labeler: pairs segments and answers preferences (oracle, scaled, estimator, or a person
+/// in the browser: human). A misconfiguration exits with status 78, which the supervisor does not
+/// restart.
 #[derive(Parser)]
 #[command(version, about)]
 struct Args {
     /// Run folder (holds config.toml).
     #[arg(long)]
     run: PathBuf,
-    /// Labeler kind, overriding the config: oracle (RLHP), scaled (RLHPS) or estimator
-    /// (RLHPS with Demo).
+    /// Labeler kind, overriding the config: oracle (RLHP), scaled (RLHPS), human (a page)
+    /// or estimator (RLHPS with Demo).
     #[arg(long)]
     kind: Option<String>,
     /// Estimator: who answers first (labeler.estimator.base).
@@ -34,6 +37,9 @@ struct Args {
     /// Estimator: regression features (labeler.estimator.features).
     #[arg(long, value_enum)]
     features: Option<FeaturesArg>,
+    /// Token the labeling page requires (kind human), overriding labeler.human.token.
+    #[arg(long)]
+    token: Option<String>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -90,8 +96,10 @@ fn parse_kind(s: &str) -> anyhow::Result<LabelerKind> {
     LabelerKind::ALL
         .into_iter()
         .find(|k| k.name() == s)
-        .with_context(|| {
-            format!("unknown labeler kind '{s}': choose oracle, scaled, human or estimator")
+        .ok_or_else(|| {
+            misconfigured(format!(
+                "unknown labeler kind '{s}': choose oracle, scaled, human or estimator"
+            ))
         })
 }
 
@@ -100,13 +108,21 @@ fn main() -> ExitCode {
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
+        // No colour codes in the run's log files (logs/labeler.log); colours on a terminal.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr)
         .init();
     let args = Args::parse();
     let result = (|| {
-        let mut config = RunConfig::load(&args.run.join("config.toml"))
-            .context("the run folder needs its config.toml (deploy/rlhps run writes it)")?;
-        apply_estimator_flags(&args, &mut config)?;
+        let mut config = RunConfig::load(&args.run.join("config.toml")).map_err(|e| {
+            misconfigured(format!(
+                "{e} (the run folder needs its config.toml: deploy/rlhps run writes it)"
+            ))
+        })?;
+        if let Some(t) = &args.token {
+            config.labeler.human.token = t.clone();
+        }
+        apply_estimator_flags(&args, &mut config).map_err(|e| misconfigured(format!("{e:#}")))?;
         let kind = match &args.kind {
             Some(k) => parse_kind(k)?,
             None => config.labeler.kind,
@@ -119,6 +135,10 @@ fn main() -> ExitCode {
     })();
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if is_misconfigured(&e) => {
+            tracing::error!("misconfigured, not restarting: {e:#}");
+            ExitCode::from(EXIT_MISCONFIGURED)
+        }
         Err(e) => {
             tracing::error!("{e:#}");
             ExitCode::FAILURE

@@ -106,7 +106,7 @@ impl Ports {
     }
 
     /// Every segment that arrived and fits the run; the others are counted and logged.
-    pub fn segments(&mut self) -> Vec<PoolSegment> {
+    pub fn segments(&mut self, keep_qpos: bool) -> Vec<PoolSegment> {
         let mut out = Vec::new();
         loop {
             let sample = match self.segments.receive() {
@@ -130,6 +130,13 @@ impl Ports {
                         obs: v.obs.to_vec(),
                         act: v.act.to_vec(),
                         len: v.header.len as usize,
+                        qpos: if keep_qpos {
+                            v.qpos.to_vec()
+                        } else {
+                            Vec::new()
+                        },
+                        in_one_episode: v.header.in_one_episode(),
+                        arrived: std::time::Instant::now(),
                     });
                 }
                 Ok(v) => {

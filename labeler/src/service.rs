@@ -50,6 +50,24 @@ pub struct Status {
     pub rejected_segments: u64,
     /// Labels the predictor refused.
     pub rejected_labels: u64,
+    /// Segments the teacher does not take (kind human: clips across an episode reset).
+    #[serde(default)]
+    pub skipped_across_reset: u64,
+    /// The labeling page (kind human).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub url: Option<String>,
+    /// Pairs rendered and waiting for the person (kind human).
+    #[serde(default)]
+    pub ready_pairs: usize,
+    /// Pairs rendered since start (kind human).
+    #[serde(default)]
+    pub rendered_pairs: usize,
+    /// Median and p99 ms from a pair's newer segment arriving to both clips ready (kind human).
+    #[serde(default)]
+    pub arrival_to_ready_ms: [f64; 2],
+    /// Median and p99 ms from a pair's hand-over to the renderer to both clips ready.
+    #[serde(default)]
+    pub render_ms: [f64; 2],
 }
 
 /// Runs the labeler of `run_dir` with answers of `kind` until `stop`.
@@ -100,7 +118,7 @@ impl Labeler {
     pub fn open(run_dir: &Path, config: RunConfig, kind: LabelerKind) -> anyhow::Result<Self> {
         let lc = &config.labeler;
         let outbox = Outbox::open(&run_dir.join(OUTBOX_FILE))?;
-        let teacher = teacher::build(kind, &config, &outbox)?;
+        let teacher = teacher::build(kind, &config, run_dir, &outbox)?;
         let schedule = LabelSchedule::new(
             lc.total_labels,
             lc.initial_fraction,
@@ -143,8 +161,12 @@ impl Labeler {
 
     /// New segments into the pool.
     fn take_segments(&mut self) {
-        for s in self.ports.segments() {
-            self.pool.push(s);
+        for s in self.ports.segments(self.teacher.keeps_qpos()) {
+            if self.teacher.accepts(&s) {
+                self.pool.push(s);
+            } else {
+                self.status.skipped_across_reset += 1;
+            }
         }
         self.status.agent_step = self.ports.received.agent_step;
         self.status.rejected_segments = self.ports.received.rejected_segments;
@@ -187,11 +209,20 @@ impl Labeler {
         }
     }
 
-    /// Asks the teacher for the labels the schedule has due, committing and sending each.
+    /// Asks the teacher for the labels the schedule has due (a person: as many as it wants, up
+    /// to the budget), committing and sending each answer given at once.
     fn ask_due(&mut self) -> anyhow::Result<()> {
-        let due = self
+        let scheduled = self
             .schedule
-            .due(self.status.agent_step, self.status.labels_made) as usize;
+            .due(self.status.agent_step, self.status.labels_made);
+        let ctx = Context {
+            labels_made: self.status.labels_made,
+            budget: self.config.labeler.total_labels,
+            ensemble: self.ensemble.as_ref(),
+            ensemble_version: self.ensemble_version,
+            outbox: &self.outbox,
+        };
+        let due = self.teacher.wanted(scheduled, &ctx) as usize;
         for _ in 0..due.min(BURST) {
             let Some((i, j)) = self.pick_pair() else {
                 break;
@@ -221,7 +252,7 @@ impl Labeler {
                         left.true_return,
                         right.true_return,
                     )),
-                    Verdict::Skip => None,
+                    Verdict::Skip | Verdict::Offered => None,
                 }
             };
             self.pool.mark_asked(i, j);
@@ -275,8 +306,11 @@ impl Labeler {
         if !now && self.last_status.elapsed() < STATUS_EVERY {
             return Ok(());
         }
+        // A person's answers reach the outbox from the page's server.
+        self.status.labels_made = self.outbox.made_count()?;
         self.status.pending = self.outbox.pending_count()?;
         self.status.pool = self.pool.len();
+        self.teacher.report(&mut self.status);
         if let Err(e) = rlhps_shared::files::write_json_atomic(&self.status_path, &self.status) {
             warn!("writing {}: {e}", self.status_path.display());
         }

@@ -20,6 +20,12 @@ pub struct PoolSegment {
     pub act: Vec<f32>,
     /// Steps.
     pub len: usize,
+    /// `[len, nq]`, kept only for a teacher that draws the clips ([`Teacher::keeps_qpos`]).
+    pub qpos: Vec<f32>,
+    /// Whether the clip lies inside one episode (a clip across a reset is a teleport on screen).
+    pub in_one_episode: bool,
+    /// When it arrived.
+    pub arrived: std::time::Instant,
 }
 
 impl crate::pool::PoolItem for PoolSegment {
@@ -69,6 +75,8 @@ pub enum Verdict {
     Label(Answer),
     /// No label for this pair (it does not use up the budget).
     Skip,
+    /// Handed to a person; the answer, if any, reaches the outbox later by its own path.
+    Offered,
 }
 
 /// A labeler kind.
@@ -78,12 +86,33 @@ pub trait Teacher {
 
     /// Answers `pair`.
     fn answer(&mut self, pair: Pair<'_>, ctx: &Context<'_>) -> anyhow::Result<Verdict>;
+
+    /// Pairs to ask now, of the `scheduled` ones the label schedule has due. A synthetic teacher
+    /// follows the schedule; a person is asked ahead of it, up to the budget.
+    fn wanted(&self, scheduled: u64, _ctx: &Context<'_>) -> u64 {
+        scheduled
+    }
+
+    /// Whether `segment` may be put to this teacher (a person never sees a clip across a reset).
+    fn accepts(&self, _segment: &PoolSegment) -> bool {
+        true
+    }
+
+    /// Whether the pool must keep the segments' qpos (to draw them).
+    fn keeps_qpos(&self) -> bool {
+        false
+    }
+
+    /// Adds this teacher's own figures to the status file; `agent_step` and `skipped` (segments
+    /// not accepted) are what the loop knows.
+    fn report(&self, _status: &mut crate::service::Status) {}
 }
 
 /// The teacher of `kind` for a run, restored from the outbox (the scaled oracle's history).
 pub fn build(
     kind: LabelerKind,
     config: &rlhps_shared::config::RunConfig,
+    run_dir: &std::path::Path,
     outbox: &Outbox,
 ) -> anyhow::Result<Box<dyn Teacher>> {
     Ok(match kind {
@@ -101,14 +130,27 @@ pub fn build(
             let (obs_dim, act_dim, _) = config.env.dims();
             Box::new(crate::estimator::Estimator::new(
                 e.clone(),
-                build(base, config, outbox)?,
+                build(base, config, run_dir, outbox)?,
                 obs_dim,
                 act_dim,
             )?)
         }
-        LabelerKind::Human => anyhow::bail!(
-            "labeler kind '{}' is not built yet: use oracle or scaled",
-            kind.name()
-        ),
+        LabelerKind::Human => Box::new(crate::human::HumanLabeler::start(
+            run_dir,
+            config,
+            &run_dir.join(crate::service::OUTBOX_FILE),
+            human_limit(config),
+        )?),
     })
+}
+
+/// Labels a person gives at most in a run: the budget, less the estimator's share when the
+/// estimator has the person as its base.
+pub fn human_limit(config: &rlhps_shared::config::RunConfig) -> u64 {
+    let budget = config.labeler.total_labels;
+    if config.labeler.kind == LabelerKind::Estimator {
+        budget - crate::estimator::estimated_share(budget, config.labeler.estimator.predict_share)
+    } else {
+        budget
+    }
 }

@@ -33,6 +33,9 @@ enum Command {
         /// `<!-- estimator-mse:begin -->` and `<!-- estimator-mse:end -->` (appended when absent).
         #[arg(long)]
         write_into: Option<PathBuf>,
+        /// Also write the cells as JSON into this file (the grid's report reads it).
+        #[arg(long)]
+        json_out: Option<PathBuf>,
     },
 }
 
@@ -63,6 +66,7 @@ fn main() -> ExitCode {
                 seed,
                 json,
                 write_into: into,
+                json_out,
             } => {
                 let loaded = runs
                     .iter()
@@ -77,6 +81,10 @@ fn main() -> ExitCode {
                 }
                 if let Some(p) = into {
                     write_into(&p, &md)?;
+                }
+                if let Some(p) = json_out {
+                    rlhps_shared::files::write_json_atomic(&p, &cells)
+                        .with_context(|| format!("writing {}", p.display()))?;
                 }
                 Ok(())
             }
