@@ -178,6 +178,8 @@ pub struct EvalArgs {
 
 /// Rollouts published before the first weights; then the agent waits for them.
 const PRETRAIN_ROLLOUTS: u32 = 4;
+/// While waiting for the first weights, how often the last rollout's segments are sampled again.
+const REPUBLISH_EVERY: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// Dispatches a parsed command line.
 pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
@@ -302,6 +304,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     let start_step = trainer.global_step;
     let mut ran = 0u64;
     let mut idle_rollouts = 0u32;
+    let mut last_republish = Instant::now();
     while !trainer.done()
         && !stop.load(Ordering::Relaxed)
         && args.max_iterations.is_none_or(|m| ran < m)
@@ -312,6 +315,13 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                 p.poll_weights(&mut trainer);
                 if trainer.ensemble.is_none() && idle_rollouts >= PRETRAIN_ROLLOUTS {
                     // Enough segments for the first labels are out; wait for the first weights.
+                    // Now and then more windows of the last rollout go out (no steps spent): a
+                    // labeler that subscribed late (a person's page starting its renderer, a
+                    // swap) still gets segments to label.
+                    if last_republish.elapsed() >= REPUBLISH_EVERY {
+                        p.publish_segments(&trainer)?;
+                        last_republish = Instant::now();
+                    }
                     std::thread::sleep(std::time::Duration::from_millis(100));
                     continue;
                 }

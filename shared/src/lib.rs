@@ -6,6 +6,7 @@
 //! - [`services`]: one builder per iceoryx2 service, the run's domain.
 //! - [`reward_net`]: the reward-model ensemble both the agent and the predictor evaluate.
 //! - [`files`]: atomic JSON status files, clock.
+//! - [`mujoco_log`]: MuJoCo's warnings into the log.
 //! - [`fast_tanh`]: a vectorised f32 tanh for candle on CPU (autograd included).
 //! - [`envs`]: Hopper, Walker2d, HalfCheetah, Swimmer and Ant on mujoco-rs, Gymnasium-v5-exact.
 #![deny(missing_docs)]
@@ -14,6 +15,7 @@ pub mod config;
 pub mod envs;
 pub mod fast_tanh;
 pub mod files;
+pub mod mujoco_log;
 pub mod reward_net;
 pub mod services;
 pub mod wire;

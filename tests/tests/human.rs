@@ -3,7 +3,8 @@
 //! fantoccini). The page plays two clips whose frames change; the slider at 0.8 and Submit put a
 //! label with z = 0.8 and kind `human` into the predictor's `preferences.sqlite`; each bad input
 //! is refused with a 4xx that the page shows and changes nothing; a reload keeps the open pair,
-//! two pages get two pairs; human -> scaled -> human keeps every answer; a token-protected
+//! two pages get two pairs; human -> scaled -> human keeps every answer, and a swap to the
+//! estimator fits it on the person's labels (clip features); a token-protected
 //! labeler answers 401 without its token and serves the page with it; misconfigurations (port in
 //! use, off-loopback without a token, unknown kind) stop `deploy/rlhps run` at once with the
 //! reason.
@@ -404,7 +405,7 @@ async fn a_person_labels_in_chromium_while_training_runs() {
         &c,
         "'saved' on the page",
         20,
-        "return document.getElementById('status').textContent.startsWith('saved: z = 0.80');",
+        "return document.getElementById('saved').textContent.startsWith('saved: z = 0.80');",
     )
     .await;
     assert_eq!(
@@ -525,7 +526,7 @@ async fn a_person_labels_in_chromium_while_training_runs() {
         &c,
         "tab 2's answer saved",
         20,
-        "return document.getElementById('status').textContent.startsWith('saved: z = 0.00');",
+        "return document.getElementById('saved').textContent.startsWith('saved: z = 0.00');",
     )
     .await;
     c.switch_to_window(tab1).await.unwrap();
@@ -541,7 +542,7 @@ async fn a_person_labels_in_chromium_while_training_runs() {
         &c,
         "skip",
         20,
-        "return document.getElementById('status').textContent.startsWith('skipped');",
+        "return document.getElementById('saved').textContent.startsWith('skipped');",
     )
     .await;
     assert_eq!(run.made(), made, "skip makes no label");
@@ -581,6 +582,84 @@ async fn a_person_labels_in_chromium_while_training_runs() {
     run.wait("a third human label after swapping back", 30, |r| {
         r.human_labels() == 3
     });
+
+    // human -> estimator: fitted on the labels the person gave (and the scaled ones), with
+    // the clip features (no true return exists for a person), and the agent goes on.
+    let mut last = shown_pair(&c).await;
+    for n in 4..=8 {
+        c.find(Locator::Id("btn-right"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        run.wait("the person's next answer", 30, |r| r.human_labels() >= n);
+        if n < 8 {
+            let prev = last.clone();
+            last = wait_js(
+                &c,
+                "the next pair",
+                90,
+                &format!(
+                    "const s = window.rlhps && window.rlhps.state; return s && s.pair && s.left && s.framesDrawn > 2 && s.pair.id !== {} ? s.pair.id : null;",
+                    json!(prev)
+                ),
+            )
+            .await
+            .as_str()
+            .unwrap()
+            .to_string();
+        }
+    }
+    let given: usize = run
+        .labels()
+        .iter()
+        .filter(|(_, k)| k != "estimator")
+        .count();
+    let agent_pid = std::fs::read_to_string(run.dir.join("pids/agent.pid")).unwrap();
+    let out = deploy(&[
+        "swap-labeler",
+        run.dir.to_str().unwrap(),
+        "--kind",
+        "estimator",
+        "--base",
+        "human",
+        "--features",
+        "clip",
+        "--predict-share",
+        "0.9",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    run.wait("estimated labels", 90, |r| {
+        r.labels().iter().any(|(_, k)| k == "estimator")
+    });
+    assert_eq!(run.human_labels(), 8, "every answer kept");
+    let log = run.log("labeler");
+    let fitted: Vec<usize> = log
+        .lines()
+        .filter(|l| l.contains("estimator fitted"))
+        .filter_map(|l| {
+            l.split("labels=")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .collect();
+    assert!(
+        fitted.first().is_some_and(|&n| n >= given && n >= 8),
+        "the estimator is fitted on the {given} labels given so far, 8 of them human: {fitted:?}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.dir.join("pids/agent.pid")).unwrap(),
+        agent_pid,
+        "the agent never stopped"
+    );
 
     // A token-protected labeler: 401 without the token, the page with it.
     let root = test_dir("human-token");

@@ -193,6 +193,7 @@ pub fn load_model(robot: Robot) -> Result<MjModel, EnvError> {
     if !path.is_file() {
         return Err(EnvError::ModelMissing { path });
     }
+    crate::mujoco_log::route_warnings();
     MjModel::from_xml(&path).map_err(|e| EnvError::ModelLoad {
         path: path.clone(),
         message: e.to_string(),

@@ -23,6 +23,8 @@
   function showError(msg) { const e = $("error"); e.textContent = msg; e.hidden = false; }
   function clearError() { const e = $("error"); e.textContent = ""; e.hidden = true; }
   function status(msg) { $("status").textContent = msg; }
+  // The last answer's fate stays shown while the next pair loads.
+  function saved(msg) { $("saved").textContent = msg; }
 
   function fmtProgress(p) {
     if (!p) return "";
@@ -133,7 +135,7 @@
     try {
       const r = await post("api/answer", JSON.stringify({ session, pair: state.pair.id, z }));
       if (r.status === 200) {
-        status(`saved: z = ${Number(z).toFixed(2)} for pair ${state.pair.id}`);
+        saved(`saved: z = ${Number(z).toFixed(2)} for pair ${state.pair.id}`);
         showProgress(r.data.progress);
         state.pair = null; state.left = null;
         await loadPair();
@@ -154,7 +156,7 @@
     try {
       const r = await post("api/skip", JSON.stringify({ session, pair: state.pair.id }));
       if (r.status === 200 || r.status === 404) {
-        status("skipped: the pair goes back, no label");
+        saved("skipped: the pair goes back, no label");
         state.pair = null; state.left = null;
         await loadPair();
       }
