@@ -3,7 +3,8 @@
 //! fantoccini). The page plays two clips whose frames change; the slider at 0.8 and Submit put a
 //! label with z = 0.8 and kind `human` into the predictor's `preferences.sqlite`; each bad input
 //! is refused with a 4xx that the page shows and changes nothing; a reload keeps the open pair,
-//! two pages get two pairs; human -> scaled -> human keeps every answer, and a swap to the
+//! two pages get two pairs; a kill -9 of the predictor and of the labeler loses no answer;
+//! human -> scaled -> human keeps every answer, and a swap to the
 //! estimator fits it on the person's labels (clip features); a token-protected
 //! labeler answers 401 without its token and serves the page with it; misconfigurations (port in
 //! use, off-loopback without a token, unknown kind) stop `deploy/rlhps run` at once with the
@@ -550,6 +551,18 @@ async fn a_person_labels_in_chromium_while_training_runs() {
     // human -> scaled -> human keeps every answer.
     run.wait("both human answers in the database", 30, |r| {
         r.human_labels() >= 2
+    });
+    // A kill -9 of the predictor, then of the labeler, loses no answer.
+    for name in ["predictor", "labeler"] {
+        let pid_file = run.dir.join("pids").join(format!("{name}.pid"));
+        let pid = std::fs::read_to_string(&pid_file).unwrap().trim().to_string();
+        assert!(Command::new("kill").args(["-9", &pid]).status().unwrap().success());
+        run.wait(&format!("{name} restarted by the supervisor"), 60, |_| {
+            std::fs::read_to_string(&pid_file).is_ok_and(|p| p.trim() != pid)
+        });
+    }
+    run.wait("both human answers in the database after kill -9", 60, |r| {
+        r.human_labels() == 2
     });
     let out = deploy(&[
         "swap-labeler",
