@@ -9,10 +9,12 @@
 //! - [`optim`]: Adam with global gradient-norm clipping.
 //! - [`ppo`]: the PPO learner ([`ppo::Trainer`]).
 //! - [`checkpoint`]: safetensors checkpoints that resume exactly.
+//! - [`instant`]: the first and the last rollout's per-step true rewards, for the report.
 //! - [`metrics`]: CSV and TensorBoard scalars.
 //! - [`train`]: the `train` and `eval` commands: run folders, progress, signals.
 
 pub mod checkpoint;
+pub mod instant;
 pub mod loss;
 pub mod metrics;
 pub mod normalize;

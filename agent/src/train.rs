@@ -304,6 +304,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     let start_step = trainer.global_step;
     let mut ran = 0u64;
     let mut idle_rollouts = 0u32;
+    let mut instant = crate::instant::Recorder::open(&run);
     let mut last_republish = Instant::now();
     while !trainer.done()
         && !stop.load(Ordering::Relaxed)
@@ -330,6 +331,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                     p.poll_weights(t);
                     Ok(())
                 })?;
+                instant.rollout(trainer.global_step, &trainer.raw().true_rewards, false)?;
                 if !report.updated {
                     idle_rollouts += 1;
                     if idle_rollouts == 1 {
@@ -343,6 +345,13 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                 report
             }
         };
+        if pipeline.is_none() || trainer.done() {
+            instant.rollout(
+                trainer.global_step,
+                &trainer.raw().true_rewards,
+                trainer.done(),
+            )?;
+        }
         ran += 1;
         let sps = (trainer.global_step - start_step) as f64 / start.elapsed().as_secs_f64();
         log_iteration(&mut metrics, &report, sps, &trainer)?;

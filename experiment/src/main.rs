@@ -268,7 +268,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .strip_prefix(&root)
                 .map(|p| p.display().to_string())
                 .unwrap_or_else(|_| dir.display().to_string());
-            let md = report::write(&all, &out, &source)?;
+            let md = report::write_from(&all, &dir, &out, &source)?;
             println!("{}", md.display());
             Ok(ExitCode::SUCCESS)
         }

@@ -281,6 +281,156 @@ fn finals(runs: &[&Summary]) -> Vec<f64> {
     runs.iter().map(|s| s.final_return).collect()
 }
 
+/// One robot's pooled instant rewards: (title, runs, initial points, final points).
+type InstantPanel = (String, usize, Vec<f64>, Vec<f64>);
+
+/// The condition whose instant-reward distributions the report draws (the paper's figure is of
+/// RLHPS at 1400 labels).
+const INSTANT_CONDITION: &str = "rlhps-1400";
+
+/// Pooled quantile points of `runs`' first and last rollouts (the 1st to the 99th percentile of
+/// each run, so every seed weighs alike).
+fn instant_points(runs: &[&Summary]) -> (usize, Vec<f64>, Vec<f64>) {
+    let (mut n, mut a, mut b) = (0, Vec::new(), Vec::new());
+    for s in runs {
+        let Some(ir) = &s.instant_rewards else {
+            continue;
+        };
+        let (Some(i), Some(f)) = (&ir.initial, &ir.last) else {
+            continue;
+        };
+        n += 1;
+        let inner = |q: &[f64]| q[1..q.len().saturating_sub(1)].to_vec();
+        a.extend(inner(&i.q));
+        b.extend(inner(&f.q));
+    }
+    (n, a, b)
+}
+
+/// Histograms of the instant rewards at the start (blue) and the end (grey) of training, one
+/// panel per robot, as the paper's figure.
+fn plot_instant(path: &Path, title: &str, panels: &[InstantPanel]) -> anyhow::Result<()> {
+    register_font()?;
+    const BINS: usize = 30;
+    let draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let cols = panels.len().min(3);
+        let rows = panels.len().div_ceil(cols);
+        let root = BitMapBackend::new(path, (420 * cols as u32, 340 * rows as u32 + 50))
+            .into_drawing_area();
+        root.fill(&WHITE)?;
+        let (top, body) = root.split_vertically(50);
+        top.titled(title, ("sans-serif", 24))?;
+        let areas = body.split_evenly((rows, cols));
+        for ((name, n, init, last), area) in panels.iter().zip(areas) {
+            let lo = init
+                .iter()
+                .chain(last)
+                .copied()
+                .fold(f64::INFINITY, f64::min);
+            let hi = init
+                .iter()
+                .chain(last)
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max);
+            let hi = if hi > lo { hi } else { lo + 1.0 };
+            let w = (hi - lo) / BINS as f64;
+            let hist = |v: &[f64]| {
+                let mut c = vec![0.0f64; BINS];
+                for &x in v {
+                    c[(((x - lo) / w) as usize).min(BINS - 1)] += 1.0;
+                }
+                let total = v.len().max(1) as f64;
+                c.iter().map(|k| k / total).collect::<Vec<_>>()
+            };
+            let (hi_, hl) = (hist(init), hist(last));
+            let ymax = hi_.iter().chain(&hl).copied().fold(0.0, f64::max) * 1.1 + 1e-9;
+            let mut chart = ChartBuilder::on(&area)
+                .caption(format!("{name} (n={n})"), ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(50)
+                .build_cartesian_2d(lo..hi, 0.0..ymax)?;
+            chart
+                .configure_mesh()
+                .x_desc("instant true reward")
+                .y_desc("share of steps")
+                .label_style(("sans-serif", 12))
+                .axis_desc_style(("sans-serif", 13))
+                .light_line_style(RGBColor(246, 246, 246))
+                .draw()?;
+            for (h, col, label) in [
+                (&hi_, RGBColor(40, 100, 220), "start (first rollout)"),
+                (&hl, RGBColor(110, 110, 110), "end (last rollout)"),
+            ] {
+                chart
+                    .draw_series(h.iter().enumerate().map(|(i, &y)| {
+                        let x0 = lo + i as f64 * w;
+                        Rectangle::new([(x0, 0.0), (x0 + w, y)], col.mix(0.45).filled())
+                    }))?
+                    .label(label)
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 14, y + 5)], col.mix(0.45).filled())
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(RGBColor(180, 180, 180))
+                .label_font(("sans-serif", 12))
+                .draw()?;
+        }
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
+}
+
+/// The estimator's MSE table from `estimator-mse.json` beside the summaries, if present.
+fn mse_section(dir: &Path) -> Option<String> {
+    let cells: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(crate::summary::MSE_FILE)).ok()?)
+            .ok()?;
+    let mut md = String::from(
+        "## The estimator's MSE (RLHPS with Demo)\n\n\
+         From `deploy/rlhps report mse` (labels of the grid's RLHPS runs at 1400 labels; squared error \
+         of the estimated z against Algorithm 1's z on held-out pairs).\n\n\
+         | robot | features | held out | runs | test pairs | model | MSE mean | SD |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for c in &cells {
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.0} % | {} | {} | {} | {:.4} | {:.4} |",
+            c["robot"].as_str().unwrap_or("?"),
+            c["features"].as_str().unwrap_or("?"),
+            c["test_share"].as_f64().unwrap_or(f64::NAN) * 100.0,
+            c["runs"],
+            c["pairs"],
+            c["model"].as_str().unwrap_or("?"),
+            c["mean"].as_f64().unwrap_or(f64::NAN),
+            c["std"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
+    Some(md)
+}
+
+/// Writes the report of `summaries` (read from `dir`) into `out`: README.md and PNGs.
+pub fn write_from(
+    summaries: &[Summary],
+    dir: &Path,
+    out: &Path,
+    source: &str,
+) -> anyhow::Result<PathBuf> {
+    let p = write(summaries, out, source)?;
+    if let Some(mse) = mse_section(dir) {
+        let mut md = std::fs::read_to_string(&p)?;
+        md.push('\n');
+        md.push_str(&mse);
+        std::fs::write(&p, md).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(p)
+}
+
 /// Writes the report of `summaries` into `out` (README.md and PNGs); returns the markdown path.
 pub fn write(summaries: &[Summary], out: &Path, source: &str) -> anyhow::Result<PathBuf> {
     if summaries.is_empty() {
@@ -377,6 +527,27 @@ fn write_grid(md: &mut String, out: &Path, grid: &str, runs: &[&Summary]) -> any
         if !comp.is_empty() {
             let _ = writeln!(md, "| X | Y | P(X > Y) [95 % CI] |\n|---|---|---|\n{comp}");
         }
+    }
+    // The instant-reward distributions at the start and the end of training.
+    let panels: Vec<InstantPanel> = t
+        .iter()
+        .filter_map(|((_, robot), conds)| {
+            let (n, a, b) = instant_points(conds.get(&order_key(INSTANT_CONDITION))?);
+            (n > 0).then(|| (robot_title(robot), n, a, b))
+        })
+        .collect();
+    if !panels.is_empty() {
+        let png = format!("{grid}-instant-rewards.png");
+        let title =
+            format!("Instant true rewards, {INSTANT_CONDITION}: first vs last rollout ({grid})");
+        plot_instant(&out.join(&png), &title, &panels)?;
+        let _ = writeln!(
+            md,
+            "### Instant rewards at the start and the end of training\n\n\
+             Per-step true rewards of the first rollout (the initial policy, before any preference) \
+             and of the last one, {INSTANT_CONDITION} runs, percentiles of each run pooled over seeds \
+             (the paper's figure of instant-reward distributions).\n\n![{title}]({png})\n"
+        );
     }
     // Across robots: scores divided by the robot's PPO IQM, so robots weigh alike.
     let norm: Vec<(&String, Finals)> = t
@@ -505,7 +676,55 @@ mod tests {
             commit: Some("0123456789abcdef".into()),
             curve: Curve { steps, returns },
             config: String::new(),
+            instant_rewards: None,
         }
+    }
+
+    fn quantiles(step: u64, lo: f64, hi: f64) -> crate::summary::RewardQuantiles {
+        crate::summary::RewardQuantiles {
+            step,
+            n: 2048,
+            mean: (lo + hi) / 2.0,
+            q: (0..=100)
+                .map(|i| lo + (hi - lo) * i as f64 / 100.0)
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn draws_the_instant_reward_distributions_and_the_mse_table() {
+        let out = std::env::temp_dir().join(format!("rlhps-exp-instant-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        std::fs::create_dir_all(&out).unwrap();
+        let mut all = Vec::new();
+        for seed in 1..=2 {
+            let mut s = summary("hopper", "rlhps-1400", seed, 2000.0);
+            s.instant_rewards = Some(crate::summary::InstantRewards {
+                initial: Some(quantiles(2048, -1.0, 1.0)),
+                last: Some(quantiles(1_000_000, 2.0, 4.0)),
+            });
+            all.push(s);
+        }
+        std::fs::write(
+            out.join(crate::summary::MSE_FILE),
+            r#"[{"robot":"hopper","features":"returns","model":"svr-rbf","test_share":0.3,"runs":1,"pairs":420,"mean":0.0328,"std":0.0588}]"#,
+        )
+        .unwrap();
+        let md = write_from(&all, &out, &out, "fixture").unwrap();
+        let text = std::fs::read_to_string(md).unwrap();
+        assert!(text.contains("![Instant true rewards"), "{text}");
+        assert!(
+            text.contains("| hopper | returns | 30 % | 1 | 420 | svr-rbf | 0.0328 | 0.0588 |"),
+            "{text}"
+        );
+        let bytes = std::fs::read(out.join("t-instant-rewards.png")).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        let (n, a, b) = instant_points(&all.iter().collect::<Vec<_>>());
+        assert_eq!((n, a.len(), b.len()), (2, 2 * 99, 2 * 99));
+        assert!(
+            a.iter().all(|x| (-1.0..=1.0).contains(x)) && b.iter().all(|x| (2.0..=4.0).contains(x))
+        );
+        let _ = std::fs::remove_dir_all(&out);
     }
 
     #[test]

@@ -59,6 +59,90 @@ pub struct Summary {
     pub curve: Curve,
     /// The run's `config.toml`, verbatim.
     pub config: String,
+    /// Per-step true rewards of the first and the last rollout, as quantiles (runs that
+    /// predate `instant-rewards.json`, or whose first attempt predates it, lack one or both).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instant_rewards: Option<InstantRewards>,
+}
+
+/// Quantiles (0 %, 1 %, ..., 100 %) of the per-step true rewards of a rollout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RewardQuantiles {
+    /// The agent's timestep at the end of the rollout.
+    pub step: u64,
+    /// Steps in the rollout.
+    pub n: u64,
+    /// Mean reward.
+    pub mean: f64,
+    /// [`QUANTILES`] + 1 quantiles, from the minimum to the maximum.
+    pub q: Vec<f64>,
+}
+
+/// The instant-reward distributions at the start and the end of training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InstantRewards {
+    /// The first rollout (the initial random policy, before any preference).
+    pub initial: Option<RewardQuantiles>,
+    /// The last rollout.
+    #[serde(rename = "final")]
+    pub last: Option<RewardQuantiles>,
+}
+
+/// The estimator's MSE table beside the summaries (`deploy/rlhps report mse` writes it); not a
+/// run summary.
+pub const MSE_FILE: &str = "estimator-mse.json";
+
+/// Quantile steps stored per distribution (percentiles).
+pub const QUANTILES: usize = 100;
+
+/// Quantiles of `rewards` (linear interpolation between order statistics).
+fn quantiles(step: u64, rewards: &[f32]) -> Option<RewardQuantiles> {
+    let mut v: Vec<f64> = rewards
+        .iter()
+        .map(|&r| f64::from(r))
+        .filter(|r| r.is_finite())
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    let q = (0..=QUANTILES)
+        .map(|i| {
+            let pos = i as f64 / QUANTILES as f64 * (n - 1) as f64;
+            let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+            round3(v[lo] + (v[hi] - v[lo]) * (pos - lo as f64))
+        })
+        .collect();
+    Some(RewardQuantiles {
+        step,
+        n: n as u64,
+        mean: round3(v.iter().sum::<f64>() / n as f64),
+        q,
+    })
+}
+
+/// `instant-rewards.json` of a run (written by the agent), as quantiles.
+fn instant_rewards(run: &Path) -> Option<InstantRewards> {
+    #[derive(Deserialize)]
+    struct Sample {
+        step: u64,
+        rewards: Vec<f32>,
+    }
+    #[derive(Deserialize)]
+    struct File {
+        initial: Option<Sample>,
+        #[serde(rename = "final")]
+        last: Option<Sample>,
+    }
+    let f: File =
+        serde_json::from_str(&std::fs::read_to_string(run.join("instant-rewards.json")).ok()?)
+            .ok()?;
+    let q = |s: Option<Sample>| s.and_then(|s| quantiles(s.step, &s.rewards));
+    Some(InstantRewards {
+        initial: q(f.initial),
+        last: q(f.last),
+    })
 }
 
 /// A learning curve: `returns[i]` is the mean true return of the episodes that ended in bin `i`,
@@ -255,6 +339,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
         commit,
         curve: bin_curve(&m.episodes, total, CURVE_POINTS),
         config,
+        instant_rewards: instant_rewards(run),
     })
 }
 
@@ -280,7 +365,9 @@ pub fn load_all(dir: &Path) -> anyhow::Result<Vec<Summary>> {
             let p = e?.path();
             if p.is_dir() {
                 walk(&p, out)?;
-            } else if p.extension().is_some_and(|x| x == "json") {
+            } else if p.extension().is_some_and(|x| x == "json")
+                && p.file_name().is_none_or(|n| n != MSE_FILE)
+            {
                 let text = std::fs::read_to_string(&p)
                     .with_context(|| format!("reading {}", p.display()))?;
                 let s: Summary = serde_json::from_str(&text).with_context(|| {

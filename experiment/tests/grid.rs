@@ -205,6 +205,11 @@ fn smoke_grid_stops_resumes_and_runs_nothing_twice() {
         );
         assert!(s["commit"].as_str().is_some_and(|c| c.len() >= 40), "{s}");
         assert!(folder.join(run).join("summary.json").is_file());
+        // The first and the last rollout's instant rewards, as percentiles.
+        for which in ["initial", "final"] {
+            let q = s["instant_rewards"][which]["q"].as_array();
+            assert_eq!(q.map(Vec::len), Some(101), "{run}: instant_rewards.{which}");
+        }
         if run.contains("rlhps") {
             assert_eq!(s["labels"]["scaled"], 48, "{run}");
         } else {
