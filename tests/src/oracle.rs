@@ -40,7 +40,8 @@ pub fn ask_named(name: &str, request: &Value) -> anyhow::Result<Value> {
 }
 
 fn ask_script(script: &std::path::Path, request: &Value) -> anyhow::Result<Value> {
-    let python = python();
+    // Absolute: the oracle runs in another working directory.
+    let python = std::path::absolute(python())?;
     if !python.is_file() {
         bail!(
             "the Gymnasium oracle {} is missing: run `deploy/rlhps setup`",
@@ -49,6 +50,8 @@ fn ask_script(script: &std::path::Path, request: &Value) -> anyhow::Result<Value
     }
     let mut child = Command::new(&python)
         .arg(script)
+        // MuJoCo's Python bindings write warnings to MUJOCO_LOG.TXT in the working directory.
+        .current_dir(std::env::temp_dir())
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
