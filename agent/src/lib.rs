@@ -11,6 +11,7 @@
 //! - [`checkpoint`]: safetensors checkpoints that resume exactly.
 //! - [`metrics`]: CSV and TensorBoard scalars.
 //! - [`train`]: the `train` and `eval` commands: run folders, progress, signals.
+//! - [`render`]: the `render` command: a video of a run's trained policy (animated WebP).
 
 pub mod checkpoint;
 pub mod loss;
@@ -20,6 +21,7 @@ pub mod optim;
 pub mod pipeline;
 pub mod policy;
 pub mod ppo;
+pub mod render;
 pub mod rollout;
 pub mod train;
 

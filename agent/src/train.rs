@@ -1,4 +1,5 @@
-//! The agent's commands: `train` (a run folder with config, checkpoint, metrics) and `eval`.
+//! The agent's commands: `train` (a run folder with config, checkpoint, metrics), `eval` and
+//! `render` ([`crate::render`]).
 //!
 //! A run folder `runs/<name>/` holds `config.toml` (the resolved config), `checkpoint.safetensors`,
 //! `metrics.csv` and `tb/` (TensorBoard). SIGTERM or Ctrl-C stops at the end of the iteration in
@@ -38,6 +39,9 @@ enum Command {
     Train(TrainArgs),
     /// Run a saved policy for N episodes and report its true returns.
     Eval(EvalArgs),
+    /// Render one deterministic episode of the run's latest checkpoint into an animated WebP
+    /// (the labeler's renderer, Gymnasium's camera).
+    Render(crate::render::RenderArgs),
     /// Prepare a run folder for the three-process pipeline: write its config.toml with the
     /// learned reward (used by `deploy/rlhps run`; an existing config is kept).
     Init(InitArgs),
@@ -191,6 +195,18 @@ pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
             train(&args, &stop).map(|_| ())
         }
         Command::Init(args) => init_run(&args),
+        Command::Render(args) => {
+            let v = crate::render::render(&args)?;
+            println!(
+                "{} ({} frames at {:.1} fps, {} steps, true return {:.1})",
+                v.path.display(),
+                v.frames,
+                v.fps,
+                v.steps,
+                v.ret
+            );
+            Ok(())
+        }
         Command::Eval(args) => {
             let r = evaluate(&args.run, args.episodes, !args.stochastic, args.seed)?;
             println!(
