@@ -9,6 +9,7 @@
 //! - [`progress`]: what a run folder says about its progress (budget, last step, who runs it);
 //! - [`state`]: the grid's bookkeeping (`.experiment/`: attempts, locks, runner logs);
 //! - [`runner`]: running a grid (children, signals, stall watchdog, failures);
+//! - [`slurm`]: the grid as one Slurm job array (submit, wait, record what Slurm says);
 //! - [`status`]: done / running / failed / left and the ETA;
 //! - [`summary`]: `summary.json` of a finished run;
 //! - [`stats`]: IQM, stratified bootstrap, probability of improvement (rliable);
@@ -19,6 +20,7 @@ pub mod grid;
 pub mod progress;
 pub mod report;
 pub mod runner;
+pub mod slurm;
 pub mod state;
 pub mod stats;
 pub mod status;

@@ -12,7 +12,7 @@ use tracing::{error, info, warn};
 use rlhps_experiment::grid::Grid;
 use rlhps_experiment::runner::{self, Setup};
 use rlhps_experiment::state::StateDir;
-use rlhps_experiment::{report, status, summary};
+use rlhps_experiment::{report, slurm, status, summary};
 
 /// rlhps-experiment: experiment grids, run summaries and the report (`deploy/rlhps experiment`,
 /// `deploy/rlhps report`).
@@ -33,13 +33,39 @@ enum Cmd {
     Run {
         /// The grid file (deploy/experiments/*.toml).
         grid: PathBuf,
-        /// Runs at once.
-        #[arg(long, default_value_t = 1)]
-        jobs: usize,
+        /// Runs at once (default 1; with --slurm: array tasks at once, default no limit).
+        #[arg(long)]
+        jobs: Option<usize>,
         /// Put the run folders here instead of the grid's `folder`.
         #[arg(long)]
         folder: Option<PathBuf>,
         /// Copy summaries to DIR/<grid>/ (default: <root>/results).
+        #[arg(long)]
+        results: Option<PathBuf>,
+        /// Submit the runs as one Slurm job array (one run per task, 2 CPUs each) and wait for
+        /// it; the run folders must be on a filesystem the nodes share.
+        #[arg(long)]
+        slurm: bool,
+        /// With --slurm: the partition (default: the cluster's default partition).
+        #[arg(long, requires = "slurm")]
+        partition: Option<String>,
+        /// With --slurm: return once submitted (`--status` shows the tasks).
+        #[arg(long, requires = "slurm")]
+        no_wait: bool,
+    },
+    /// One run of a grid, by its index (0-based, in the grid's order), as `run` runs each: what a
+    /// Slurm array task runs (`--index $SLURM_ARRAY_TASK_ID`).
+    #[command(hide = true)]
+    RunOne {
+        /// The grid file.
+        grid: PathBuf,
+        /// The run's index in the grid.
+        #[arg(long)]
+        index: usize,
+        /// The run folders are here instead of the grid's `folder`.
+        #[arg(long)]
+        folder: Option<PathBuf>,
+        /// Copy the summary to DIR/<grid>/ (default: <root>/results).
         #[arg(long)]
         results: Option<PathBuf>,
     },
@@ -120,6 +146,99 @@ fn absolute(p: PathBuf) -> anyhow::Result<PathBuf> {
     })
 }
 
+/// Where runs find their binaries and put their summaries; the binaries must be there.
+fn setup_for(root: &Path, results: Option<PathBuf>) -> anyhow::Result<Setup> {
+    let bin_dir = bin_dir()?;
+    for b in ["rlhps-agent", "rlhps-labeler", "rlhps-predictor"] {
+        anyhow::ensure!(
+            bin_dir.join(b).is_file(),
+            "{} is missing: build the binaries (deploy/rlhps build) or set RLHPS_BIN_DIR",
+            bin_dir.join(b).display()
+        );
+    }
+    Ok(Setup {
+        root: root.to_path_buf(),
+        bin_dir,
+        results: Some(absolute(results.unwrap_or_else(|| root.join("results")))?),
+    })
+}
+
+/// Set on SIGTERM / SIGINT.
+fn stop_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+    }
+    Ok(stop)
+}
+
+/// `run --slurm`: submit the grid as one job array (and wait for it).
+fn submit(
+    g: &Grid,
+    grid_file: &Path,
+    setup: &Setup,
+    partition: Option<String>,
+    throttle: Option<usize>,
+    wait: bool,
+    stop: &AtomicBool,
+) -> anyhow::Result<ExitCode> {
+    let exe = setup.bin_dir.join("rlhps-experiment");
+    if !exe.is_file() {
+        // RLHPS_BIN_DIR points elsewhere: the tasks run this very binary.
+        let me = std::env::current_exe().context("finding this executable")?;
+        anyhow::ensure!(
+            me == exe,
+            "{} is missing (the Slurm tasks run it): build the binaries (deploy/rlhps build)",
+            exe.display()
+        );
+    }
+    let opts = slurm::Options {
+        partition,
+        throttle,
+        wait,
+    };
+    let s = slurm::submit(g, &absolute(grid_file.to_path_buf())?, setup, &opts, stop)?;
+    let (text, c) = status::report(g);
+    eprint!("{text}");
+    let Some(job) = &s.job else {
+        return Ok(ExitCode::SUCCESS);
+    };
+    if !wait {
+        info!(
+            "submitted Slurm job array {}; see it with deploy/rlhps experiment {} --status",
+            job.id,
+            grid_file.display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    if s.detached {
+        info!(
+            "stopped waiting; the array {} goes on (scancel {} stops it; --status shows it)",
+            job.id, job.id
+        );
+        return Ok(ExitCode::from(130));
+    }
+    if !s.failed.is_empty() {
+        error!(
+            "{} run(s) failed: {} (reasons: deploy/rlhps experiment {} --status)",
+            s.failed.len(),
+            s.failed.join(", "),
+            grid_file.display()
+        );
+        return Ok(ExitCode::FAILURE);
+    }
+    if c.left > 0 {
+        info!(
+            "{} run(s) left (interrupted: submit again to resume them)",
+            c.left
+        );
+        return Ok(ExitCode::from(130));
+    }
+    info!("grid {}: {} done", g.name, c.done);
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let root = match cli
         .root
@@ -134,27 +253,17 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             jobs,
             folder,
             results,
+            slurm,
+            partition,
+            no_wait,
         } => {
             let g = load_grid(&grid, &root, folder)?;
-            let bin_dir = bin_dir()?;
-            for b in ["rlhps-agent", "rlhps-labeler", "rlhps-predictor"] {
-                anyhow::ensure!(
-                    bin_dir.join(b).is_file(),
-                    "{} is missing: build the binaries (deploy/rlhps build) or set RLHPS_BIN_DIR",
-                    bin_dir.join(b).display()
-                );
+            let setup = setup_for(&root, results)?;
+            let stop = stop_flag()?;
+            if slurm {
+                return submit(&g, &grid, &setup, partition, jobs, !no_wait, &stop);
             }
-            let setup = Setup {
-                root: root.clone(),
-                bin_dir,
-                results: Some(absolute(results.unwrap_or_else(|| root.join("results")))?),
-            };
-            let stop = Arc::new(AtomicBool::new(false));
-            for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-                signal_hook::flag::register(sig, Arc::clone(&stop))
-                    .context("installing signal handlers")?;
-            }
-            let t = runner::run_grid(&g, &setup, jobs, &stop)?;
+            let t = runner::run_grid(&g, &setup, jobs.unwrap_or(1), &stop)?;
             let (text, c) = status::report(&g);
             eprint!("{text}");
             if !t.busy.is_empty() {
@@ -186,6 +295,27 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 c.left + c.running
             );
             Ok(ExitCode::SUCCESS)
+        }
+        Cmd::RunOne {
+            grid,
+            index,
+            folder,
+            results,
+        } => {
+            let g = load_grid(&grid, &root, folder)?;
+            let setup = setup_for(&root, results)?;
+            let stop = stop_flag()?;
+            let t = runner::run_one(&g, &setup, index, &stop)?;
+            Ok(if !t.failed.is_empty() {
+                ExitCode::FAILURE
+            } else if t.interrupted > 0 || t.not_started > 0 {
+                ExitCode::from(130)
+            } else if !t.busy.is_empty() {
+                error!("another process works on run {index}: left alone");
+                ExitCode::FAILURE
+            } else {
+                ExitCode::SUCCESS
+            })
         }
         Cmd::Status { grid, folder } => {
             let g = load_grid(&grid, &root, folder)?;

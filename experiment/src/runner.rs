@@ -300,19 +300,8 @@ pub fn run_grid(
     std::fs::create_dir_all(&grid.folder)
         .with_context(|| format!("creating the grid folder {}", grid.folder.display()))?;
     state.save_runner(jobs)?;
-    let commit = git_commit(&setup.root);
-    let stall = Duration::from_secs(grid.stall_minutes * 60);
     let mut tally = Tally::default();
-    let mut queue: Vec<RunSpec> = Vec::new();
-    for spec in &grid.runs {
-        if progress::is_complete(&grid.run_dir(spec)) {
-            tally.already_done += 1;
-            ensure_summary(grid, spec, setup, false);
-        } else {
-            queue.push(spec.clone());
-        }
-    }
-    queue.reverse(); // pop() takes the first
+    let queue = to_run(grid, &grid.runs, setup, &mut tally);
     info!(
         "grid {}: {} runs, {} complete, {} to run, {jobs} at a time (runs in {})",
         grid.name,
@@ -321,6 +310,73 @@ pub fn run_grid(
         queue.len(),
         grid.folder.display()
     );
+    run_queue(grid, setup, queue, jobs, stop, tally)
+}
+
+/// Runs the grid's run number `index` (0-based, in the grid's order) the way [`run_grid`] runs
+/// each of its runs: skipped when complete, resumed when interrupted, recorded when it fails. One
+/// Slurm array task runs this (`rlhps-experiment run-one GRID --index $SLURM_ARRAY_TASK_ID`).
+pub fn run_one(
+    grid: &Grid,
+    setup: &Setup,
+    index: usize,
+    stop: &AtomicBool,
+) -> anyhow::Result<Tally> {
+    let spec = grid.runs.get(index).with_context(|| {
+        format!(
+            "grid {} has {} runs (indices 0..={}): no run {index}",
+            grid.name,
+            grid.runs.len(),
+            grid.runs.len().saturating_sub(1)
+        )
+    })?;
+    std::fs::create_dir_all(&grid.folder)
+        .with_context(|| format!("creating the grid folder {}", grid.folder.display()))?;
+    let mut tally = Tally::default();
+    let queue = to_run(grid, std::slice::from_ref(spec), setup, &mut tally);
+    info!(
+        "grid {}: run {index} {}{}",
+        grid.name,
+        spec.name(),
+        if queue.is_empty() { " is complete" } else { "" }
+    );
+    run_queue(grid, setup, queue, 1, stop, tally)
+}
+
+/// The runs of `specs` still to run (first first), counting and summarising the complete ones.
+fn to_run(grid: &Grid, specs: &[RunSpec], setup: &Setup, tally: &mut Tally) -> Vec<RunSpec> {
+    let mut queue: Vec<RunSpec> = Vec::new();
+    for spec in specs {
+        if progress::is_complete(&grid.run_dir(spec)) {
+            tally.already_done += 1;
+            ensure_summary(grid, spec, setup, false);
+        } else {
+            queue.push(spec.clone());
+        }
+    }
+    queue
+}
+
+/// The Slurm array task this process runs in (`<array job id>_<task id>`), if any.
+pub fn slurm_task() -> Option<String> {
+    let job = std::env::var("SLURM_ARRAY_JOB_ID").ok()?;
+    let task = std::env::var("SLURM_ARRAY_TASK_ID").ok()?;
+    Some(format!("{job}_{task}"))
+}
+
+/// Runs `queue` (first first), `jobs` at a time, until each is complete or failed, or `stop`.
+fn run_queue(
+    grid: &Grid,
+    setup: &Setup,
+    mut queue: Vec<RunSpec>,
+    jobs: usize,
+    stop: &AtomicBool,
+    mut tally: Tally,
+) -> anyhow::Result<Tally> {
+    let state = StateDir::new(grid.state_dir());
+    let commit = git_commit(&setup.root);
+    let stall = Duration::from_secs(grid.stall_minutes * 60);
+    queue.reverse(); // pop() takes the first
     let mut active: Vec<Active> = Vec::new();
     let mut stopping = false;
     loop {
@@ -454,6 +510,7 @@ fn start(
         secs: 0.0,
         outcome: Outcome::Running,
         reason: None,
+        slurm: slurm_task(),
     });
     state.save_attempts(&name, &attempts)?;
     let child = cmd
@@ -484,14 +541,39 @@ fn start(
     }))
 }
 
-/// Records how an attempt ended (the last attempt when `index` is None, or a new one).
-fn record_end(
+/// Records how an attempt ended (attempt `index`, or a new one when `index` is None).
+pub fn record_end(
     state: &StateDir,
     spec: &RunSpec,
     index: Option<usize>,
     secs: f64,
     outcome: Outcome,
     reason: Option<String>,
+) {
+    record(state, spec, index, secs, outcome, reason, slurm_task());
+}
+
+/// Records attempt `index` (or a new one, made by Slurm task `slurm`) as failed for `reason`:
+/// the submitter's word on a Slurm task that ended without its run saying why.
+pub fn record_end_for(
+    state: &StateDir,
+    spec: &RunSpec,
+    index: Option<usize>,
+    secs: f64,
+    slurm: Option<String>,
+    reason: Option<String>,
+) {
+    record(state, spec, index, secs, Outcome::Failed, reason, slurm);
+}
+
+fn record(
+    state: &StateDir,
+    spec: &RunSpec,
+    index: Option<usize>,
+    secs: f64,
+    outcome: Outcome,
+    reason: Option<String>,
+    slurm: Option<String>,
 ) {
     let name = spec.name();
     let mut a = state.attempts(&name);
@@ -504,6 +586,7 @@ fn record_end(
                 secs: 0.0,
                 outcome,
                 reason: None,
+                slurm,
             });
             a.attempts.len() - 1
         }

@@ -3,8 +3,11 @@
 //! - `<run>.json`: every attempt at the run (commit, start, seconds, outcome, reason);
 //! - `<run>.lock`: held (flock) by the runner working on the run, so two runners never share one;
 //! - `<run>.log`: what `deploy/rlhps run` / `rlhps-agent train` printed, appended per attempt;
-//! - `runner.json`: the pid and `--jobs` of the runner that last started (for the ETA).
+//! - `runner.json`: the pid and `--jobs` of the runner that last started (for the ETA);
+//! - `slurm.json`: the Slurm job arrays submitted for the grid (`--slurm`), which run each task
+//!   ran; `slurm/` holds each submission's batch script, frozen grid file and task outputs.
 
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
@@ -39,6 +42,9 @@ pub struct Attempt {
     /// Why it failed: the exit status and the tail of the logs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// The Slurm array task that made the attempt (`<array job id>_<task id>`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slurm: Option<String>,
 }
 
 /// Every attempt at one run.
@@ -66,6 +72,47 @@ impl Attempts {
     /// The latest attempt.
     pub fn last(&self) -> Option<&Attempt> {
         self.attempts.last()
+    }
+}
+
+/// One Slurm job array submitted for the grid (`--slurm`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlurmJob {
+    /// The array's job id (`sbatch --parsable`).
+    pub id: String,
+    /// Unix seconds at submission.
+    pub submitted: u64,
+    /// `--partition`, when given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partition: Option<String>,
+    /// Array task id -> run name (the task id is the run's index in the grid).
+    pub tasks: BTreeMap<usize, String>,
+}
+
+impl SlurmJob {
+    /// The array task of `run` in this job (`<id>_<task>`), if it has one.
+    pub fn task_of(&self, run: &str) -> Option<String> {
+        self.tasks
+            .iter()
+            .find(|(_, r)| r.as_str() == run)
+            .map(|(t, _)| format!("{}_{t}", self.id))
+    }
+}
+
+/// Every Slurm job array submitted for the grid, oldest first.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SlurmJobs {
+    /// Oldest first.
+    pub jobs: Vec<SlurmJob>,
+}
+
+impl SlurmJobs {
+    /// The newest job that had a task for `run`, and that task's id (`<id>_<task>`).
+    pub fn latest_for(&self, run: &str) -> Option<(&SlurmJob, String)> {
+        self.jobs
+            .iter()
+            .rev()
+            .find_map(|j| j.task_of(run).map(|t| (j, t)))
     }
 }
 
@@ -148,6 +195,31 @@ impl StateDir {
         }
     }
 
+    /// The folder of Slurm submissions (batch scripts, frozen grid files, task outputs).
+    pub fn slurm_dir(&self) -> PathBuf {
+        self.dir.join("slurm")
+    }
+
+    /// The Slurm jobs submitted for the grid (none recorded: empty).
+    pub fn slurm_jobs(&self) -> SlurmJobs {
+        std::fs::read_to_string(self.dir.join("slurm.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or_default()
+    }
+
+    /// Writes the Slurm jobs of the grid (atomically).
+    pub fn save_slurm_jobs(&self, jobs: &SlurmJobs) -> anyhow::Result<()> {
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("creating {}", self.dir.display()))?;
+        let p = self.dir.join("slurm.json");
+        let tmp = self.dir.join("slurm.json.tmp");
+        std::fs::write(&tmp, serde_json::to_string_pretty(jobs)? + "\n")
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &p).with_context(|| format!("writing {}", p.display()))?;
+        Ok(())
+    }
+
     /// Records the runner that works on the grid now.
     pub fn save_runner(&self, jobs: usize) -> anyhow::Result<()> {
         std::fs::create_dir_all(&self.dir)
@@ -201,6 +273,7 @@ mod tests {
             secs: 2.5,
             outcome: Outcome::Interrupted,
             reason: None,
+            slurm: Some("12_0".into()),
         });
         a.attempts.push(Attempt {
             commit: None,
@@ -208,11 +281,37 @@ mod tests {
             secs: 0.0,
             outcome: Outcome::Running,
             reason: None,
+            slurm: None,
         });
         s.save_attempts("a", &a).unwrap();
         assert_eq!(s.attempts("a"), a);
         assert_eq!(a.finished_secs(), 2.5);
         assert_eq!(a.last_commit().as_deref(), Some("abc"));
+        // Attempts written before the Slurm field existed still read.
+        std::fs::write(
+            dir.join("b.json"),
+            r#"{"attempts":[{"commit":null,"started":1,"secs":1.0,"outcome":"done"}]}"#,
+        )
+        .unwrap();
+        assert_eq!(s.attempts("b").attempts[0].slurm, None);
+        let mut jobs = SlurmJobs::default();
+        jobs.jobs.push(SlurmJob {
+            id: "7".into(),
+            submitted: 1,
+            partition: None,
+            tasks: [(0, "a".to_string()), (3, "b".to_string())].into(),
+        });
+        jobs.jobs.push(SlurmJob {
+            id: "9".into(),
+            submitted: 2,
+            partition: Some("debug".into()),
+            tasks: [(3, "b".to_string())].into(),
+        });
+        s.save_slurm_jobs(&jobs).unwrap();
+        assert_eq!(s.slurm_jobs(), jobs);
+        assert_eq!(jobs.latest_for("a").map(|(_, t)| t), Some("7_0".into()));
+        assert_eq!(jobs.latest_for("b").map(|(_, t)| t), Some("9_3".into()));
+        assert!(jobs.latest_for("c").is_none());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

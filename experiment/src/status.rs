@@ -25,6 +25,11 @@ pub enum RunState {
 
 /// The state of one run.
 pub fn run_state(grid: &Grid, spec: &RunSpec) -> RunState {
+    run_state_with(grid, spec, None)
+}
+
+/// The state of one run, knowing the `squeue` state of its Slurm task (if it has one).
+fn run_state_with(grid: &Grid, spec: &RunSpec, slurm: Option<&str>) -> RunState {
     let dir = grid.run_dir(spec);
     let state = StateDir::new(grid.state_dir());
     let name = spec.name();
@@ -37,7 +42,8 @@ pub fn run_state(grid: &Grid, spec: &RunSpec) -> RunState {
             .or_else(|| crate::summary::active_secs(&dir));
         return RunState::Done { secs };
     }
-    if state.locked(&name) || progress::running_elsewhere(&dir) {
+    // A run on a Slurm node holds its lock there, which this host may not see.
+    if state.locked(&name) || progress::running_elsewhere(&dir) || slurm == Some("RUNNING") {
         return RunState::Running(progress::fraction(&dir));
     }
     let attempts = state.attempts(&name);
@@ -60,13 +66,27 @@ fn kind_key(spec: &RunSpec) -> (String, bool) {
     (spec.robot.clone(), !matches!(spec.parsed(), Condition::Ppo))
 }
 
-/// The status report of a grid, as printed by `--status`.
+/// The status report of a grid, as printed by `--status`; runs submitted to Slurm (`--slurm`)
+/// show their array task and its state.
 pub fn report(grid: &Grid) -> (String, Counts) {
+    let slurm = crate::slurm::view(grid);
     let states: Vec<(RunSpec, RunState)> = grid
         .runs
         .iter()
-        .map(|s| (s.clone(), run_state(grid, s)))
+        .map(|s| {
+            let live = slurm
+                .get(&s.name())
+                .map(|(_, st)| st.as_str())
+                .filter(|st| crate::slurm::is_live(st));
+            (s.clone(), run_state_with(grid, s, live))
+        })
         .collect();
+    let tag = |s: &RunSpec| {
+        slurm
+            .get(&s.name())
+            .map(|(t, st)| format!("  (Slurm {t} {st})"))
+            .unwrap_or_default()
+    };
     // Seconds per run from the finished ones: same robot and kind, else same kind, else any.
     let mut by_key: BTreeMap<(String, bool), Vec<f64>> = BTreeMap::new();
     let mut by_pipe: BTreeMap<bool, Vec<f64>> = BTreeMap::new();
@@ -96,7 +116,13 @@ pub fn report(grid: &Grid) -> (String, Counts) {
             RunState::Done { .. } => c.done += 1,
             RunState::Running(f) => {
                 c.running += 1;
-                let _ = writeln!(lines, "  running  {:<32} {:>5.1} %", s.name(), f * 100.0);
+                let _ = writeln!(
+                    lines,
+                    "  running  {:<32} {:>5.1} %{}",
+                    s.name(),
+                    f * 100.0,
+                    tag(s)
+                );
                 match left_of(*f) {
                     Some(t) => remaining += t,
                     None => unknown = true,
@@ -105,7 +131,7 @@ pub fn report(grid: &Grid) -> (String, Counts) {
             RunState::Failed(why) => {
                 c.failed += 1;
                 let first = why.lines().next().unwrap_or("");
-                let _ = writeln!(lines, "  failed   {:<32} {first}", s.name());
+                let _ = writeln!(lines, "  failed   {:<32} {first}{}", s.name(), tag(s));
                 for l in why.lines().skip(1).take(4) {
                     let _ = writeln!(lines, "           {l}");
                 }
@@ -116,7 +142,18 @@ pub fn report(grid: &Grid) -> (String, Counts) {
             }
             RunState::Left(f) => {
                 c.left += 1;
-                if *f > 0.0 {
+                let queued = slurm
+                    .get(&s.name())
+                    .is_some_and(|(_, st)| crate::slurm::is_live(st));
+                if queued {
+                    let _ = writeln!(
+                        lines,
+                        "  queued   {:<32} {:>5.1} %{}",
+                        s.name(),
+                        f * 100.0,
+                        tag(s)
+                    );
+                } else if *f > 0.0 {
                     let _ = writeln!(
                         lines,
                         "  stopped  {:<32} {:>5.1} % (resumes from its checkpoint)",
@@ -144,6 +181,22 @@ pub fn report(grid: &Grid) -> (String, Counts) {
         c.left
     );
     out.push_str(&lines);
+    if !slurm.is_empty() {
+        // Per job array: its tasks (the latest of each run) by state.
+        let mut by_job: BTreeMap<&str, BTreeMap<&str, usize>> = BTreeMap::new();
+        for (task, st) in slurm.values() {
+            let job = task.split('_').next().unwrap_or(task);
+            *by_job
+                .entry(job)
+                .or_default()
+                .entry(st.as_str())
+                .or_default() += 1;
+        }
+        for (job, states) in by_job {
+            let s: Vec<String> = states.iter().map(|(st, n)| format!("{n} {st}")).collect();
+            let _ = writeln!(out, "Slurm job {job}: {}", s.join(", "));
+        }
+    }
     let todo = c.running + c.failed + c.left;
     if todo == 0 {
         out.push_str("ETA: complete\n");

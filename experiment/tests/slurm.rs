@@ -1,0 +1,465 @@
+//! `deploy/rlhps experiment GRID --slurm` on a real single-node Slurm cluster that the test starts
+//! itself (as root, no systemd: munged, slurmctld and slurmd with their ports, state and logs in a
+//! temporary folder, as `reference/slurm-local.md` verified), and stops again even when the test
+//! fails ([`Cluster`]'s `Drop`). The smoke grid (fewer steps, one seed) runs as one job array to
+//! the end; every run is complete with its summaries; a second submission submits nothing;
+//! `--status` shows the array's tasks.
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The release binaries beside rlhps-experiment (`deploy/rlhps test` builds them all first).
+fn bin_dir() -> PathBuf {
+    let dir = Path::new(env!("CARGO_BIN_EXE_rlhps-experiment"))
+        .parent()
+        .expect("the binary's folder")
+        .to_path_buf();
+    for b in ["rlhps-agent", "rlhps-labeler", "rlhps-predictor"] {
+        assert!(
+            dir.join(b).is_file(),
+            "{} is missing: build the binaries first (`cargo build --release --workspace --bins`, as `deploy/rlhps test` does)",
+            dir.join(b).display()
+        );
+    }
+    dir
+}
+
+/// The Slurm and munge programs, found on PATH or in the sbin folders Debian puts them in.
+fn program(name: &str) -> PathBuf {
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    let dirs = std::env::split_paths(&path).chain(["/usr/sbin", "/sbin"].map(PathBuf::from));
+    for d in dirs {
+        let p = d.join(name);
+        if p.is_file() {
+            return p;
+        }
+    }
+    panic!(
+        "{name} is not installed: run deploy/rlhps setup (it installs Debian's slurmctld slurmd munge), then this test again"
+    );
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free local port")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// A throwaway single-node Slurm cluster. Dropping it cancels its jobs, waits for them to leave
+/// the queue, then stops slurmd, slurmctld and munged (by their pids) and removes its folder.
+struct Cluster {
+    dir: PathBuf,
+    conf: PathBuf,
+    slurmctld: Option<Child>,
+    slurmd: Option<Child>,
+    munged_pid: Option<i32>,
+}
+
+impl Cluster {
+    fn start(dir: &Path) -> Cluster {
+        // SAFETY: geteuid(2) has no preconditions.
+        let root = unsafe { libc::geteuid() } == 0;
+        assert!(
+            root,
+            "the Slurm test starts its own cluster with SlurmUser=root: run it as root (CI does)"
+        );
+        let (mungekey, munged) = (program("mungekey"), program("munged"));
+        let (slurmctld, slurmd) = (program("slurmctld"), program("slurmd"));
+        for p in ["sbatch", "squeue", "scontrol", "sinfo", "scancel"] {
+            program(p);
+        }
+        let _ = std::fs::remove_dir_all(dir);
+        for sub in ["munge", "state", "spool", "log"] {
+            std::fs::create_dir_all(dir.join(sub)).expect("creating the cluster's folders");
+        }
+        // munged needs a socket folder others can enter.
+        for d in [dir.to_path_buf(), dir.join("munge")] {
+            let mut perm = std::fs::metadata(&d).unwrap().permissions();
+            std::os::unix::fs::PermissionsExt::set_mode(&mut perm, 0o755);
+            std::fs::set_permissions(&d, perm).unwrap();
+        }
+        let m = dir.join("munge");
+        let key = m.join("munge.key");
+        let o = Command::new(&mungekey)
+            .arg("-c")
+            .arg("-k")
+            .arg(&key)
+            .args(["-b", "1024"])
+            .output()
+            .expect("running mungekey");
+        assert!(o.status.success(), "mungekey: {}", text(&o));
+        let mut cluster = Cluster {
+            dir: dir.to_path_buf(),
+            conf: dir.join("slurm.conf"),
+            slurmctld: None,
+            slurmd: None,
+            munged_pid: None,
+        };
+        // munged forks into the background and writes its pid file.
+        let o = Command::new(&munged)
+            .arg(format!("--key-file={}", key.display()))
+            .arg(format!("--socket={}", m.join("munge.socket").display()))
+            .arg(format!("--pid-file={}", m.join("munged.pid").display()))
+            .arg(format!("--log-file={}", m.join("munged.log").display()))
+            .arg(format!("--seed-file={}", m.join("munged.seed").display()))
+            .output()
+            .expect("running munged");
+        assert!(o.status.success(), "munged: {}", text(&o));
+        cluster.munged_pid = std::fs::read_to_string(m.join("munged.pid"))
+            .ok()
+            .and_then(|t| t.trim().parse().ok());
+        std::fs::write(&cluster.conf, slurm_conf(dir)).expect("writing slurm.conf");
+        cluster.slurmctld = Some(cluster.daemon(&slurmctld, &[], "slurmctld.out"));
+        cluster.slurmd = Some(cluster.daemon(&slurmd, &["-N", "n1"], "slurmd.out"));
+        cluster.await_ready();
+        cluster
+    }
+
+    /// Starts a daemon in the foreground of its own session (`setsid ... -D -f slurm.conf`).
+    fn daemon(&self, exe: &Path, extra: &[&str], log: &str) -> Child {
+        let out = std::fs::File::create(self.dir.join("log").join(log)).expect("a daemon log");
+        let mut c = Command::new(exe);
+        c.arg("-D")
+            .args(extra)
+            .arg("-f")
+            .arg(&self.conf)
+            .env("SLURM_CONF", &self.conf)
+            .stdin(Stdio::null())
+            .stdout(out.try_clone().expect("a daemon log"))
+            .stderr(out);
+        // SAFETY: setsid(2) is async-signal-safe; nothing else runs between fork and exec.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(&mut c, || {
+                if libc::setsid() < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        c.spawn()
+            .unwrap_or_else(|e| panic!("starting {}: {e}", exe.display()))
+    }
+
+    /// A Slurm client command against this cluster.
+    fn cmd(&self, name: &str) -> Command {
+        let mut c = Command::new(program(name));
+        c.env("SLURM_CONF", &self.conf);
+        c
+    }
+
+    fn logs(&self) -> String {
+        let mut s = String::new();
+        for f in ["slurmctld.log", "slurmd.log", "slurmctld.out", "slurmd.out"] {
+            let t = std::fs::read_to_string(self.dir.join("log").join(f)).unwrap_or_default();
+            let lines: Vec<&str> = t.lines().collect();
+            let tail = &lines[lines.len().saturating_sub(15)..];
+            s.push_str(&format!("--- {f}\n{}\n", tail.join("\n")));
+        }
+        s
+    }
+
+    /// Waits until `scontrol ping` says UP and the node is idle (about a second here).
+    fn await_ready(&mut self) {
+        let t = Instant::now();
+        loop {
+            let exited = [
+                ("slurmctld", &mut self.slurmctld),
+                ("slurmd", &mut self.slurmd),
+            ]
+            .into_iter()
+            .find_map(|(name, d)| match d.as_mut().map(Child::try_wait) {
+                Some(Ok(Some(st))) => Some(format!("{name} exited ({st})")),
+                _ => None,
+            });
+            if let Some(e) = exited {
+                panic!("{e} while starting:\n{}", self.logs());
+            }
+            let up = self
+                .cmd("scontrol")
+                .arg("ping")
+                .output()
+                .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("UP"));
+            let idle = up
+                && self
+                    .cmd("sinfo")
+                    .args(["-h", "-o", "%T"])
+                    .output()
+                    .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "idle");
+            if idle {
+                return;
+            }
+            assert!(
+                t.elapsed() < Duration::from_secs(60),
+                "the Slurm cluster did not come up in 60 s:\n{}",
+                self.logs()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+/// The configuration `reference/slurm-local.md` verified, with free ports, this folder, and this
+/// machine's CPUs and memory (as `slurmd -C` reports them).
+fn slurm_conf(dir: &Path) -> String {
+    let hw = Command::new(program("slurmd"))
+        .arg("-C")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+        .unwrap_or_default();
+    let field = |k: &str| -> Option<u64> {
+        hw.split_whitespace()
+            .find_map(|kv| kv.strip_prefix(k)?.strip_prefix('=')?.parse().ok())
+    };
+    let cpus = field("CPUs").unwrap_or(2);
+    let sockets = field("SocketsPerBoard").unwrap_or(1);
+    let cores = field("CoresPerSocket").unwrap_or(cpus);
+    let threads = field("ThreadsPerCore").unwrap_or(1);
+    // RealMemory above the real total drains the node: 1 GiB under it.
+    let mem = field("RealMemory")
+        .unwrap_or(4096)
+        .saturating_sub(1024)
+        .max(512);
+    let d = dir.display();
+    let (ctld, slurmd) = (free_port(), free_port());
+    format!(
+        "ClusterName=rlhpstest
+SlurmctldHost=localhost
+SlurmctldPort={ctld}
+SlurmdPort={slurmd}
+SlurmUser=root
+AuthType=auth/munge
+AuthInfo=socket={d}/munge/munge.socket
+CredType=cred/munge
+MpiDefault=none
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+JobCompType=jobcomp/filetxt
+JobCompLoc={d}/jobcomp.txt
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+StateSaveLocation={d}/state
+SlurmdSpoolDir={d}/spool
+SlurmctldPidFile={d}/slurmctld.pid
+SlurmdPidFile={d}/slurmd.pid
+SlurmctldLogFile={d}/log/slurmctld.log
+SlurmdLogFile={d}/log/slurmd.log
+MailProg=/bin/true
+ReturnToService=2
+NodeName=n1 NodeHostname=localhost NodeAddr=127.0.0.1 CPUs={cpus} Sockets={sockets} CoresPerSocket={cores} ThreadsPerCore={threads} RealMemory={mem}
+PartitionName=debug Nodes=n1 Default=YES MaxTime=INFINITE State=UP
+"
+    )
+}
+
+fn alive(pid: i32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .ok()
+        .and_then(|s| {
+            s.rsplit_once(") ")
+                .and_then(|(_, r)| r.split(' ').next().map(str::to_string))
+        })
+        .is_some_and(|st| st != "Z" && st != "X")
+}
+
+fn stop_pid(pid: i32, what: &str) {
+    // SAFETY: kill(2) of a daemon this test started.
+    unsafe { libc::kill(pid, libc::SIGTERM) };
+    let t = Instant::now();
+    while alive(pid) && t.elapsed() < Duration::from_secs(15) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    if alive(pid) {
+        eprintln!("{what} (pid {pid}) did not stop on SIGTERM: SIGKILL");
+        // SAFETY: as above.
+        unsafe { libc::kill(pid, libc::SIGKILL) };
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        // Running jobs outlive the daemons (slurmstepd detaches): cancel them first and wait
+        // until the queue is empty.
+        if self.slurmctld.is_some() {
+            let _ = self.cmd("scancel").args(["-u", "root"]).output();
+            let t = Instant::now();
+            while t.elapsed() < Duration::from_secs(60) {
+                let empty = self
+                    .cmd("squeue")
+                    .arg("-h")
+                    .output()
+                    .map(|o| !o.status.success() || o.stdout.is_empty())
+                    .unwrap_or(true);
+                if empty {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(200));
+            }
+        }
+        for (name, d) in [
+            ("slurmd", self.slurmd.take()),
+            ("slurmctld", self.slurmctld.take()),
+        ] {
+            if let Some(mut c) = d {
+                if let Ok(pid) = i32::try_from(c.id()) {
+                    stop_pid(pid, name);
+                }
+                let _ = c.wait();
+            }
+        }
+        if let Some(p) = self.munged_pid.take() {
+            stop_pid(p, "munged");
+        }
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        } else {
+            eprintln!("the Slurm cluster's folder is kept: {}", self.dir.display());
+        }
+    }
+}
+
+/// The shipped smoke grid with a smaller budget and one seed: both kinds of run (PPO alone and
+/// the three-process pipeline), quickly.
+fn small_smoke_grid(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(repo().join("deploy/experiments/smoke.toml"))
+        .expect("reading deploy/experiments/smoke.toml");
+    let mut t: toml::Table = toml::from_str(&text).expect("smoke.toml");
+    t.insert("steps".into(), toml::Value::Integer(6 * 1024));
+    t.insert("seeds".into(), toml::Value::Array(vec![1.into()]));
+    let p = dir.join("smoke.toml");
+    std::fs::write(&p, toml::to_string(&t).unwrap()).unwrap();
+    p
+}
+
+fn attempts(grid: &Path, run: &str) -> Vec<Value> {
+    let p = grid.join(".experiment").join(format!("{run}.json"));
+    let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let v: Value = serde_json::from_str(&t).expect("attempts json");
+    v["attempts"].as_array().cloned().unwrap_or_default()
+}
+
+#[test]
+fn smoke_grid_runs_as_one_slurm_job_array() {
+    let root = std::env::temp_dir().join(format!("rlhps-slurm-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let cluster = Cluster::start(&root.join("cluster"));
+    let grid = small_smoke_grid(&root);
+    let folder = root.join("runs");
+    let results = root.join("results");
+    let deploy = |extra: &[&str]| -> Output {
+        let mut c = Command::new(repo().join("deploy/rlhps"));
+        c.arg("experiment")
+            .arg(&grid)
+            .arg("--folder")
+            .arg(&folder)
+            .args(extra)
+            .env("RLHPS_BIN_DIR", bin_dir())
+            .env("SLURM_CONF", &cluster.conf)
+            .stdin(Stdio::null());
+        c.output().expect("running deploy/rlhps experiment")
+    };
+    let res = ["--results", results.to_str().unwrap()];
+
+    let out = deploy(&[&["--slurm", "--partition", "debug"][..], &res[..]].concat());
+    let log = text(&out);
+    assert!(out.status.success(), "{log}\n{}", cluster.logs());
+    assert!(log.contains("submitted Slurm job array"), "{log}");
+    let jobs: Value = serde_json::from_str(
+        &std::fs::read_to_string(folder.join(".experiment/slurm.json")).unwrap(),
+    )
+    .unwrap();
+    let jobs = jobs["jobs"].as_array().unwrap().clone();
+    assert_eq!(jobs.len(), 1, "{jobs:?}");
+    let id = jobs[0]["id"].as_str().unwrap().to_string();
+    assert_eq!(jobs[0]["partition"], "debug");
+    let runs = ["hopper__ppo__s1", "hopper__rlhps-48__s1"];
+    assert_eq!(jobs[0]["tasks"].as_object().unwrap().len(), runs.len());
+
+    for (task, run) in runs.iter().enumerate() {
+        let dir = folder.join(run);
+        // The same run folder and summaries as the local runner leaves.
+        assert!(dir.join("checkpoint.safetensors").is_file(), "{run}");
+        assert!(dir.join("summary.json").is_file(), "{run}: {log}");
+        let p = results.join("smoke").join(format!("{run}.json"));
+        let s: Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        assert_eq!(s["name"], *run);
+        assert!(s["final_return"].as_f64().unwrap() > 0.0, "{s}");
+        assert!(
+            s["config"]
+                .as_str()
+                .unwrap()
+                .contains("total_timesteps = 6144")
+        );
+        // One attempt, made by the array task whose id is the run's index in the grid.
+        let a = attempts(&folder, run);
+        assert_eq!(a.len(), 1, "{run}: {a:?}");
+        assert_eq!(a[0]["outcome"], "done", "{run}: {a:?}");
+        assert_eq!(a[0]["slurm"], format!("{id}_{task}"), "{run}: {a:?}");
+        // The task's output is kept beside its batch script.
+        let outs: Vec<PathBuf> = std::fs::read_dir(folder.join(".experiment/slurm"))
+            .unwrap()
+            .flatten()
+            .map(|e| e.path().join(format!("{id}_{task}.out")))
+            .filter(|p| p.is_file())
+            .collect();
+        assert_eq!(outs.len(), 1, "{run}: no {id}_{task}.out");
+    }
+    let pipeline = folder.join("hopper__rlhps-48__s1/summary.json");
+    let s: Value = serde_json::from_str(&std::fs::read_to_string(pipeline).unwrap()).unwrap();
+    assert!(s["labels"]["scaled"].as_u64().unwrap() > 0, "{s}");
+
+    // The job-completion log recorded both tasks as completed.
+    let comp = std::fs::read_to_string(cluster.dir.join("jobcomp.txt")).unwrap_or_default();
+    for task in 0..runs.len() {
+        assert!(
+            comp.lines()
+                .any(|l| l.contains(&format!("ArrayJobId={id} "))
+                    && l.contains(&format!("ArrayTaskId={task} "))
+                    && l.contains("JobState=COMPLETED")),
+            "{comp}"
+        );
+    }
+
+    // `--status` reads the same folders and names the array.
+    let st = deploy(&["--status"]);
+    let s = text(&st);
+    assert!(st.status.success(), "{s}");
+    assert!(s.contains("2 done, 0 running, 0 failed, 0 left"), "{s}");
+    assert!(s.contains(&format!("Slurm job {id}: 2 COMPLETED")), "{s}");
+
+    // A second submission submits nothing.
+    let out = deploy(&[&["--slurm"][..], &res[..]].concat());
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    assert!(log.contains("nothing to submit"), "{log}");
+    let again: Value = serde_json::from_str(
+        &std::fs::read_to_string(folder.join(".experiment/slurm.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(again["jobs"].as_array().unwrap().len(), 1);
+    let q = cluster.cmd("squeue").arg("-h").output().unwrap();
+    assert!(q.stdout.is_empty(), "{}", text(&q));
+    for run in runs {
+        assert_eq!(attempts(&folder, run).len(), 1, "{run}");
+    }
+    drop(cluster);
+    let _ = std::fs::remove_dir_all(&root);
+}
