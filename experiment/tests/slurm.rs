@@ -3,7 +3,8 @@
 //! temporary folder, as `reference/slurm-local.md` verified), and stops again even when the test
 //! fails ([`Cluster`]'s `Drop`). The smoke grid (fewer steps, one seed) runs as one job array to
 //! the end; every run is complete with its summaries; a second submission submits nothing;
-//! `--status` shows the array's tasks.
+//! `--status` shows the array's tasks. A run that fails in its task, and a task killed under its
+//! run, are recorded as failed with their reasons.
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
@@ -348,6 +349,51 @@ fn small_smoke_grid(dir: &Path) -> PathBuf {
     p
 }
 
+fn deploy_in(cluster: &Cluster, grid: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(repo().join("deploy/rlhps"));
+    c.arg("experiment")
+        .arg(grid)
+        .args(extra)
+        .env("RLHPS_BIN_DIR", bin_dir())
+        .env("SLURM_CONF", &cluster.conf)
+        .stdin(Stdio::null());
+    c
+}
+
+/// The pid of the `rlhps-experiment run-one` of task `index` of the grid in `folder`.
+fn run_one_pid(folder: &Path, index: usize) -> Option<i32> {
+    let folder = folder.to_str()?.as_bytes();
+    let index = index.to_string();
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|p| {
+        let pid: i32 = p.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+        let args: Vec<&[u8]> = cmdline.split(|b| *b == 0).collect();
+        let ours = args.contains(&&b"run-one"[..])
+            && args.contains(&folder)
+            && args
+                .windows(2)
+                .any(|w| w[0] == b"--index" && w[1] == index.as_bytes());
+        ours.then_some(pid)
+    })
+}
+
+/// Some process has `path` in its command line.
+fn any_process_names(path: &Path) -> bool {
+    let Some(want) = path.to_str().map(str::as_bytes) else {
+        return false;
+    };
+    let Ok(procs) = std::fs::read_dir("/proc") else {
+        return false;
+    };
+    procs.flatten().any(|p| {
+        p.file_name()
+            .to_str()
+            .is_some_and(|n| n.parse::<u32>().is_ok())
+            && std::fs::read(p.path().join("cmdline"))
+                .is_ok_and(|c| c.split(|b| *b == 0).any(|a| a == want))
+    })
+}
+
 fn attempts(grid: &Path, run: &str) -> Vec<Value> {
     let p = grid.join(".experiment").join(format!("{run}.json"));
     let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
@@ -460,6 +506,107 @@ fn smoke_grid_runs_as_one_slurm_job_array() {
     for run in runs {
         assert_eq!(attempts(&folder, run).len(), 1, "{run}");
     }
+    drop(cluster);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_failed_run_and_a_killed_task_are_recorded_as_failed() {
+    let root = std::env::temp_dir().join(format!("rlhps-slurm-fail-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let cluster = Cluster::start(&root.join("cluster"));
+    let folder = root.join("runs");
+    let grid = root.join("bad.toml");
+    // Task 0: a run folder whose config is broken (`deploy/rlhps run` refuses it); task 1: PPO
+    // with a budget it will not reach before the test kills its task.
+    std::fs::write(
+        &grid,
+        format!(
+            "name = \"bad\"\nfolder = \"{}\"\nsteps = 10000000\nrobots = [\"hopper\"]\nconditions = [\"rlhp-16\", \"ppo\"]\nseeds = [1]\n\
+             [config]\nagent.ppo.num_steps = 1024\nagent.checkpoint_every = 1\n",
+            folder.display()
+        ),
+    )
+    .unwrap();
+    let broken = folder.join("hopper__rlhp-16__s1");
+    std::fs::create_dir_all(&broken).unwrap();
+    std::fs::write(broken.join("config.toml"), "this is = not [valid").unwrap();
+    let results = root.join("results");
+    let mut submitter = deploy_in(
+        &cluster,
+        &grid,
+        &["--slurm", "--results", results.to_str().unwrap()],
+    )
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .expect("starting deploy/rlhps experiment --slurm");
+    let ppo = folder.join("hopper__ppo__s1");
+    // Wait until the PPO task trains (a checkpoint written), then look at it and kill it.
+    let t = Instant::now();
+    while !ppo.join("checkpoint.safetensors").is_file() {
+        if let Ok(Some(st)) = submitter.try_wait() {
+            let out = submitter.wait_with_output().unwrap();
+            panic!("the submitter exited ({st}) first: {}", text(&out));
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(300),
+            "the PPO task never checkpointed:\n{}",
+            cluster.logs()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let st = deploy_in(&cluster, &grid, &["--status"]).output().unwrap();
+    let s = text(&st);
+    assert!(s.contains("running  hopper__ppo__s1"), "{s}");
+    assert!(s.contains("_1 RUNNING)"), "{s}");
+    assert!(s.contains("failed   hopper__rlhp-16__s1"), "{s}");
+    let pid = run_one_pid(&folder, 1).expect("the PPO task's run-one");
+    // SAFETY: kill(2) of the run-one process this test's cluster runs.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let out = submitter.wait_with_output().expect("the submitter");
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(log.contains("2 run(s) failed"), "{log}");
+
+    let jobs: Value = serde_json::from_str(
+        &std::fs::read_to_string(folder.join(".experiment/slurm.json")).unwrap(),
+    )
+    .unwrap();
+    let id = jobs["jobs"][0]["id"].as_str().unwrap().to_string();
+    // The run that failed said why itself.
+    let a = attempts(&folder, "hopper__rlhp-16__s1");
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(a[0]["outcome"], "failed");
+    assert_eq!(a[0]["slurm"], format!("{id}_0"));
+    let reason = a[0]["reason"].as_str().unwrap();
+    assert!(reason.contains("config"), "{reason}");
+    // The killed task's run could not: the submitter recorded what Slurm said.
+    let a = attempts(&folder, "hopper__ppo__s1");
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(a[0]["outcome"], "failed");
+    let reason = a[0]["reason"].as_str().unwrap();
+    assert!(
+        reason.contains(&format!("Slurm task {id}_1 ended"))
+            && reason.contains("while its run was going"),
+        "{reason}"
+    );
+    // The agent the killed run-one left (proctrack/linuxproc loses an orphan) got SIGTERM from
+    // its parent's death and stops after its iteration; until then the run counts as running.
+    let t = Instant::now();
+    while any_process_names(&ppo) {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "a process of {} did not stop",
+            ppo.display()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let st = deploy_in(&cluster, &grid, &["--status"]).output().unwrap();
+    let s = text(&st);
+    assert!(s.contains("0 done, 0 running, 2 failed, 0 left"), "{s}");
+    assert!(s.contains(&format!("(Slurm {id}_0 FAILED)")), "{s}");
     drop(cluster);
     let _ = std::fs::remove_dir_all(&root);
 }
