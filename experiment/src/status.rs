@@ -28,7 +28,7 @@ pub fn run_state(grid: &Grid, spec: &RunSpec) -> RunState {
     run_state_with(grid, spec, None)
 }
 
-/// The state of one run, knowing the `squeue` state of its Slurm task (if it has one).
+/// The state of one run, knowing the `squeue` state of its live Slurm task (if it has one).
 fn run_state_with(grid: &Grid, spec: &RunSpec, slurm: Option<&str>) -> RunState {
     let dir = grid.run_dir(spec);
     let state = StateDir::new(grid.state_dir());
@@ -45,6 +45,10 @@ fn run_state_with(grid: &Grid, spec: &RunSpec, slurm: Option<&str>) -> RunState 
     // A run on a Slurm node holds its lock there, which this host may not see.
     if state.locked(&name) || progress::running_elsewhere(&dir) || slurm == Some("RUNNING") {
         return RunState::Running(progress::fraction(&dir));
+    }
+    // Queued again in Slurm after a failure: left, not failed.
+    if slurm.is_some() {
+        return RunState::Left(progress::fraction(&dir));
     }
     let attempts = state.attempts(&name);
     if let Some(last) = attempts.last()
