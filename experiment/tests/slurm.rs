@@ -48,11 +48,12 @@ fn program(name: &str) -> PathBuf {
     );
 }
 
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free local port")
+/// Two distinct free local ports (both held while asked for, so they differ).
+fn free_ports() -> (u16, u16) {
+    let bind = || TcpListener::bind("127.0.0.1:0").expect("a free local port");
+    let (a, b) = (bind(), bind());
+    let port = |l: &TcpListener| l.local_addr().expect("a bound port").port();
+    (port(&a), port(&b))
 }
 
 fn text(o: &Output) -> String {
@@ -238,7 +239,7 @@ fn slurm_conf(dir: &Path) -> String {
         .saturating_sub(1024)
         .max(512);
     let d = dir.display();
-    let (ctld, slurmd) = (free_port(), free_port());
+    let (ctld, slurmd) = free_ports();
     format!(
         "ClusterName=rlhpstest
 SlurmctldHost=localhost
