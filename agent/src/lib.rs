@@ -12,6 +12,7 @@
 //! - [`instant`]: the first and the last rollout's per-step true rewards, for the report.
 //! - [`metrics`]: CSV and TensorBoard scalars.
 //! - [`train`]: the `train` and `eval` commands: run folders, progress, signals.
+//! - [`render`]: the `render` command: a video of a run's trained policy (animated WebP).
 
 pub mod checkpoint;
 pub mod instant;
@@ -22,6 +23,7 @@ pub mod optim;
 pub mod pipeline;
 pub mod policy;
 pub mod ppo;
+pub mod render;
 pub mod rollout;
 pub mod train;
 
