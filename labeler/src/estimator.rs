@@ -245,6 +245,11 @@ impl Teacher for Estimator {
         self.base.keeps_qpos()
     }
 
+    /// The base's: an estimated label learned from the base's (simulated teacher's) labels.
+    fn teacher_name(&self) -> &str {
+        self.base.teacher_name()
+    }
+
     fn report(&self, status: &mut crate::service::Status) {
         self.base.report(status);
     }
@@ -341,6 +346,7 @@ mod tests {
         PoolSegment {
             id,
             true_return: rng.random_range(-5.0..5.0),
+            true_rewards: Vec::new(),
             obs: (0..LEN * OBS)
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect(),
@@ -373,6 +379,7 @@ mod tests {
                 len: LEN as u32,
                 obs_dim: OBS as u32,
                 act_dim: ACT as u32,
+                teacher: rlhps_shared::wire::teacher_field("perfect").unwrap(),
             },
             payload,
         };
@@ -397,6 +404,7 @@ mod tests {
             ensemble: ens,
             ensemble_version: 1,
             outbox: o,
+            reference_return: f64::NAN,
         }
     }
 

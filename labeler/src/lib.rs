@@ -6,6 +6,7 @@
 //! - [`estimator`]: RLHPS with Demo: a base teacher, then a regression on its labels.
 //! - [`mse`]: the paper's table of the estimator's MSE, from the labels of real runs.
 //! - [`regression`]: least squares and epsilon-SVR (RBF) with linfa, scikit-learn's defaults.
+//! - [`simulated`]: synthetic teachers that err like people (B-Pref) for oracle and scaled.
 //! - [`schedule`]: how many labels are due by an agent timestep.
 //! - [`pool`]: the bounded pool of recent segments and pair selection.
 //! - [`human`]: a person in the browser: render thread, HTTP server, the page.
@@ -27,4 +28,5 @@ pub mod regression;
 pub mod scaled;
 pub mod schedule;
 pub mod service;
+pub mod simulated;
 pub mod teacher;

@@ -9,7 +9,10 @@ use anyhow::Context;
 use rusqlite::{Connection, OptionalExtension, params};
 
 use rlhps_shared::files::unix_ms;
-use rlhps_shared::wire::{MAGIC, PreferenceHeader, WIRE_VERSION};
+use rlhps_shared::wire::{self, MAGIC, PreferenceHeader, TEACHER_LEN, WIRE_VERSION};
+
+/// The teacher recorded for a label from before teachers were recorded.
+pub const UNRECORDED_TEACHER: &str = "unrecorded";
 
 /// One label as kept for resending.
 #[derive(Debug, Clone, PartialEq)]
@@ -84,11 +87,26 @@ impl Outbox {
             conn.execute_batch("ALTER TABLE made ADD COLUMN base_z REAL")
                 .with_context(|| format!("upgrading the outbox schema in {}", path.display()))?;
         }
+        // Outboxes from before the teachers lack `teacher` in `made` and `pending`: add it (NULL,
+        // read as "unrecorded", for old labels).
+        for table in ["made", "pending"] {
+            let has_teacher = conn
+                .prepare(&format!(
+                    "SELECT 1 FROM pragma_table_info('{table}') WHERE name = 'teacher'"
+                ))?
+                .exists([])?;
+            if !has_teacher {
+                conn.execute_batch(&format!("ALTER TABLE {table} ADD COLUMN teacher TEXT"))
+                    .with_context(|| {
+                        format!("upgrading the outbox schema in {}", path.display())
+                    })?;
+            }
+        }
         Ok(Self { conn })
     }
 
     /// Records a new label, its clips and its message, in one transaction. `base_z` is the
-    /// synthetic base's own answer beside an estimated label.
+    /// synthetic base's own answer beside an estimated label; the teacher is the header's.
     pub fn add(
         &mut self,
         p: &Pending,
@@ -98,11 +116,13 @@ impl Outbox {
         base_z: Option<f64>,
     ) -> anyhow::Result<()> {
         let h = &p.header;
+        let teacher = wire::teacher_name(&h.teacher)
+            .context("a label's teacher must be named (PreferenceHeader::set_teacher)")?;
         let tx = self.conn.transaction()?;
         tx.execute(
             "INSERT INTO made (label_id, kind, z, left_segment_id, right_segment_id, left_return,
-                               right_return, created_unix_ms, base_z)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                               right_return, created_unix_ms, base_z, teacher)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
             params![
                 h.label_id as i64,
                 kind,
@@ -112,7 +132,8 @@ impl Outbox {
                 left_return,
                 right_return,
                 h.created_unix_ms,
-                base_z
+                base_z,
+                teacher
             ],
         )?;
         tx.execute(
@@ -126,7 +147,10 @@ impl Outbox {
             ],
         )?;
         tx.execute(
-            "INSERT INTO pending VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, 0)",
+            "INSERT INTO pending (label_id, z, kind, left_segment_id, right_segment_id,
+                                  created_unix_ms, robot, len, obs_dim, act_dim, payload,
+                                  last_sent_unix_ms, teacher)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, 0, ?12)",
             params![
                 h.label_id as i64,
                 h.z,
@@ -138,7 +162,8 @@ impl Outbox {
                 h.len,
                 h.obs_dim,
                 h.act_dim,
-                blob(&p.payload)
+                blob(&p.payload),
+                teacher
             ],
         )?;
         tx.commit().context("committing a label to the outbox")?;
@@ -166,10 +191,11 @@ impl Outbox {
     pub fn due(&self, older_than_ms: u64, limit: usize) -> anyhow::Result<Vec<Pending>> {
         let cutoff = unix_ms() - older_than_ms as i64;
         let mut stmt = self.conn.prepare(
-            "SELECT label_id, z, kind, left_segment_id, right_segment_id, created_unix_ms, robot, len, obs_dim, act_dim, payload
+            "SELECT label_id, z, kind, left_segment_id, right_segment_id, created_unix_ms, robot, len, obs_dim, act_dim, payload, teacher
              FROM pending WHERE last_sent_unix_ms <= ?1 ORDER BY last_sent_unix_ms, label_id LIMIT ?2",
         )?;
         let rows = stmt.query_map(params![cutoff, limit as i64], |r| {
+            let teacher: Option<String> = r.get(11)?;
             Ok(Pending {
                 header: PreferenceHeader {
                     magic: MAGIC,
@@ -184,6 +210,11 @@ impl Outbox {
                     len: r.get(7)?,
                     obs_dim: r.get(8)?,
                     act_dim: r.get(9)?,
+                    teacher: teacher
+                        .as_deref()
+                        .and_then(wire::teacher_field)
+                        .or_else(|| wire::teacher_field(UNRECORDED_TEACHER))
+                        .unwrap_or([0; TEACHER_LEN]),
                 },
                 payload: floats(&r.get::<_, Vec<u8>>(10)?),
             })
@@ -234,6 +265,18 @@ impl Outbox {
                 len: r.get::<_, Option<i64>>(4)?.unwrap_or(0) as usize,
                 clips: payload.map(|b| floats(&b)),
             })
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// Labels made per teacher (`unrecorded` for labels from before teachers were recorded),
+    /// sorted by name.
+    pub fn teachers(&self) -> anyhow::Result<Vec<(String, u64)>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT COALESCE(teacher, ?1) AS t, COUNT(*) FROM made GROUP BY t ORDER BY t",
+        )?;
+        let rows = stmt.query_map(params![UNRECORDED_TEACHER], |r| {
+            Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)? as u64))
         })?;
         Ok(rows.collect::<Result<_, _>>()?)
     }
@@ -303,6 +346,7 @@ mod tests {
                 len: 1,
                 obs_dim: 1,
                 act_dim: 1,
+                teacher: wire::teacher_field("custom:mistake=0.2").unwrap(),
             },
             payload: vec![1.0, -2.0, 3.5, f32::MIN_POSITIVE],
         }
@@ -330,6 +374,10 @@ mod tests {
             "resent message is bit-identical"
         );
         assert_eq!(o.returns().unwrap(), vec![10.0, 4.0, 1.0, 2.0]);
+        assert_eq!(
+            o.teachers().unwrap(),
+            vec![("custom:mistake=0.2".into(), 2)]
+        );
         o.sent(7).unwrap();
         assert_eq!(
             o.due(60_000, 10).unwrap().len(),
@@ -341,6 +389,49 @@ mod tests {
         assert_eq!(
             (o.made_count().unwrap(), o.pending_count().unwrap()),
             (2, 1)
+        );
+        let _ = std::fs::remove_file(&path);
+    }
+
+    #[test]
+    fn an_old_outbox_gains_the_teacher_column_and_resends_as_unrecorded() {
+        let path =
+            std::env::temp_dir().join(format!("rlhps-outbox-old-{}.sqlite", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        {
+            // The schema before the teachers, with one pending label.
+            let c = Connection::open(&path).unwrap();
+            c.execute_batch(
+                "CREATE TABLE made (
+                     label_id INTEGER PRIMARY KEY, kind TEXT NOT NULL, z REAL NOT NULL,
+                     left_segment_id INTEGER NOT NULL, right_segment_id INTEGER NOT NULL,
+                     left_return REAL NOT NULL, right_return REAL NOT NULL, created_unix_ms INTEGER NOT NULL,
+                     base_z REAL);
+                 CREATE TABLE pending (
+                     label_id INTEGER PRIMARY KEY, z REAL NOT NULL, kind INTEGER NOT NULL,
+                     left_segment_id INTEGER NOT NULL, right_segment_id INTEGER NOT NULL,
+                     created_unix_ms INTEGER NOT NULL, robot INTEGER NOT NULL, len INTEGER NOT NULL,
+                     obs_dim INTEGER NOT NULL, act_dim INTEGER NOT NULL, payload BLOB NOT NULL,
+                     last_sent_unix_ms INTEGER NOT NULL);
+                 INSERT INTO made VALUES (5, 'scaled', 0.75, 1, 2, 3.0, 1.0, 0, NULL);
+                 INSERT INTO pending VALUES (5, 0.75, 1, 1, 2, 0, 0, 1, 1, 1, x'0000803f0000803f0000803f0000803f', 0);",
+            )
+            .unwrap();
+        }
+        let mut o = Outbox::open(&path).unwrap();
+        let due = o.due(0, 10).unwrap();
+        assert_eq!(due.len(), 1);
+        assert_eq!(
+            wire::teacher_name(&due[0].header.teacher),
+            Some(UNRECORDED_TEACHER)
+        );
+        o.add(&pending(9), "oracle", 1.0, 0.0, None).unwrap();
+        assert_eq!(
+            o.teachers().unwrap(),
+            vec![
+                ("custom:mistake=0.2".into(), 1),
+                (UNRECORDED_TEACHER.into(), 1)
+            ]
         );
         let _ = std::fs::remove_file(&path);
     }

@@ -127,6 +127,7 @@ impl Ports {
                     out.push(PoolSegment {
                         id: v.header.segment_id,
                         true_return: v.header.true_return,
+                        true_rewards: v.true_rewards.to_vec(),
                         obs: v.obs.to_vec(),
                         act: v.act.to_vec(),
                         len: v.header.len as usize,

@@ -116,6 +116,31 @@ impl ScaledOracle {
         }
     }
 
+    /// Algorithm 1 with the winner given: append both returns to `R`, then `z` for `win` from
+    /// the updated percentiles ([`scaled_z`]). `label(l, r)` is `label_winner(l, r, winner(l,
+    /// r))`.
+    ///
+    /// Errors with [`LabelError::NonFiniteReturn`] if either return is NaN or infinite; the
+    /// history is then left unchanged.
+    pub fn label_winner(&mut self, left: f64, right: f64, win: Winner) -> Result<f64, LabelError> {
+        winner(left, right)?;
+        self.insert(left);
+        self.insert(right);
+        Ok(match self.bounds() {
+            Some((r_min, r_max)) => scaled_z(win, left, right, r_min, r_max),
+            None => 0.5,
+        })
+    }
+
+    /// Appends both returns of a pair answered without Algorithm 1's scale (a simulated
+    /// teacher's "equal"), so that `R` holds every labelled return as the outbox does.
+    pub fn record(&mut self, left: f64, right: f64) -> Result<(), LabelError> {
+        winner(left, right)?;
+        self.insert(left);
+        self.insert(right);
+        Ok(())
+    }
+
     /// Insert a finite value keeping `returns` sorted: binary search (O(log N)), then an
     /// O(N) shift.
     fn insert(&mut self, value: f64) {
@@ -133,8 +158,16 @@ impl ScaledOracle {
 /// Errors with [`LabelError::NonFiniteReturn`] if either return is NaN or infinite. Non-
 /// finite bounds are treated as a degenerate range (hard answer).
 pub fn scaled_label(left: f64, right: f64, r_min: f64, r_max: f64) -> Result<f64, LabelError> {
-    let (win, sign) = match winner(left, right)? {
-        Winner::Equal => return Ok(0.5),
+    Ok(scaled_z(winner(left, right)?, left, right, r_min, r_max))
+}
+
+/// Algorithm 1's `z` when `win` is the winner of `(left, right)`, whoever has the larger return
+/// (a simulated teacher may pick the lower one, `simulated.rs`): the winner's return normalised
+/// into `[0, 1]` on `(r_min, r_max)`, `0.5 ± 0.5 n`; `0.5` for [`Winner::Equal`]. The returns
+/// must be finite.
+pub fn scaled_z(win: Winner, left: f64, right: f64, r_min: f64, r_max: f64) -> f64 {
+    let (win, sign) = match win {
+        Winner::Equal => return 0.5,
         Winner::Left => (left, 1.0),
         Winner::Right => (right, -1.0),
     };
@@ -150,7 +183,7 @@ pub fn scaled_label(left: f64, right: f64, r_min: f64, r_max: f64) -> Result<f64
     } else {
         ((0.5 * win - 0.5 * r_min) / span).clamp(0.0, 1.0)
     };
-    Ok(0.5 + sign * 0.5 * n)
+    0.5 + sign * 0.5 * n
 }
 
 /// The RLHPS teacher: Algorithm 1 on the clips' true returns.

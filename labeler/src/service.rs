@@ -38,6 +38,9 @@ pub struct Status {
     pub pid: u32,
     /// Kind answering now.
     pub kind: String,
+    /// The teacher its labels record (`perfect`, `stoc`, `custom:...`, `human`).
+    #[serde(default)]
+    pub teacher: String,
     /// Labels made in this run (all kinds, all labeler generations).
     pub labels_made: u64,
     /// Labels sent but not yet acknowledged.
@@ -132,12 +135,14 @@ impl Labeler {
         let status = Status {
             pid: std::process::id(),
             kind: kind.name().to_string(),
+            teacher: teacher.teacher_name().to_string(),
             labels_made: outbox.made_count()?,
             pending: outbox.pending_count()?,
             ..Default::default()
         };
         info!(
             kind = kind.name(),
+            teacher = teacher.teacher_name(),
             made = status.labels_made,
             pending = status.pending,
             "labeler started"
@@ -215,12 +220,18 @@ impl Labeler {
         let scheduled = self
             .schedule
             .due(self.status.agent_step, self.status.labels_made);
+        let reference_return = if self.pool.is_empty() {
+            f64::NAN
+        } else {
+            self.pool.iter().map(|s| s.true_return).sum::<f64>() / self.pool.len() as f64
+        };
         let ctx = Context {
             labels_made: self.status.labels_made,
             budget: self.config.labeler.total_labels,
             ensemble: self.ensemble.as_ref(),
             ensemble_version: self.ensemble_version,
             outbox: &self.outbox,
+            reference_return,
         };
         let due = self.teacher.wanted(scheduled, &ctx) as usize;
         for _ in 0..due.min(BURST) {
@@ -240,6 +251,7 @@ impl Labeler {
                     ensemble: self.ensemble.as_ref(),
                     ensemble_version: self.ensemble_version,
                     outbox: &self.outbox,
+                    reference_return,
                 };
                 match self
                     .teacher
@@ -247,7 +259,14 @@ impl Labeler {
                     .context("labelling")?
                 {
                     Verdict::Label(a) => Some((
-                        message(&self.config, label_id, left, right, a),
+                        message(
+                            &self.config,
+                            label_id,
+                            left,
+                            right,
+                            a,
+                            self.teacher.teacher_name(),
+                        )?,
                         a,
                         left.true_return,
                         right.true_return,
@@ -319,21 +338,28 @@ impl Labeler {
     }
 }
 
-/// The preference message for an answer.
+/// The preference message for an answer of `teacher`.
 fn message(
     config: &RunConfig,
     label_id: u64,
     left: &PoolSegment,
     right: &PoolSegment,
     a: Answer,
-) -> Pending {
+    teacher: &str,
+) -> anyhow::Result<Pending> {
     let (obs_dim, act_dim, _) = config.env.dims();
     let mut payload = Vec::with_capacity(2 * left.len * (obs_dim + act_dim));
     payload.extend_from_slice(&left.obs);
     payload.extend_from_slice(&left.act);
     payload.extend_from_slice(&right.obs);
     payload.extend_from_slice(&right.act);
-    Pending {
+    let teacher = wire::teacher_field(teacher).ok_or_else(|| {
+        anyhow::anyhow!(
+            "teacher name {teacher:?} must be 1 to {} printable ASCII bytes",
+            wire::TEACHER_LEN
+        )
+    })?;
+    Ok(Pending {
         header: PreferenceHeader {
             magic: MAGIC,
             version: WIRE_VERSION,
@@ -347,7 +373,8 @@ fn message(
             len: left.len as u32,
             obs_dim: obs_dim as u32,
             act_dim: act_dim as u32,
+            teacher,
         },
         payload,
-    }
+    })
 }

@@ -7,6 +7,9 @@ use rlhps_shared::wire::LabelerKind;
 
 use crate::outbox::Outbox;
 
+/// The teacher name of a synthetic kind that never errs.
+pub const PERFECT: &str = "perfect";
+
 /// A segment as the pool keeps it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoolSegment {
@@ -14,6 +17,8 @@ pub struct PoolSegment {
     pub id: u64,
     /// Sum of the true rewards (synthetic teachers only; never shown to a person).
     pub true_return: f64,
+    /// `[len]` true per-step rewards (a myopic synthetic teacher weighs them; `simulated.rs`).
+    pub true_rewards: Vec<f32>,
     /// `[len, obs_dim]`.
     pub obs: Vec<f32>,
     /// `[len, act_dim]`.
@@ -55,6 +60,9 @@ pub struct Context<'a> {
     pub ensemble_version: u64,
     /// Every label made so far, on disk.
     pub outbox: &'a Outbox,
+    /// Mean true return of the clips in the pool (NaN when it is empty): the reference of a
+    /// simulated teacher's skip and equal thresholds given as fractions.
+    pub reference_return: f64,
 }
 
 /// One label.
@@ -103,6 +111,12 @@ pub trait Teacher {
         false
     }
 
+    /// The teacher every label of this kind records (`perfect`, a preset's name, `custom:...`,
+    /// `human`); see `rlhps_shared::teacher`.
+    fn teacher_name(&self) -> &str {
+        PERFECT
+    }
+
     /// Adds this teacher's own figures to the status file; `agent_step` and `skipped` (segments
     /// not accepted) are what the loop knows.
     fn report(&self, _status: &mut crate::service::Status) {}
@@ -116,10 +130,27 @@ pub fn build(
     outbox: &Outbox,
 ) -> anyhow::Result<Box<dyn Teacher>> {
     Ok(match kind {
-        LabelerKind::Oracle => Box::new(crate::oracle::OracleTeacher),
-        LabelerKind::Scaled => Box::new(crate::scaled::ScaledOracle::with_history(
-            outbox.returns()?,
-        )?),
+        LabelerKind::Oracle | LabelerKind::Scaled => {
+            let t = &config.labeler.teacher;
+            let model = t.resolve().map_err(crate::error::misconfigured)?;
+            model.check_kind(kind).map_err(|fix| {
+                crate::error::misconfigured(format!("kind {}: {fix}", kind.name()))
+            })?;
+            match (kind, model.is_perfect()) {
+                // Every option off: today's teachers, untouched.
+                (LabelerKind::Oracle, true) => Box::new(crate::oracle::OracleTeacher),
+                (_, true) => Box::new(crate::scaled::ScaledOracle::with_history(
+                    outbox.returns()?,
+                )?),
+                (_, false) => Box::new(crate::simulated::SimulatedTeacher::new(
+                    kind,
+                    model,
+                    model.name(t.preset),
+                    config.seed,
+                    outbox.returns()?,
+                )?),
+            }
+        }
         LabelerKind::Estimator => {
             let e = &config.labeler.estimator;
             let base = e.base.kind();

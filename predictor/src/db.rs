@@ -18,7 +18,7 @@
 //! There is deliberately no reward column: the predictor must never see true
 //! rewards.
 //!
-//! # Schema (version 1, kept in `PRAGMA user_version`)
+//! # Schema (version 2, kept in `PRAGMA user_version`)
 //!
 //! ```sql
 //! CREATE TABLE preferences (
@@ -36,9 +36,14 @@
 //!     left_obs         BLOB    NOT NULL CHECK (length(left_obs)  = 4 * len * obs_dim),
 //!     left_act         BLOB    NOT NULL CHECK (length(left_act)  = 4 * len * act_dim),
 //!     right_obs        BLOB    NOT NULL CHECK (length(right_obs) = 4 * len * obs_dim),
-//!     right_act        BLOB    NOT NULL CHECK (length(right_act) = 4 * len * act_dim)
+//!     right_act        BLOB    NOT NULL CHECK (length(right_act) = 4 * len * act_dim),
+//!     teacher          TEXT    NOT NULL DEFAULT 'unrecorded' CHECK (length(teacher) > 0)
 //! ) STRICT;
 //! ```
+//!
+//! `teacher` (version 2) names the teacher the label came from (`perfect`, `stoc`,
+//! `custom:beta=1,mistake=0.1`, `human`; `rlhps_shared::teacher`). A version-1 database is
+//! upgraded in place when opened: the column is added and its labels read `unrecorded`.
 //!
 //! Blobs hold `f32` arrays as little-endian bytes, row-major `[len][dim]`.
 //!
@@ -59,7 +64,14 @@ use rusqlite::{Connection, ErrorCode, OpenFlags, OptionalExtension, TransactionB
 use serde::{Deserialize, Serialize};
 
 /// The schema version this build writes and reads (`PRAGMA user_version`).
-pub const SCHEMA_VERSION: i64 = 1;
+pub const SCHEMA_VERSION: i64 = 2;
+
+/// The teacher of a label stored before teachers were recorded (schema version 1).
+pub const UNRECORDED_TEACHER: &str = "unrecorded";
+
+/// Upgrades a version-1 database to version 2.
+const MIGRATE_1_TO_2: &str = "ALTER TABLE preferences ADD COLUMN teacher TEXT NOT NULL \
+     DEFAULT 'unrecorded' CHECK (length(teacher) > 0);";
 
 /// How long a statement waits for another connection's lock before failing.
 pub const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
@@ -80,13 +92,14 @@ CREATE TABLE preferences (
     left_obs         BLOB    NOT NULL CHECK (length(left_obs)  = 4 * len * obs_dim),
     left_act         BLOB    NOT NULL CHECK (length(left_act)  = 4 * len * act_dim),
     right_obs        BLOB    NOT NULL CHECK (length(right_obs) = 4 * len * obs_dim),
-    right_act        BLOB    NOT NULL CHECK (length(right_act) = 4 * len * act_dim)
+    right_act        BLOB    NOT NULL CHECK (length(right_act) = 4 * len * act_dim),
+    teacher          TEXT    NOT NULL DEFAULT 'unrecorded' CHECK (length(teacher) > 0)
 ) STRICT;
 ";
 
 /// Columns of a stored preference, in the order [`RawRow::read`] reads them.
 const SELECT_COLUMNS: &str = "seq, label_id, z, labeler_kind, left_segment_id, right_segment_id, \
-     created_unix_ms, len, obs_dim, act_dim, left_obs, left_act, right_obs, right_act";
+     created_unix_ms, len, obs_dim, act_dim, left_obs, left_act, right_obs, right_act, teacher";
 
 /// `Result` with [`DbError`] as the default error.
 pub type Result<T, E = DbError> = std::result::Result<T, E>;
@@ -125,6 +138,8 @@ pub struct StoredPreference {
     pub right_obs: Vec<f32>,
     /// Right clip actions, `len * act_dim` values.
     pub right_act: Vec<f32>,
+    /// The teacher the label came from (`perfect`, `stoc`, `human`...); not empty.
+    pub teacher: String,
 }
 
 impl StoredPreference {
@@ -140,6 +155,9 @@ impl StoredPreference {
         }
         if self.labeler_kind.is_empty() {
             return invalid("labeler_kind is empty".to_owned());
+        }
+        if self.teacher.is_empty() {
+            return invalid("teacher is empty".to_owned());
         }
         for (name, value) in [
             ("len", self.len),
@@ -432,14 +450,20 @@ impl PreferenceDb {
                 tx.pragma_update(None, "user_version", SCHEMA_VERSION)
                     .map_err(DbError::sqlite(path, "setting PRAGMA user_version"))?;
             }
-            SCHEMA_VERSION => {
+            1 | SCHEMA_VERSION => {
                 if !has_table("preferences")? {
                     return Err(DbError::NotPreferenceDb {
                         path: path.to_path_buf(),
                         reason: format!(
-                            "user_version is {SCHEMA_VERSION} but there is no preferences table"
+                            "user_version is {version} but there is no preferences table"
                         ),
                     });
+                }
+                if version == 1 {
+                    tx.execute_batch(MIGRATE_1_TO_2)
+                        .map_err(DbError::sqlite(path, "adding the teacher column"))?;
+                    tx.pragma_update(None, "user_version", SCHEMA_VERSION)
+                        .map_err(DbError::sqlite(path, "setting PRAGMA user_version"))?;
                 }
             }
             found => {
@@ -525,8 +549,8 @@ impl PreferenceDb {
                 .prepare_cached(
                     "INSERT INTO preferences (label_id, z, labeler_kind, left_segment_id, \
                      right_segment_id, created_unix_ms, received_unix_ms, len, obs_dim, act_dim, \
-                     left_obs, left_act, right_obs, right_act) \
-                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
+                     left_obs, left_act, right_obs, right_act, teacher) \
+                     VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15)",
                 )
                 .map_err(DbError::sqlite(path, "inserting a label"))?;
             stmt.execute(params![
@@ -545,6 +569,7 @@ impl PreferenceDb {
                 left_act,
                 right_obs,
                 right_act,
+                p.teacher,
             ])
             .map_err(DbError::sqlite(path, "inserting a label"))?;
         }
@@ -570,6 +595,27 @@ impl PreferenceDb {
             .prepare_cached(
                 "SELECT labeler_kind, count(*) FROM preferences \
                  GROUP BY labeler_kind ORDER BY labeler_kind",
+            )
+            .map_err(err())?;
+        let rows = stmt
+            .query_map([], |row| {
+                Ok((
+                    row.get::<_, String>(0)?,
+                    row.get::<_, i64>(1)?.cast_unsigned(),
+                ))
+            })
+            .map_err(err())?;
+        rows.collect::<rusqlite::Result<Vec<_>>>().map_err(err())
+    }
+
+    /// Number of stored labels per teacher, sorted by teacher (`unrecorded`: stored before
+    /// teachers were recorded).
+    pub fn counts_by_teacher(&self) -> Result<Vec<(String, u64)>> {
+        let err = || DbError::sqlite(&self.path, "counting labels by teacher");
+        let mut stmt = self
+            .conn
+            .prepare_cached(
+                "SELECT teacher, count(*) FROM preferences GROUP BY teacher ORDER BY teacher",
             )
             .map_err(err())?;
         let rows = stmt
@@ -632,6 +678,7 @@ fn same_label(a: &StoredPreference, b: &StoredPreference) -> bool {
     a.label_id == b.label_id
         && (a.z + 0.0).to_bits() == (b.z + 0.0).to_bits()
         && a.labeler_kind == b.labeler_kind
+        && a.teacher == b.teacher
         && a.left_segment_id == b.left_segment_id
         && a.right_segment_id == b.right_segment_id
         && a.created_unix_ms == b.created_unix_ms
@@ -660,6 +707,7 @@ struct RawRow {
     left_act: Vec<u8>,
     right_obs: Vec<u8>,
     right_act: Vec<u8>,
+    teacher: String,
 }
 
 impl RawRow {
@@ -679,6 +727,7 @@ impl RawRow {
             left_act: row.get(11)?,
             right_obs: row.get(12)?,
             right_act: row.get(13)?,
+            teacher: row.get(14)?,
         })
     }
 
@@ -716,6 +765,7 @@ impl RawRow {
             left_act: floats("left_act", &self.left_act)?,
             right_obs: floats("right_obs", &self.right_obs)?,
             right_act: floats("right_act", &self.right_act)?,
+            teacher: self.teacher,
         };
         p.validate().map_err(|e| corrupt(e.to_string()))?;
         Ok((seq, p))
@@ -825,6 +875,7 @@ mod tests {
             left_act: fill(len * act_dim, 2),
             right_obs: fill(len * obs_dim, 3),
             right_act: fill(len * act_dim, 4),
+            teacher: "perfect".to_owned(),
         }
     }
 
@@ -1142,7 +1193,7 @@ mod tests {
                 err,
                 DbError::SchemaVersion {
                     found: 3,
-                    supported: 1,
+                    supported: 2,
                     ..
                 }
             ),
@@ -1151,11 +1202,63 @@ mod tests {
         let msg = err.to_string();
         assert!(
             msg.contains(
-                "was written by schema version 3, this build reads 1: use the build that wrote it"
+                "was written by schema version 3, this build reads 2: use the build that wrote it"
             ),
             "{msg}"
         );
         assert!(msg.contains(&tmp.0.display().to_string()), "{msg}");
+    }
+
+    #[test]
+    fn a_version_1_database_is_upgraded_and_keeps_its_labels() {
+        let tmp = TempDb::new("v1");
+        {
+            // The version-1 schema, with one label.
+            let c = raw(&tmp.0);
+            c.execute_batch(&CREATE_SCHEMA.replace(
+                ",\n    teacher          TEXT    NOT NULL DEFAULT 'unrecorded' CHECK (length(teacher) > 0)",
+                "",
+            ))
+            .unwrap();
+            assert!(
+                c.prepare("SELECT teacher FROM preferences").is_err(),
+                "the test schema is version 1"
+            );
+            c.pragma_update(None, "user_version", 1).unwrap();
+            c.execute(
+                "INSERT INTO preferences (label_id, z, labeler_kind, left_segment_id, \
+                 right_segment_id, created_unix_ms, received_unix_ms, len, obs_dim, act_dim, \
+                 left_obs, left_act, right_obs, right_act) \
+                 VALUES (5, 1.0, 'scaled', 1, 2, 3, 4, 1, 1, 1, x'00000000', x'00000000', x'00000000', x'00000000')",
+                [],
+            )
+            .unwrap();
+        }
+        let mut db = PreferenceDb::open(&tmp.0).unwrap();
+        let old = db.load_all().unwrap();
+        assert_eq!(old.len(), 1);
+        assert_eq!(old[0].teacher, UNRECORDED_TEACHER);
+        let mut p = sample(6, 2, 3, 1);
+        p.teacher = "stoc".to_owned();
+        assert_eq!(db.insert(&p).unwrap(), InsertOutcome::Inserted);
+        assert_eq!(
+            db.counts_by_teacher().unwrap(),
+            vec![("stoc".to_owned(), 1), (UNRECORDED_TEACHER.to_owned(), 1)]
+        );
+        drop(db);
+        let version: i64 = raw(&tmp.0)
+            .pragma_query_value(None, "user_version", |r| r.get(0))
+            .unwrap();
+        assert_eq!(version, SCHEMA_VERSION);
+        // Opening again changes nothing.
+        assert_eq!(PreferenceDb::open(&tmp.0).unwrap().count().unwrap(), 2);
+        // A different teacher is a different label.
+        let mut db = PreferenceDb::open(&tmp.0).unwrap();
+        p.teacher = "mistake".to_owned();
+        assert!(matches!(db.insert(&p), Err(DbError::Conflict { .. })));
+        p.teacher = String::new();
+        p.label_id = 7;
+        assert!(matches!(db.insert(&p), Err(DbError::Invalid(_))));
     }
 
     #[test]

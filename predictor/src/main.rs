@@ -62,9 +62,11 @@ fn main() -> ExitCode {
             let db = PreferenceDb::open(&run.join(service::DB_FILE))?;
             let counts: std::collections::BTreeMap<String, u64> =
                 db.counts_by_kind()?.into_iter().collect();
+            let teachers: std::collections::BTreeMap<String, u64> =
+                db.counts_by_teacher()?.into_iter().collect();
             println!(
                 "{}",
-                serde_json::json!({"labels": db.count()?, "by_kind": counts})
+                serde_json::json!({"labels": db.count()?, "by_kind": counts, "by_teacher": teachers})
             );
             Ok(())
         })(),

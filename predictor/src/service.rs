@@ -44,6 +44,9 @@ pub struct Status {
     pub labels: u64,
     /// Labels per labeler kind.
     pub by_kind: HashMap<String, u64>,
+    /// Labels per teacher (`perfect`, `stoc`, `human`...).
+    #[serde(default)]
+    pub by_teacher: HashMap<String, u64>,
     /// Messages refused since start (bad version, dimensions, NaN, z out of range...).
     pub rejected: u64,
     /// Resends recognised since start.
@@ -245,6 +248,7 @@ fn stored_from(view: &PreferenceView<'_>) -> StoredPreference {
         label_id: h.label_id,
         z: h.z,
         labeler_kind: view.kind.name().to_string(),
+        teacher: view.teacher().to_string(),
         left_segment_id: h.left_segment_id,
         right_segment_id: h.right_segment_id,
         created_unix_ms: h.created_unix_ms,
@@ -367,6 +371,7 @@ pub fn run(run_dir: &Path, config: RunConfig, stop: &AtomicBool) -> anyhow::Resu
     }
     status.labels = db.count()?;
     status.by_kind = db.counts_by_kind()?.into_iter().collect();
+    status.by_teacher = db.counts_by_teacher()?.into_iter().collect();
     let status_path = run_dir.join(STATUS_FILE);
     write_status(&status_path, &status);
 
@@ -457,6 +462,7 @@ pub fn run(run_dir: &Path, config: RunConfig, stop: &AtomicBool) -> anyhow::Resu
                     let _ = ack_notifier.notify();
                     status.labels = db.count()?;
                     status.by_kind = db.counts_by_kind()?.into_iter().collect();
+                    status.by_teacher = db.counts_by_teacher()?.into_iter().collect();
                 }
                 while let Ok(t) = weights_rx.try_recv() {
                     version += 1;

@@ -38,6 +38,16 @@ pub enum ConfigError {
         /// What would be valid.
         fix: &'static str,
     },
+    /// `[labeler.teacher]` does not fit the labeler kind.
+    #[error("config {role} = \"{kind}\" cannot take [labeler.teacher]: {fix}")]
+    Teacher {
+        /// `labeler.kind` or `labeler.estimator.base`.
+        role: &'static str,
+        /// The kind's name.
+        kind: &'static str,
+        /// What to change.
+        fix: String,
+    },
 }
 
 /// The whole run config.
@@ -122,6 +132,8 @@ pub struct LabelerConfig {
     pub estimator: EstimatorConfig,
     /// `[labeler.human]`: the labeling page of `kind = "human"`.
     pub human: HumanConfig,
+    /// `[labeler.teacher]`: how the synthetic kinds err (B-Pref's simulated teachers); all off.
+    pub teacher: crate::teacher::TeacherConfig,
 }
 
 /// Who answers before the estimator takes over.
@@ -264,6 +276,7 @@ impl Default for LabelerConfig {
             resend_after_ms: 2000,
             estimator: EstimatorConfig::default(),
             human: HumanConfig::default(),
+            teacher: crate::teacher::TeacherConfig::default(),
         }
     }
 }
@@ -528,6 +541,25 @@ impl RunConfig {
                 "true returns exist only for a synthetic base: use features = \"clip\" with a person",
             );
         }
+        let teacher = l.teacher.resolve()?;
+        for (kind, role) in [
+            (Some(l.kind), "labeler.kind"),
+            (
+                (l.kind == crate::wire::LabelerKind::Estimator).then(|| e.base.kind()),
+                "labeler.estimator.base",
+            ),
+        ] {
+            if let Some(kind) = kind
+                && kind != crate::wire::LabelerKind::Estimator
+                && let Err(fix) = teacher.check_kind(kind)
+            {
+                return Err(ConfigError::Teacher {
+                    role,
+                    kind: kind.name(),
+                    fix,
+                });
+            }
+        }
         let p = &self.predictor;
         if p.members == 0
             || p.hidden == 0
@@ -589,5 +621,45 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("divide"), "{e}");
+    }
+
+    #[test]
+    fn teacher_options_are_checked_against_the_kind() {
+        let c = RunConfig::parse(
+            "[labeler]\nkind = \"oracle\"\n[labeler.teacher]\npreset = \"mistake\"\nbeta = 2.0\n",
+            "x",
+        )
+        .unwrap();
+        assert_eq!(
+            c.labeler
+                .teacher
+                .resolve()
+                .unwrap()
+                .name(c.labeler.teacher.preset),
+            "custom:beta=2,mistake=0.1"
+        );
+        let e = RunConfig::parse(
+            "[labeler]\nkind = \"oracle\"\n[labeler.teacher]\npreset = \"noisy-slider\"\n",
+            "x",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("labeler.kind") && e.contains("use kind scaled"),
+            "{e}"
+        );
+        let e = RunConfig::parse("[labeler]\nkind = \"estimator\"\n[labeler.estimator]\nbase = \"human\"\nfeatures = \"clip\"\n[labeler.teacher]\nmistake = 0.1\n", "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("labeler.estimator.base"), "{e}");
+        let e = RunConfig::parse("[labeler.teacher]\nbeta = -1.0\n", "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("labeler.teacher.beta"), "{e}");
+        assert!(RunConfig::parse("[labeler.teacher]\npreset = \"noisy-slider\"\n", "x").is_ok());
+        let e = RunConfig::parse("[labeler.teacher]\npreset = \"sloppy\"\n", "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sloppy"), "{e}");
     }
 }

@@ -2,6 +2,7 @@
 //!
 //! # Layout
 //! - [`config`]: the run config (TOML) all processes read.
+//! - [`teacher`]: `[labeler.teacher]`, synthetic teachers that err like people (B-Pref).
 //! - [`wire`]: the messages between the processes (headers, layouts, validation).
 //! - [`services`]: one builder per iceoryx2 service, the run's domain.
 //! - [`reward_net`]: the reward-model ensemble both the agent and the predictor evaluate.
@@ -18,4 +19,5 @@ pub mod files;
 pub mod mujoco_log;
 pub mod reward_net;
 pub mod services;
+pub mod teacher;
 pub mod wire;

@@ -7,7 +7,7 @@
 //! | service | header | payload (`[f32]`, in this order) | publisher -> subscribers |
 //! |---|---|---|---|
 //! | `segments` | [`SegmentHeader`] | obs `[len*obs_dim]`, act `[len*act_dim]`, true reward `[len]`, qpos `[len*nq]` | agent -> labeler |
-//! | `preferences` | [`PreferenceHeader`] | left obs, left act, right obs, right act (`len*obs_dim`, `len*act_dim` each) | labeler -> predictor |
+//! | `preferences` | [`PreferenceHeader`] (with the teacher's name) | left obs, left act, right obs, right act (`len*obs_dim`, `len*act_dim` each) | labeler -> predictor |
 //! | `acks` | - | [`Ack`] (fixed size) | predictor -> labeler |
 //! | `reward-weights` | [`WeightsHeader`] | the ensemble's flat parameters (`reward_net` order) | predictor -> agent, labeler |
 //!
@@ -20,8 +20,10 @@ use crate::envs::Robot;
 
 /// `b"RLHP"`: the first field of every header.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"RLHP");
-/// Bumped whenever a header or payload layout changes.
-pub const WIRE_VERSION: u32 = 2;
+/// Bumped whenever a header or payload layout changes (3: [`PreferenceHeader::teacher`]).
+pub const WIRE_VERSION: u32 = 3;
+/// Bytes of [`PreferenceHeader::teacher`]: the longest teacher name a label can record.
+pub const TEACHER_LEN: usize = 96;
 
 /// A message that must not be used, and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -257,7 +259,7 @@ impl LabelerKind {
 
 /// Header of a preference (service `preferences`, published by the labeler).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("rlhps::PreferenceHeader")]
 pub struct PreferenceHeader {
     /// [`MAGIC`].
@@ -284,6 +286,51 @@ pub struct PreferenceHeader {
     pub obs_dim: u32,
     /// Action length.
     pub act_dim: u32,
+    /// The teacher the label came from (`perfect`, `stoc`, `custom:beta=1`, `human`...): ASCII,
+    /// NUL-padded ([`PreferenceHeader::set_teacher`], [`teacher_field`]).
+    pub teacher: [u8; TEACHER_LEN],
+}
+
+impl Default for PreferenceHeader {
+    fn default() -> Self {
+        Self {
+            magic: 0,
+            version: 0,
+            label_id: 0,
+            left_segment_id: 0,
+            right_segment_id: 0,
+            created_unix_ms: 0,
+            z: 0.0,
+            kind: 0,
+            robot: 0,
+            len: 0,
+            obs_dim: 0,
+            act_dim: 0,
+            teacher: [0; TEACHER_LEN],
+        }
+    }
+}
+
+/// `name` as the NUL-padded field of [`PreferenceHeader::teacher`]; `None` when it is empty,
+/// longer than [`TEACHER_LEN`] or not printable ASCII.
+pub fn teacher_field(name: &str) -> Option<[u8; TEACHER_LEN]> {
+    let ok =
+        !name.is_empty() && name.len() <= TEACHER_LEN && name.bytes().all(|b| b.is_ascii_graphic());
+    ok.then(|| {
+        let mut f = [0; TEACHER_LEN];
+        f[..name.len()].copy_from_slice(name.as_bytes());
+        f
+    })
+}
+
+/// The name in a [`PreferenceHeader::teacher`] field; `None` unless it is [`teacher_field`]'s.
+pub fn teacher_name(field: &[u8; TEACHER_LEN]) -> Option<&str> {
+    let end = field.iter().position(|&b| b == 0).unwrap_or(TEACHER_LEN);
+    let (name, pad) = field.split_at(end);
+    let ok = !name.is_empty()
+        && name.iter().all(|b| b.is_ascii_graphic())
+        && pad.iter().all(|&b| b == 0);
+    ok.then(|| std::str::from_utf8(name).ok()).flatten()
 }
 
 /// A preference decoded from a payload, borrowing it.
@@ -304,6 +351,18 @@ pub struct PreferenceView<'a> {
 }
 
 impl PreferenceHeader {
+    /// Sets [`PreferenceHeader::teacher`]; `false` (and the field unchanged) when `name` is
+    /// empty, longer than [`TEACHER_LEN`] or not printable ASCII.
+    pub fn set_teacher(&mut self, name: &str) -> bool {
+        match teacher_field(name) {
+            Some(f) => {
+                self.teacher = f;
+                true
+            }
+            None => false,
+        }
+    }
+
     /// Floats in the payload this header describes.
     pub fn payload_len(&self) -> usize {
         2 * self.len as usize * (self.obs_dim as usize + self.act_dim as usize)
@@ -323,6 +382,12 @@ impl PreferenceHeader {
             what: WHAT,
             detail: format!("unknown labeler kind {}", self.kind),
         })?;
+        if teacher_name(&self.teacher).is_none() {
+            return Err(WireError::Invalid {
+                what: WHAT,
+                detail: "the teacher's name is empty or not printable ASCII".into(),
+            });
+        }
         check_shape(
             WHAT,
             [self.len, self.obs_dim, self.act_dim, self.robot],
@@ -344,6 +409,13 @@ impl PreferenceHeader {
             right_obs,
             right_act,
         })
+    }
+}
+
+impl PreferenceView<'_> {
+    /// The teacher the label came from (checked by [`PreferenceHeader::decode`]).
+    pub fn teacher(&self) -> &str {
+        teacher_name(&self.header.teacher).unwrap_or_default()
     }
 }
 
@@ -512,9 +584,11 @@ mod tests {
             len: 1,
             obs_dim: 1,
             act_dim: 1,
+            teacher: teacher_field("stoc").unwrap(),
         };
         let payload = [1.0, 2.0, 3.0, 4.0];
         let v = h.decode(&payload).unwrap();
+        assert_eq!(v.teacher(), "stoc");
         assert_eq!(
             (v.left_obs, v.left_act, v.right_obs, v.right_act),
             (&[1.0][..], &[2.0][..], &[3.0][..], &[4.0][..])
@@ -529,6 +603,38 @@ mod tests {
         );
         h.z = f32::NAN;
         assert!(h.decode(&payload).is_err());
+    }
+
+    #[test]
+    fn teacher_names_round_trip_and_bad_ones_are_refused() {
+        let long = "x".repeat(TEACHER_LEN);
+        for name in ["perfect", "custom:beta=1,mistake=0.1", long.as_str()] {
+            let f = teacher_field(name).unwrap();
+            assert_eq!(teacher_name(&f), Some(name));
+        }
+        let too_long = "x".repeat(TEACHER_LEN + 1);
+        for bad in ["", "with space", "é", too_long.as_str()] {
+            assert_eq!(teacher_field(bad), None, "{bad:?}");
+        }
+        assert_eq!(teacher_name(&[0; TEACHER_LEN]), None);
+        let mut f = teacher_field("stoc").unwrap();
+        f[10] = b'x';
+        assert_eq!(teacher_name(&f), None, "bytes after the NUL");
+        let mut h = PreferenceHeader::default();
+        assert!(h.set_teacher("perfect") && !h.set_teacher(""));
+        assert_eq!(teacher_name(&h.teacher), Some("perfect"));
+        let payload = [0.0; 4];
+        let h = PreferenceHeader {
+            magic: MAGIC,
+            version: WIRE_VERSION,
+            z: 0.5,
+            len: 1,
+            obs_dim: 1,
+            act_dim: 1,
+            ..Default::default()
+        };
+        let e = h.decode(&payload).unwrap_err().to_string();
+        assert!(e.contains("teacher"), "{e}");
     }
 
     #[test]

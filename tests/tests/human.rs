@@ -555,15 +555,26 @@ async fn a_person_labels_in_chromium_while_training_runs() {
     // A kill -9 of the predictor, then of the labeler, loses no answer.
     for name in ["predictor", "labeler"] {
         let pid_file = run.dir.join("pids").join(format!("{name}.pid"));
-        let pid = std::fs::read_to_string(&pid_file).unwrap().trim().to_string();
-        assert!(Command::new("kill").args(["-9", &pid]).status().unwrap().success());
+        let pid = std::fs::read_to_string(&pid_file)
+            .unwrap()
+            .trim()
+            .to_string();
+        assert!(
+            Command::new("kill")
+                .args(["-9", &pid])
+                .status()
+                .unwrap()
+                .success()
+        );
         run.wait(&format!("{name} restarted by the supervisor"), 60, |_| {
             std::fs::read_to_string(&pid_file).is_ok_and(|p| p.trim() != pid)
         });
     }
-    run.wait("both human answers in the database after kill -9", 60, |r| {
-        r.human_labels() == 2
-    });
+    run.wait(
+        "both human answers in the database after kill -9",
+        60,
+        |r| r.human_labels() == 2,
+    );
     let out = deploy(&[
         "swap-labeler",
         run.dir.to_str().unwrap(),

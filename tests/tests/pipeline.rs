@@ -124,7 +124,7 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
     let (obs_dim, act_dim, nq) = rlhps_shared::envs::Robot::Hopper.dims();
     let node = services::node(&run.dir, "test-intruder").unwrap();
 
-    // Preferences: a wrong version, NaN in a clip, wrong dimensions, z outside [0, 1].
+    // Preferences: a wrong version, NaN in a clip, wrong dimensions, z outside [0, 1], no teacher.
     let prefs = services::preferences(&node, &run.dir).unwrap();
     let pref_pub = prefs
         .publisher_builder()
@@ -144,6 +144,7 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
         len: 2,
         obs_dim: obs_dim as u32,
         act_dim: act_dim as u32,
+        teacher: wire::teacher_field("human").unwrap(),
     };
     let send_pref = |h: PreferenceHeader, payload: Vec<f32>| {
         let mut s = pref_pub.loan_slice_uninit(payload.len()).unwrap();
@@ -184,14 +185,22 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
         },
         vec![0.0; n],
     );
+    send_pref(
+        PreferenceHeader {
+            label_id: 15,
+            teacher: [0; wire::TEACHER_LEN],
+            ..good
+        },
+        vec![0.0; n],
+    );
     let _ = services::events(&node, &run.dir, "preferences")
         .unwrap()
         .notifier_builder()
         .create()
         .unwrap()
         .notify();
-    run.wait("4 rejected preferences", 60, |r| {
-        r.predictor("rejected") >= 4
+    run.wait("5 rejected preferences", 60, |r| {
+        r.predictor("rejected") >= 5
     });
 
     // A segment with NaN and one of another build go to the labeler.

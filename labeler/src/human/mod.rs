@@ -33,6 +33,9 @@ use crate::outbox::Outbox;
 use crate::service::Status;
 use crate::teacher::{Context, Pair, PoolSegment, Teacher, Verdict};
 use queue::{Clip, PairQueue, QueueCounts};
+
+/// The teacher every label of a person records.
+pub const HUMAN_TEACHER: &str = "human";
 use render::{ReadyTimes, RenderJob, RenderThread};
 use rlhps_shared::wire::LabelerKind;
 use server::Shared;
@@ -318,6 +321,10 @@ impl Teacher for HumanLabeler {
 
     fn accepts(&self, segment: &PoolSegment) -> bool {
         segment.in_one_episode
+    }
+
+    fn teacher_name(&self) -> &str {
+        HUMAN_TEACHER
     }
 
     fn keeps_qpos(&self) -> bool {

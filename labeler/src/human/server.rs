@@ -438,6 +438,8 @@ fn commit(s: &Shared, id: u64, session: &str, z: f64) -> Result<u64, Refusal> {
                 len: pair.left.len as u32,
                 obs_dim: obs_dim as u32,
                 act_dim: act_dim as u32,
+                teacher: wire::teacher_field(super::HUMAN_TEACHER)
+                    .unwrap_or([0; wire::TEACHER_LEN]),
             },
             payload,
         };
