@@ -6,7 +6,7 @@
 //! folder = "runs/paper"           # run folders (relative paths: to the repository root)
 //! steps = 1000000                 # agent.total_timesteps of every run
 //! robots = ["hopper", "walker2d"]
-//! conditions = ["ppo", "rlhp-700", "rlhps-1400", "demo30-1400"]
+//! conditions = ["ppo", "rlhp-700", "rlhps-1400", "demo30-1400", "rlhps-1400-stoc"]
 //! seeds = [1, 2, 3]
 //!
 //! [[extra]]                       # more runs: another block of robots x conditions x seeds
@@ -25,6 +25,14 @@ use serde::Deserialize;
 
 /// The robots a run can use (`rlhps_shared::envs::Robot`'s names).
 pub const ROBOTS: [&str; 5] = ["hopper", "walker2d", "halfcheetah", "swimmer", "ant"];
+
+/// The teacher presets a label condition may name after its budget (`rlhps-1400-stoc`), as
+/// `labeler.teacher.preset` takes them (`rlhps_shared::teacher::TeacherPreset`).
+pub const TEACHER_PRESETS: [&str; 6] =
+    ["stoc", "mistake", "skip", "equal", "myopic", "noisy-slider"];
+
+/// The presets that shape a scaled answer only (not `rlhp-*`).
+const SCALED_ONLY_PRESETS: [&str; 1] = ["noisy-slider"];
 
 /// Minutes without progress after which a run is stopped and recorded as failed (stalled).
 pub const DEFAULT_STALL_MINUTES: u64 = 20;
@@ -88,35 +96,55 @@ pub enum Condition {
         labels: u64,
         /// With `estimator`: the share of the budget the estimator answers (0.3 for demo30).
         predict_share: Option<f64>,
+        /// A teacher preset (`labeler.teacher.preset`) after the budget: `rlhps-1400-stoc`.
+        teacher: Option<&'static str>,
     },
 }
 
 impl Condition {
-    /// Parses a condition name: `ppo`, `rlhp-N`, `rlhps-N`, `demoP-N` (P % of N labels estimated).
+    /// Parses a condition name: `ppo`, `rlhp-N`, `rlhps-N`, `demoP-N` (P % of N labels
+    /// estimated), each label condition optionally followed by `-<teacher preset>`
+    /// (`rlhps-1400-stoc`, `rlhp-1400-mistake`; `noisy-slider` only after rlhps and demo).
     pub fn parse(name: &str) -> anyhow::Result<Condition> {
         let bad = || {
             anyhow::anyhow!(
-                "unknown condition '{name}': use ppo, rlhp-<labels>, rlhps-<labels> or demo<percent>-<labels> (e.g. demo30-1400)"
+                "unknown condition '{name}': use ppo, rlhp-<labels>, rlhps-<labels> or demo<percent>-<labels> (e.g. demo30-1400), optionally followed by -<teacher> with teacher one of {} (noisy-slider not after rlhp)",
+                TEACHER_PRESETS.join(", ")
             )
         };
         if name == "ppo" {
             return Ok(Condition::Ppo);
         }
-        let (head, labels) = name.split_once('-').ok_or_else(bad)?;
+        let (head, rest) = name.split_once('-').ok_or_else(bad)?;
+        let (labels, teacher) = match rest.split_once('-') {
+            Some((labels, preset)) => (
+                labels,
+                Some(
+                    TEACHER_PRESETS
+                        .into_iter()
+                        .find(|p| *p == preset)
+                        .ok_or_else(bad)?,
+                ),
+            ),
+            None => (rest, None),
+        };
         let labels: u64 = labels.parse().map_err(|_| bad())?;
         if labels == 0 {
             return Err(bad());
         }
         match head {
+            "rlhp" if teacher.is_some_and(|t| SCALED_ONLY_PRESETS.contains(&t)) => Err(bad()),
             "rlhp" => Ok(Condition::Pipeline {
                 kind: "oracle",
                 labels,
                 predict_share: None,
+                teacher,
             }),
             "rlhps" => Ok(Condition::Pipeline {
                 kind: "scaled",
                 labels,
                 predict_share: None,
+                teacher,
             }),
             _ => {
                 let pct: u32 = head
@@ -130,6 +158,7 @@ impl Condition {
                     kind: "estimator",
                     labels,
                     predict_share: Some(f64::from(pct) / 100.0),
+                    teacher,
                 })
             }
         }
@@ -143,8 +172,12 @@ impl Condition {
             Condition::Pipeline {
                 kind,
                 predict_share,
+                teacher,
                 ..
             } => {
+                if let Some(preset) = teacher {
+                    set(&mut t, &["labeler", "teacher", "preset"], (*preset).into());
+                }
                 if let Some(share) = predict_share {
                     set(&mut t, &["labeler", "kind"], (*kind).into());
                     set(&mut t, &["labeler", "estimator", "base"], "scaled".into());
@@ -353,7 +386,8 @@ mod tests {
             Condition::Pipeline {
                 kind: "oracle",
                 labels: 700,
-                predict_share: None
+                predict_share: None,
+                teacher: None
             }
         );
         assert_eq!(
@@ -361,7 +395,8 @@ mod tests {
             Condition::Pipeline {
                 kind: "scaled",
                 labels: 1400,
-                predict_share: None
+                predict_share: None,
+                teacher: None
             }
         );
         assert_eq!(
@@ -369,7 +404,8 @@ mod tests {
             Condition::Pipeline {
                 kind: "estimator",
                 labels: 1400,
-                predict_share: Some(0.3)
+                predict_share: Some(0.3),
+                teacher: None
             }
         );
         for bad in [
@@ -401,6 +437,69 @@ mod tests {
     }
 
     #[test]
+    fn a_condition_can_name_a_teacher_preset() {
+        for preset in TEACHER_PRESETS {
+            let c = Condition::parse(&format!("rlhps-1400-{preset}")).unwrap();
+            assert_eq!(
+                c,
+                Condition::Pipeline {
+                    kind: "scaled",
+                    labels: 1400,
+                    predict_share: None,
+                    teacher: Some(preset)
+                }
+            );
+            let text = toml::to_string(&c.config_fields()).unwrap();
+            let back: toml::Table = toml::from_str(&text).unwrap();
+            assert_eq!(back["labeler"]["teacher"]["preset"].as_str(), Some(preset));
+        }
+        assert_eq!(
+            Condition::parse("rlhp-700-mistake").unwrap(),
+            Condition::Pipeline {
+                kind: "oracle",
+                labels: 700,
+                predict_share: None,
+                teacher: Some("mistake")
+            }
+        );
+        let demo = Condition::parse("demo30-1400-myopic")
+            .unwrap()
+            .config_fields();
+        assert_eq!(
+            demo["labeler"]["teacher"]["preset"].as_str(),
+            Some("myopic")
+        );
+        assert_eq!(demo["labeler"]["kind"].as_str(), Some("estimator"));
+        // Without a teacher nothing is set for rlhp and rlhps (today's configs).
+        assert!(
+            Condition::parse("rlhps-1400")
+                .unwrap()
+                .config_fields()
+                .is_empty()
+        );
+        for bad in [
+            "rlhp-1400-noisy-slider",
+            "rlhps-1400-sloppy",
+            "rlhps-1400-",
+            "ppo-stoc",
+            "rlhps-stoc",
+        ] {
+            let e = Condition::parse(bad).unwrap_err().to_string();
+            assert!(e.contains("noisy-slider"), "{bad}: {e}");
+        }
+        // A run folder name keeps the whole condition.
+        let s = RunSpec::from_name("hopper__rlhps-1400-noisy-slider__s2").unwrap();
+        assert_eq!(s.condition, "rlhps-1400-noisy-slider");
+        assert!(matches!(
+            s.parsed(),
+            Condition::Pipeline {
+                teacher: Some("noisy-slider"),
+                ..
+            }
+        ));
+    }
+
+    #[test]
     fn names_round_trip() {
         let s = RunSpec {
             robot: "hopper".into(),
@@ -426,6 +525,17 @@ mod tests {
         assert!(paper.folder.ends_with("runs/paper"));
         let smoke = Grid::load(&root.join("deploy/experiments/smoke.toml"), &root).unwrap();
         assert!(smoke.runs.len() >= 2);
+        let teachers = Grid::load(&root.join("deploy/experiments/teachers.toml"), &root).unwrap();
+        // 2 robots x 3 seeds x (the perfect rlhp and rlhps + both under 5 presets + rlhps under
+        // noisy-slider).
+        assert_eq!(teachers.runs.len(), 2 * 3 * (2 + 2 * 5 + 1));
+        assert_eq!(teachers.steps, 1_000_000);
+        let spec = RunSpec::from_name("halfcheetah__rlhps-1400-noisy-slider__s3").unwrap();
+        assert!(teachers.runs.contains(&spec));
+        assert_eq!(
+            teachers.run_config(&spec)["labeler"]["teacher"]["preset"].as_str(),
+            Some("noisy-slider")
+        );
     }
 
     #[test]

@@ -501,6 +501,7 @@ mod tests {
             final_episodes: 5,
             recent_return: Some(final_return),
             labels: BTreeMap::new(),
+            labels_by_teacher: BTreeMap::new(),
             wall_secs: 60.0,
             commit: Some("0123456789abcdef".into()),
             curve: Curve { steps, returns },

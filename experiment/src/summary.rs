@@ -51,6 +51,10 @@ pub struct Summary {
     pub recent_return: Option<f64>,
     /// Labels in the preference database, by labeler kind (empty for PPO).
     pub labels: BTreeMap<String, u64>,
+    /// Labels by the teacher they came from (`perfect`, `stoc`, `human`...; `unrecorded` before
+    /// teachers were recorded; empty for PPO and for runs from before).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub labels_by_teacher: BTreeMap<String, u64>,
     /// Seconds the run took (the runner's attempts; else the metrics' span without pauses).
     pub wall_secs: f64,
     /// The commit the run ran (`git rev-parse HEAD` when the runner started it), if known.
@@ -159,11 +163,23 @@ pub fn active_secs(run: &Path) -> Option<f64> {
 
 /// Labels by kind: the predictor's status file, else its database.
 fn labels_by_kind(run: &Path) -> BTreeMap<String, u64> {
+    label_counts(run, "by_kind", "labeler_kind")
+}
+
+/// Labels by teacher: the predictor's status file, else its database (empty when neither has
+/// teachers: a run from before they were recorded).
+fn labels_by_teacher(run: &Path) -> BTreeMap<String, u64> {
+    label_counts(run, "by_teacher", "teacher")
+}
+
+/// Label counts grouped by `column` of the preferences table: the predictor status file's
+/// `status_key`, else the database.
+fn label_counts(run: &Path, status_key: &str, column: &str) -> BTreeMap<String, u64> {
     let from_status = std::fs::read_to_string(run.join("predictor-status.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         .and_then(|v| {
-            let by = v.get("by_kind")?.as_object()?;
+            let by = v.get(status_key)?.as_object()?;
             Some(
                 by.iter()
                     .filter_map(|(k, n)| Some((k.clone(), n.as_u64()?)))
@@ -180,8 +196,15 @@ fn labels_by_kind(run: &Path) -> BTreeMap<String, u64> {
     let read = || -> rusqlite::Result<BTreeMap<String, u64>> {
         let c =
             rusqlite::Connection::open_with_flags(&db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)?;
-        let mut st =
-            c.prepare("SELECT labeler_kind, COUNT(*) FROM preferences GROUP BY labeler_kind")?;
+        let has_column = c
+            .prepare("SELECT 1 FROM pragma_table_info('preferences') WHERE name = ?1")?
+            .exists([column])?;
+        if !has_column {
+            return Ok(BTreeMap::new());
+        }
+        let mut st = c.prepare(&format!(
+            "SELECT {column}, COUNT(*) FROM preferences GROUP BY {column}"
+        ))?;
         let rows = st.query_map([], |r| Ok((r.get::<_, String>(0)?, r.get::<_, i64>(1)?)))?;
         rows.map(|r| r.map(|(k, n)| (k, n.max(0) as u64))).collect()
     };
@@ -251,6 +274,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
         final_episodes: n_final as u64,
         recent_return: m.last_recent.map(round3),
         labels: labels_by_kind(run),
+        labels_by_teacher: labels_by_teacher(run),
         wall_secs: (wall_secs * 10.0).round() / 10.0,
         commit,
         curve: bin_curve(&m.episodes, total, CURVE_POINTS),
@@ -340,7 +364,7 @@ mod tests {
         std::fs::write(run.join("metrics.csv"), &csv).unwrap();
         std::fs::write(
             run.join("predictor-status.json"),
-            r#"{"labels": 64, "by_kind": {"scaled": 60, "oracle": 4}}"#,
+            r#"{"labels": 64, "by_kind": {"scaled": 60, "oracle": 4}, "by_teacher": {"stoc": 64}}"#,
         )
         .unwrap();
         let s = build(&run, "smoke", None).unwrap();
@@ -354,6 +378,7 @@ mod tests {
         assert!((s.final_return - 19.5).abs() < 1e-9);
         assert_eq!(s.recent_return, Some(19.5));
         assert_eq!(s.labels["scaled"], 60);
+        assert_eq!(s.labels_by_teacher["stoc"], 64);
         // 19 one-second gaps, the 1879 s pause excluded.
         assert!((s.wall_secs - 19.0).abs() < 1e-9);
         write(&s, &run, Some(&root.join("results"))).unwrap();
@@ -361,6 +386,28 @@ mod tests {
         assert_eq!(back, vec![s]);
         std::fs::write(run.join("config.toml"), config.replace("1000", "2000")).unwrap();
         assert!(build(&run, "smoke", None).is_err());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn counts_labels_by_teacher_from_the_database_when_it_has_them() {
+        let root = std::env::temp_dir().join(format!("rlhps-exp-teachers-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        let c = rusqlite::Connection::open(root.join("preferences.sqlite")).unwrap();
+        c.execute_batch("CREATE TABLE preferences (labeler_kind TEXT); INSERT INTO preferences VALUES ('oracle');")
+            .unwrap();
+        // A database from before the teachers: kinds, no teachers.
+        assert_eq!(labels_by_kind(&root)["oracle"], 1);
+        assert!(labels_by_teacher(&root).is_empty());
+        c.execute_batch(
+            "ALTER TABLE preferences ADD COLUMN teacher TEXT NOT NULL DEFAULT 'unrecorded';
+             INSERT INTO preferences VALUES ('oracle', 'mistake'), ('oracle', 'mistake');",
+        )
+        .unwrap();
+        let t = labels_by_teacher(&root);
+        assert_eq!((t["mistake"], t["unrecorded"]), (2, 1));
+        drop(c);
         let _ = std::fs::remove_dir_all(&root);
     }
 }

@@ -10,6 +10,7 @@ use clap::{Parser, ValueEnum};
 use rlhps_labeler::error::{EXIT_MISCONFIGURED, is_misconfigured, misconfigured};
 
 use rlhps_shared::config::{EstimatorBase, EstimatorFeatures, EstimatorModel, RunConfig};
+use rlhps_shared::teacher::TeacherPreset;
 use rlhps_shared::wire::LabelerKind;
 
 /// rlhps-labeler: pairs segments and answers preferences (oracle, scaled, estimator, or a person
@@ -40,6 +41,42 @@ struct Args {
     /// Token the labeling page requires (kind human), overriding labeler.human.token.
     #[arg(long)]
     token: Option<String>,
+    /// A synthetic teacher that errs like a person (B-Pref): stoc, mistake, skip, equal, myopic
+    /// or noisy-slider (scaled only) (labeler.teacher.preset); the --teacher-* options override
+    /// its values.
+    #[arg(long, value_name = "PRESET")]
+    teacher: Option<String>,
+    /// Boltzmann rationality beta > 0: P(left) = sigmoid(beta (R_left - R_right))
+    /// (labeler.teacher.beta; inf: perfectly rational).
+    #[arg(long)]
+    teacher_beta: Option<f64>,
+    /// Myopia gamma in (0, 1]: a clip's return as sum_t gamma^(H - t) r_t (labeler.teacher.gamma).
+    #[arg(long)]
+    teacher_gamma: Option<f64>,
+    /// Probability in [0, 1] that an answer is flipped, z -> 1 - z (labeler.teacher.mistake).
+    #[arg(long)]
+    teacher_mistake: Option<f64>,
+    /// Skip pairs whose true returns are both below this return (labeler.teacher.skip_threshold).
+    #[arg(long, allow_hyphen_values = true)]
+    teacher_skip_threshold: Option<f64>,
+    /// The skip threshold as a fraction of the pool's mean clip return
+    /// (labeler.teacher.skip_fraction).
+    #[arg(long)]
+    teacher_skip_fraction: Option<f64>,
+    /// Answer 0.5 when the true returns differ by less than this
+    /// (labeler.teacher.equal_threshold).
+    #[arg(long)]
+    teacher_equal_threshold: Option<f64>,
+    /// The equal threshold as a fraction of the pool's mean clip return
+    /// (labeler.teacher.equal_fraction).
+    #[arg(long)]
+    teacher_equal_fraction: Option<f64>,
+    /// Scaled only: Gaussian SD added to z, then clamped to [0, 1] (labeler.teacher.z_noise).
+    #[arg(long)]
+    teacher_z_noise: Option<f64>,
+    /// Scaled only: z rounded to this slider resolution, dividing 1 (labeler.teacher.z_step).
+    #[arg(long)]
+    teacher_z_step: Option<f64>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -92,6 +129,55 @@ fn apply_estimator_flags(args: &Args, config: &mut RunConfig) -> anyhow::Result<
     Ok(())
 }
 
+/// The command line's teacher options over the config's (`[labeler.teacher]`). An explicit
+/// skip (or equal) option on the command line replaces the config's other form of it.
+fn apply_teacher_flags(args: &Args, config: &mut RunConfig) -> anyhow::Result<()> {
+    let t = &mut config.labeler.teacher;
+    if let Some(name) = &args.teacher {
+        t.preset = Some(TeacherPreset::from_name(name).ok_or_else(|| {
+            let names: Vec<&str> = TeacherPreset::ALL.iter().map(|p| p.name()).collect();
+            anyhow::anyhow!(
+                "unknown teacher preset '{name}': choose {}",
+                names.join(", ")
+            )
+        })?);
+    }
+    for (flag, slot) in [
+        (args.teacher_beta, &mut t.beta),
+        (args.teacher_gamma, &mut t.gamma),
+        (args.teacher_mistake, &mut t.mistake),
+        (args.teacher_z_noise, &mut t.z_noise),
+        (args.teacher_z_step, &mut t.z_step),
+    ] {
+        if flag.is_some() {
+            *slot = flag;
+        }
+    }
+    for (abs, frac, abs_slot, frac_slot) in [
+        (
+            args.teacher_skip_threshold,
+            args.teacher_skip_fraction,
+            &mut t.skip_threshold,
+            &mut t.skip_fraction,
+        ),
+        (
+            args.teacher_equal_threshold,
+            args.teacher_equal_fraction,
+            &mut t.equal_threshold,
+            &mut t.equal_fraction,
+        ),
+    ] {
+        if abs.is_some() || frac.is_some() {
+            *abs_slot = abs;
+            *frac_slot = frac;
+        }
+    }
+    config
+        .validate()
+        .context("the teacher options on the command line")?;
+    Ok(())
+}
+
 fn parse_kind(s: &str) -> anyhow::Result<LabelerKind> {
     LabelerKind::ALL
         .into_iter()
@@ -123,6 +209,7 @@ fn main() -> ExitCode {
             config.labeler.human.token = t.clone();
         }
         apply_estimator_flags(&args, &mut config).map_err(|e| misconfigured(format!("{e:#}")))?;
+        apply_teacher_flags(&args, &mut config).map_err(|e| misconfigured(format!("{e:#}")))?;
         let kind = match &args.kind {
             Some(k) => parse_kind(k)?,
             None => config.labeler.kind,

@@ -185,3 +185,142 @@ pub fn human_limit(config: &rlhps_shared::config::RunConfig) -> u64 {
         budget
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rlhps_shared::config::RunConfig;
+
+    struct TmpDir(std::path::PathBuf);
+
+    impl Drop for TmpDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn tmp(name: &str) -> TmpDir {
+        let d = std::env::temp_dir().join(format!("rlhps-teacher-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        TmpDir(d)
+    }
+
+    fn segment(rng: &mut ChaCha8Rng, id: u64) -> PoolSegment {
+        let true_rewards: Vec<f32> = (0..4).map(|_| rng.random_range(-1.0..2.0)).collect();
+        PoolSegment {
+            id,
+            true_return: true_rewards.iter().map(|&r| f64::from(r)).sum(),
+            true_rewards,
+            obs: Vec::new(),
+            act: Vec::new(),
+            len: 4,
+            qpos: Vec::new(),
+            in_one_episode: true,
+            arrived: std::time::Instant::now(),
+        }
+    }
+
+    fn config(teacher: &str) -> RunConfig {
+        RunConfig::parse(&format!("[labeler.teacher]\n{teacher}"), "test").unwrap()
+    }
+
+    /// `pairs` answers of the teacher of `kind` built for `config`, asked the way the service
+    /// asks: the label index is the count of labels made, which a skip does not advance.
+    fn run(kind: LabelerKind, config: &RunConfig, pairs: usize) -> (Vec<Verdict>, String) {
+        let dir = tmp(&format!("{}-{pairs}", kind.name()));
+        let outbox = Outbox::open(&dir.0.join("outbox.sqlite")).unwrap();
+        let mut t = build(kind, config, &dir.0, &outbox).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut made = 0;
+        let mut out = Vec::new();
+        for i in 0..pairs as u64 {
+            let (l, r) = (segment(&mut rng, 2 * i), segment(&mut rng, 2 * i + 1));
+            let ctx = Context {
+                labels_made: made,
+                budget: 10_000,
+                ensemble: None,
+                ensemble_version: 0,
+                outbox: &outbox,
+                reference_return: 2.0,
+            };
+            let v = t
+                .answer(
+                    Pair {
+                        left: &l,
+                        right: &r,
+                    },
+                    &ctx,
+                )
+                .unwrap();
+            if matches!(v, Verdict::Label(_)) {
+                made += 1;
+            }
+            out.push(v);
+        }
+        (out, t.teacher_name().to_string())
+    }
+
+    #[test]
+    fn the_default_config_builds_todays_teachers() {
+        let (got, name) = run(LabelerKind::Oracle, &RunConfig::default(), 500);
+        assert_eq!(name, PERFECT);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for v in &got {
+            let (l, r) = (segment(&mut rng, 0), segment(&mut rng, 1));
+            let want = crate::oracle::oracle_label(l.true_return, r.true_return).unwrap();
+            assert!(matches!(v, Verdict::Label(a) if a.z.to_bits() == want.to_bits()));
+        }
+        let (got, name) = run(LabelerKind::Scaled, &RunConfig::default(), 500);
+        assert_eq!(name, PERFECT);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut reference = crate::scaled::ScaledOracle::new();
+        for v in &got {
+            let (l, r) = (segment(&mut rng, 0), segment(&mut rng, 1));
+            let want = reference.label(l.true_return, r.true_return).unwrap();
+            assert!(matches!(v, Verdict::Label(a) if a.z.to_bits() == want.to_bits()));
+        }
+    }
+
+    #[test]
+    fn a_preset_names_the_teacher_and_is_deterministic() {
+        let c = config("preset = \"stoc\"\n");
+        let (a, name) = run(LabelerKind::Scaled, &c, 300);
+        assert_eq!(name, "stoc");
+        let (b, _) = run(LabelerKind::Scaled, &c, 300);
+        assert_eq!(a, b, "the same seed and pairs give the same answers");
+        let mut other = c.clone();
+        other.seed += 1;
+        let (d, _) = run(LabelerKind::Scaled, &other, 300);
+        assert_ne!(a, d, "another seed draws otherwise");
+    }
+
+    #[test]
+    fn skipped_pairs_use_up_no_budget() {
+        // Clip returns lie in [-4, 8); a threshold of 2 skips about a quarter of the pairs.
+        let c = config("skip_threshold = 2.0\n");
+        let (got, name) = run(LabelerKind::Oracle, &c, 2000);
+        assert_eq!(name, "custom:skip_threshold=2");
+        let skipped = got.iter().filter(|v| **v == Verdict::Skip).count();
+        let labels = got
+            .iter()
+            .filter(|v| matches!(v, Verdict::Label(_)))
+            .count();
+        assert_eq!(skipped + labels, 2000);
+        assert!((200..1000).contains(&skipped), "{skipped}");
+    }
+
+    #[test]
+    fn kind_and_options_that_do_not_fit_are_misconfigurations() {
+        let c = config("preset = \"noisy-slider\"\n");
+        let dir = tmp("misfit");
+        let outbox = Outbox::open(&dir.0.join("outbox.sqlite")).unwrap();
+        let e = build(LabelerKind::Oracle, &c, &dir.0, &outbox)
+            .err()
+            .unwrap();
+        assert!(crate::error::is_misconfigured(&e), "{e:#}");
+        assert!(format!("{e:#}").contains("use kind scaled"), "{e:#}");
+    }
+}
