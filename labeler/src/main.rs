@@ -129,9 +129,37 @@ fn apply_estimator_flags(args: &Args, config: &mut RunConfig) -> anyhow::Result<
     Ok(())
 }
 
-/// The command line's teacher options over the config's (`[labeler.teacher]`). An explicit
-/// skip (or equal) option on the command line replaces the config's other form of it.
-fn apply_teacher_flags(args: &Args, config: &mut RunConfig) -> anyhow::Result<()> {
+/// The command line's teacher options over the config's (`[labeler.teacher]`), checked against
+/// `kind`, the kind that answers. An explicit skip (or equal) option on the command line replaces
+/// the config's other form of it. A person (kind human) takes no teacher option from the command
+/// line, and ignores the config's (a run of a noisy synthetic teacher may be swapped to a person).
+fn apply_teacher_flags(
+    args: &Args,
+    config: &mut RunConfig,
+    kind: LabelerKind,
+) -> anyhow::Result<()> {
+    let given = args.teacher.is_some()
+        || [
+            args.teacher_beta,
+            args.teacher_gamma,
+            args.teacher_mistake,
+            args.teacher_skip_threshold,
+            args.teacher_skip_fraction,
+            args.teacher_equal_threshold,
+            args.teacher_equal_fraction,
+            args.teacher_z_noise,
+            args.teacher_z_step,
+        ]
+        .iter()
+        .any(Option::is_some);
+    if kind == LabelerKind::Human {
+        anyhow::ensure!(
+            !given,
+            "the --teacher options simulate a person's errors for kind oracle and scaled: a person \
+             (kind human) errs by themselves; drop them"
+        );
+        return Ok(());
+    }
     let t = &mut config.labeler.teacher;
     if let Some(name) = &args.teacher {
         t.preset = Some(TeacherPreset::from_name(name).ok_or_else(|| {
@@ -172,9 +200,12 @@ fn apply_teacher_flags(args: &Args, config: &mut RunConfig) -> anyhow::Result<()
             *frac_slot = frac;
         }
     }
-    config
+    // Checked for the kind that answers, which --kind may have changed.
+    let mut answering = config.clone();
+    answering.labeler.kind = kind;
+    answering
         .validate()
-        .context("the teacher options on the command line")?;
+        .context("the teacher options for this labeler")?;
     Ok(())
 }
 
@@ -209,11 +240,12 @@ fn main() -> ExitCode {
             config.labeler.human.token = t.clone();
         }
         apply_estimator_flags(&args, &mut config).map_err(|e| misconfigured(format!("{e:#}")))?;
-        apply_teacher_flags(&args, &mut config).map_err(|e| misconfigured(format!("{e:#}")))?;
         let kind = match &args.kind {
             Some(k) => parse_kind(k)?,
             None => config.labeler.kind,
         };
+        apply_teacher_flags(&args, &mut config, kind)
+            .map_err(|e| misconfigured(format!("{e:#}")))?;
         let stop = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
             signal_hook::flag::register(sig, Arc::clone(&stop))?;

@@ -30,6 +30,14 @@
 //! the same fraction carries across robots. As in B-Pref, a threshold that comes out at or below
 //! zero (a robot whose clips lose reward, e.g. HalfCheetah early on) switches that behaviour off
 //! for the pair.
+//!
+//! Other differences from B-Pref, on purpose: its PEBBLE loop (`train_PEBBLE.py`, the updates
+//! after the first) multiplies the margin by `eps` before `set_teacher_thres_*` multiplies by it
+//! again, so its thresholds there are `eps^2 x margin` (its PrefPPO and the first PEBBLE update
+//! use `eps x margin`, as here); it skips when the larger return is not above the threshold (`<=`,
+//! here both strictly below); it flips with `rand <= eps` (here `<`, so `mistake = 0` never
+//! flips); its perfect teacher gives a tie to the first clip (here 0.5, the oracle's tie rule);
+//! its answers are hard labels, where `scaled` answers Algorithm 1's `z` for the drawn winner.
 
 use serde::{Deserialize, Serialize};
 
