@@ -7,6 +7,9 @@ use rlhps_shared::wire::LabelerKind;
 
 use crate::outbox::Outbox;
 
+/// The teacher name of a synthetic kind that never errs.
+pub const PERFECT: &str = "perfect";
+
 /// A segment as the pool keeps it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PoolSegment {
@@ -14,6 +17,8 @@ pub struct PoolSegment {
     pub id: u64,
     /// Sum of the true rewards (synthetic teachers only; never shown to a person).
     pub true_return: f64,
+    /// `[len]` true per-step rewards (a myopic synthetic teacher weighs them; `simulated.rs`).
+    pub true_rewards: Vec<f32>,
     /// `[len, obs_dim]`.
     pub obs: Vec<f32>,
     /// `[len, act_dim]`.
@@ -55,6 +60,9 @@ pub struct Context<'a> {
     pub ensemble_version: u64,
     /// Every label made so far, on disk.
     pub outbox: &'a Outbox,
+    /// Mean true return of the clips in the pool (NaN when it is empty): the reference of a
+    /// simulated teacher's skip and equal thresholds given as fractions.
+    pub reference_return: f64,
 }
 
 /// One label.
@@ -103,6 +111,12 @@ pub trait Teacher {
         false
     }
 
+    /// The teacher every label of this kind records (`perfect`, a preset's name, `custom:...`,
+    /// `human`); see `rlhps_shared::teacher`.
+    fn teacher_name(&self) -> &str {
+        PERFECT
+    }
+
     /// Adds this teacher's own figures to the status file; `agent_step` and `skipped` (segments
     /// not accepted) are what the loop knows.
     fn report(&self, _status: &mut crate::service::Status) {}
@@ -116,10 +130,27 @@ pub fn build(
     outbox: &Outbox,
 ) -> anyhow::Result<Box<dyn Teacher>> {
     Ok(match kind {
-        LabelerKind::Oracle => Box::new(crate::oracle::OracleTeacher),
-        LabelerKind::Scaled => Box::new(crate::scaled::ScaledOracle::with_history(
-            outbox.returns()?,
-        )?),
+        LabelerKind::Oracle | LabelerKind::Scaled => {
+            let t = &config.labeler.teacher;
+            let model = t.resolve().map_err(crate::error::misconfigured)?;
+            model.check_kind(kind).map_err(|fix| {
+                crate::error::misconfigured(format!("kind {}: {fix}", kind.name()))
+            })?;
+            match (kind, model.is_perfect()) {
+                // Every option off: today's teachers, untouched.
+                (LabelerKind::Oracle, true) => Box::new(crate::oracle::OracleTeacher),
+                (_, true) => Box::new(crate::scaled::ScaledOracle::with_history(
+                    outbox.returns()?,
+                )?),
+                (_, false) => Box::new(crate::simulated::SimulatedTeacher::new(
+                    kind,
+                    model,
+                    model.name(t.preset),
+                    config.seed,
+                    outbox.returns()?,
+                )?),
+            }
+        }
         LabelerKind::Estimator => {
             let e = &config.labeler.estimator;
             let base = e.base.kind();
@@ -152,5 +183,144 @@ pub fn human_limit(config: &rlhps_shared::config::RunConfig) -> u64 {
         budget - crate::estimator::estimated_share(budget, config.labeler.estimator.predict_share)
     } else {
         budget
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rlhps_shared::config::RunConfig;
+
+    struct TmpDir(std::path::PathBuf);
+
+    impl Drop for TmpDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn tmp(name: &str) -> TmpDir {
+        let d = std::env::temp_dir().join(format!("rlhps-teacher-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        TmpDir(d)
+    }
+
+    fn segment(rng: &mut ChaCha8Rng, id: u64) -> PoolSegment {
+        let true_rewards: Vec<f32> = (0..4).map(|_| rng.random_range(-1.0..2.0)).collect();
+        PoolSegment {
+            id,
+            true_return: true_rewards.iter().map(|&r| f64::from(r)).sum(),
+            true_rewards,
+            obs: Vec::new(),
+            act: Vec::new(),
+            len: 4,
+            qpos: Vec::new(),
+            in_one_episode: true,
+            arrived: std::time::Instant::now(),
+        }
+    }
+
+    fn config(teacher: &str) -> RunConfig {
+        RunConfig::parse(&format!("[labeler.teacher]\n{teacher}"), "test").unwrap()
+    }
+
+    /// `pairs` answers of the teacher of `kind` built for `config`, asked the way the service
+    /// asks: the label index is the count of labels made, which a skip does not advance.
+    fn run(kind: LabelerKind, config: &RunConfig, pairs: usize) -> (Vec<Verdict>, String) {
+        let dir = tmp(&format!("{}-{pairs}", kind.name()));
+        let outbox = Outbox::open(&dir.0.join("outbox.sqlite")).unwrap();
+        let mut t = build(kind, config, &dir.0, &outbox).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut made = 0;
+        let mut out = Vec::new();
+        for i in 0..pairs as u64 {
+            let (l, r) = (segment(&mut rng, 2 * i), segment(&mut rng, 2 * i + 1));
+            let ctx = Context {
+                labels_made: made,
+                budget: 10_000,
+                ensemble: None,
+                ensemble_version: 0,
+                outbox: &outbox,
+                reference_return: 2.0,
+            };
+            let v = t
+                .answer(
+                    Pair {
+                        left: &l,
+                        right: &r,
+                    },
+                    &ctx,
+                )
+                .unwrap();
+            if matches!(v, Verdict::Label(_)) {
+                made += 1;
+            }
+            out.push(v);
+        }
+        (out, t.teacher_name().to_string())
+    }
+
+    #[test]
+    fn the_default_config_builds_todays_teachers() {
+        let (got, name) = run(LabelerKind::Oracle, &RunConfig::default(), 500);
+        assert_eq!(name, PERFECT);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for v in &got {
+            let (l, r) = (segment(&mut rng, 0), segment(&mut rng, 1));
+            let want = crate::oracle::oracle_label(l.true_return, r.true_return).unwrap();
+            assert!(matches!(v, Verdict::Label(a) if a.z.to_bits() == want.to_bits()));
+        }
+        let (got, name) = run(LabelerKind::Scaled, &RunConfig::default(), 500);
+        assert_eq!(name, PERFECT);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut reference = crate::scaled::ScaledOracle::new();
+        for v in &got {
+            let (l, r) = (segment(&mut rng, 0), segment(&mut rng, 1));
+            let want = reference.label(l.true_return, r.true_return).unwrap();
+            assert!(matches!(v, Verdict::Label(a) if a.z.to_bits() == want.to_bits()));
+        }
+    }
+
+    #[test]
+    fn a_preset_names_the_teacher_and_is_deterministic() {
+        let c = config("preset = \"stoc\"\n");
+        let (a, name) = run(LabelerKind::Scaled, &c, 300);
+        assert_eq!(name, "stoc");
+        let (b, _) = run(LabelerKind::Scaled, &c, 300);
+        assert_eq!(a, b, "the same seed and pairs give the same answers");
+        let mut other = c.clone();
+        other.seed += 1;
+        let (d, _) = run(LabelerKind::Scaled, &other, 300);
+        assert_ne!(a, d, "another seed draws otherwise");
+    }
+
+    #[test]
+    fn skipped_pairs_use_up_no_budget() {
+        // Clip returns lie in [-4, 8); a threshold of 2 skips about a quarter of the pairs.
+        let c = config("skip_threshold = 2.0\n");
+        let (got, name) = run(LabelerKind::Oracle, &c, 2000);
+        assert_eq!(name, "custom:skip_threshold=2");
+        let skipped = got.iter().filter(|v| **v == Verdict::Skip).count();
+        let labels = got
+            .iter()
+            .filter(|v| matches!(v, Verdict::Label(_)))
+            .count();
+        assert_eq!(skipped + labels, 2000);
+        assert!((200..1000).contains(&skipped), "{skipped}");
+    }
+
+    #[test]
+    fn kind_and_options_that_do_not_fit_are_misconfigurations() {
+        let c = config("preset = \"noisy-slider\"\n");
+        let dir = tmp("misfit");
+        let outbox = Outbox::open(&dir.0.join("outbox.sqlite")).unwrap();
+        let e = build(LabelerKind::Oracle, &c, &dir.0, &outbox)
+            .err()
+            .unwrap();
+        assert!(crate::error::is_misconfigured(&e), "{e:#}");
+        assert!(format!("{e:#}").contains("use kind scaled"), "{e:#}");
     }
 }
