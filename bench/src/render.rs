@@ -130,7 +130,7 @@ pub fn pairs(repo: &Path, bin_dir: &Path, minutes: f64, every: f64) -> anyhow::R
     let cfg = root.join("bench.toml");
     std::fs::write(
         &cfg,
-        "env = \"hopper\"\n[labeler]\nkind = \"human\"\ntotal_labels = 1400\n[labeler.human]\nport = 0\n",
+        "env = \"hopper\"\n[agent]\ntotal_timesteps = 20000000\n[labeler]\nkind = \"human\"\ntotal_labels = 1400\n[labeler.human]\nport = 0\n",
     )?;
     let run = root.join("run");
     let out = Command::new(repo.join("deploy/rlhps"))

@@ -79,6 +79,9 @@ pub struct Grid {
     pub runs: Vec<RunSpec>,
     /// Minutes without progress before a run counts as stalled.
     pub stall_minutes: u64,
+    /// The committed summaries (`<root>/results`): a run whose folder is gone (another machine,
+    /// a fresh clone) but whose summary is committed counts as done.
+    pub results: PathBuf,
     /// Run-config fields for every run.
     pub config: toml::Table,
 }
@@ -347,6 +350,7 @@ impl Grid {
             root.join(file.folder)
         };
         Ok(Grid {
+            results: root.join("results"),
             name,
             folder,
             steps: file.steps,
@@ -359,6 +363,16 @@ impl Grid {
     /// The run folder of `spec`.
     pub fn run_dir(&self, spec: &RunSpec) -> PathBuf {
         self.folder.join(spec.name())
+    }
+
+    /// The committed summary of `spec` (`results/<grid>/<run>.json`) when its run folder is gone:
+    /// the run finished elsewhere (another machine, an earlier clone) and is not run again.
+    pub fn kept_summary(&self, spec: &RunSpec) -> Option<PathBuf> {
+        let p = self
+            .results
+            .join(&self.name)
+            .join(format!("{}.json", spec.name()));
+        (!self.run_dir(spec).exists() && p.is_file()).then_some(p)
     }
 
     /// The grid's own bookkeeping folder (locks, runner logs, failures, attempts).
@@ -497,6 +511,27 @@ mod tests {
                 ..
             }
         ));
+    }
+
+    #[test]
+    fn a_committed_summary_stands_for_a_run_whose_folder_is_gone() {
+        let root = std::env::temp_dir().join(format!("rlhps-grid-kept-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(root.join("results/g")).unwrap();
+        let file = root.join("g.toml");
+        std::fs::write(
+            &file,
+            "name = \"g\"\nfolder = \"runs/g\"\nsteps = 1000\nrobots = [\"hopper\"]\nconditions = [\"ppo\"]\nseeds = [1, 2]\n",
+        )
+        .unwrap();
+        let g = Grid::load(&file, &root).unwrap();
+        std::fs::write(root.join("results/g/hopper__ppo__s1.json"), "{}").unwrap();
+        assert!(g.kept_summary(&g.runs[0]).is_some());
+        assert!(g.kept_summary(&g.runs[1]).is_none(), "no summary: run it");
+        // A run folder here decides by itself (it may be a newer attempt).
+        std::fs::create_dir_all(g.run_dir(&g.runs[0])).unwrap();
+        assert!(g.kept_summary(&g.runs[0]).is_none());
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     #[test]

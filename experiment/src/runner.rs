@@ -350,6 +350,8 @@ fn to_run(grid: &Grid, specs: &[RunSpec], setup: &Setup, tally: &mut Tally) -> V
         if progress::is_complete(&grid.run_dir(spec)) {
             tally.already_done += 1;
             ensure_summary(grid, spec, setup, false);
+        } else if grid.kept_summary(spec).is_some() {
+            tally.already_done += 1;
         } else {
             queue.push(spec.clone());
         }

@@ -296,6 +296,10 @@ pub fn submit(
             runner::ensure_summary(grid, spec, setup, false);
             continue;
         }
+        if grid.kept_summary(spec).is_some() {
+            sub.already_done += 1;
+            continue;
+        }
         if let Some((_, task)) = jobs.latest_for(&name)
             && live.get(&task).is_some_and(|st| is_live(st))
         {

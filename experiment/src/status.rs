@@ -33,6 +33,11 @@ fn run_state_with(grid: &Grid, spec: &RunSpec, slurm: Option<&str>) -> RunState 
     let dir = grid.run_dir(spec);
     let state = StateDir::new(grid.state_dir());
     let name = spec.name();
+    if let Some(kept) = grid.kept_summary(spec) {
+        return RunState::Done {
+            secs: summary_secs_of(&kept),
+        };
+    }
     if progress::is_complete(&dir) {
         let secs = summary_secs(&dir)
             .or_else(|| {
@@ -60,7 +65,11 @@ fn run_state_with(grid: &Grid, spec: &RunSpec, slurm: Option<&str>) -> RunState 
 }
 
 fn summary_secs(dir: &std::path::Path) -> Option<f64> {
-    let t = std::fs::read_to_string(dir.join("summary.json")).ok()?;
+    summary_secs_of(&dir.join("summary.json"))
+}
+
+fn summary_secs_of(file: &std::path::Path) -> Option<f64> {
+    let t = std::fs::read_to_string(file).ok()?;
     let v: serde_json::Value = serde_json::from_str(&t).ok()?;
     v.get("wall_secs")?.as_f64().filter(|s| *s > 0.0)
 }

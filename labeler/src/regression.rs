@@ -13,8 +13,10 @@ use rlhps_shared::config::EstimatorModel;
 
 /// A fitted regression `features -> z`.
 pub enum Regressor {
-    /// Least squares.
-    Linear(FittedLinearRegression<f64>),
+    /// Least squares on the columns that vary (`keep`): a constant column (an observation
+    /// dimension that never changes, e.g. Ant's contact forces) makes the normal equations
+    /// singular; scikit-learn's least-squares solution gives it weight 0, as dropping it does.
+    Linear(FittedLinearRegression<f64>, Vec<usize>),
     /// Epsilon-SVR, RBF kernel.
     Svr(Svm<f64, f64>),
 }
@@ -69,18 +71,26 @@ impl Regressor {
             x.iter().chain(y.iter()).all(|v| v.is_finite()),
             "the estimator's training data holds a non-finite value"
         );
-        let data = Dataset::new(x.clone(), y.clone());
         Ok(match model {
-            EstimatorModel::Linear => Regressor::Linear(
-                LinearRegression::new()
-                    .fit(&data)
-                    .map_err(|e| anyhow::anyhow!("fitting the linear estimator: {e}"))?,
-            ),
+            EstimatorModel::Linear => {
+                let keep: Vec<usize> = (0..x.ncols())
+                    .filter(|&j| {
+                        let c = x.column(j);
+                        let m = c.iter().sum::<f64>() / c.len() as f64;
+                        c.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / c.len() as f64 > 1e-12
+                    })
+                    .collect();
+                let xs = x.select(ndarray::Axis(1), &keep);
+                let fitted = LinearRegression::new()
+                    .fit(&Dataset::new(xs, y.clone()))
+                    .map_err(|e| anyhow::anyhow!("fitting the linear estimator: {e}"))?;
+                Regressor::Linear(fitted, keep)
+            }
             EstimatorModel::SvrRbf => Regressor::Svr(
                 Svm::<f64, f64>::params()
                     .c_svr(svr.c, Some(svr.epsilon))
                     .gaussian_kernel(1.0 / gamma_scale(x))
-                    .fit(&data)
+                    .fit(&Dataset::new(x.clone(), y.clone()))
                     .map_err(|e| anyhow::anyhow!("fitting the SVR estimator: {e}"))?,
             ),
         })
@@ -90,7 +100,13 @@ impl Regressor {
     pub fn predict_one(&self, row: &[f64]) -> f64 {
         let x = ArrayView1::from(row);
         match self {
-            Regressor::Linear(m) => m.params().dot(&x) + m.intercept(),
+            Regressor::Linear(m, keep) => {
+                keep.iter()
+                    .zip(m.params().iter())
+                    .map(|(&j, w)| w * x[j])
+                    .sum::<f64>()
+                    + m.intercept()
+            }
             Regressor::Svr(m) => m.predict(x),
         }
     }
@@ -115,6 +131,16 @@ mod tests {
         let x = Array2::from_shape_fn((n, 2), |_| rng.random_range(-2.0..2.0));
         let y = x.rows().into_iter().map(|r| f(r[0], r[1])).collect();
         (x, y)
+    }
+
+    #[test]
+    fn least_squares_ignores_a_constant_column() {
+        let (x, y) = data(200, |a, b| 0.3 * a - 0.2 * b + 0.5);
+        let mut x3 = Array2::zeros((x.nrows(), 3));
+        x3.column_mut(0).assign(&x.column(0));
+        x3.column_mut(2).assign(&x.column(1));
+        let m = Regressor::fit(EstimatorModel::Linear, &x3, &y, SvrParams::default()).unwrap();
+        assert!((m.predict_one(&[1.0, 0.0, 1.0]) - 0.6).abs() < 1e-9);
     }
 
     fn mse(a: &Array1<f64>, b: &Array1<f64>) -> f64 {
