@@ -47,15 +47,22 @@ impl Recorder {
         Self { path, data }
     }
 
-    /// After a rollout that ended at `step` with these per-step true rewards; `last` when the
-    /// step budget is spent.
-    pub fn rollout(&mut self, step: u64, rewards: &[f64], last: bool) -> anyhow::Result<()> {
+    /// After a rollout that ended at `step` with these per-step true rewards; `first` when it is
+    /// the run's first rollout (not the first of a resumed attempt), `last` when the step budget
+    /// is spent.
+    pub fn rollout(
+        &mut self,
+        step: u64,
+        rewards: &[f64],
+        first: bool,
+        last: bool,
+    ) -> anyhow::Result<()> {
         let sample = || Sample {
             step,
             rewards: rewards.iter().map(|&r| r as f32).collect(),
         };
         let mut changed = false;
-        if self.data.initial.is_none() {
+        if first && self.data.initial.is_none() {
             self.data.initial = Some(sample());
             changed = true;
         }
@@ -79,11 +86,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("rlhps-instant-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let mut r = Recorder::open(&dir);
-        r.rollout(2048, &[1.0, -2.0], false).unwrap();
-        r.rollout(4096, &[5.0], false).unwrap();
+        r.rollout(2048, &[1.0, -2.0], true, false).unwrap();
+        r.rollout(4096, &[5.0], false, false).unwrap();
         // A resumed attempt.
         let mut r = Recorder::open(&dir);
-        r.rollout(6144, &[3.0, 4.0], true).unwrap();
+        r.rollout(6144, &[3.0, 4.0], false, true).unwrap();
         let back: InstantRewards =
             serde_json::from_str(&std::fs::read_to_string(dir.join(FILE)).unwrap()).unwrap();
         assert_eq!(
@@ -94,6 +101,20 @@ mod tests {
             })
         );
         assert_eq!(back.last.unwrap().rewards, vec![3.0, 4.0]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_resumed_run_never_takes_its_first_rollout_for_the_start() {
+        let dir = std::env::temp_dir().join(format!("rlhps-instant-r-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut r = Recorder::open(&dir);
+        r.rollout(454_656, &[4.0], false, false).unwrap();
+        r.rollout(1_000_000, &[5.0], false, true).unwrap();
+        let back: InstantRewards =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(FILE)).unwrap()).unwrap();
+        assert_eq!(back.initial, None);
+        assert!(back.last.is_some());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

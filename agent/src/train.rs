@@ -321,6 +321,8 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     let mut ran = 0u64;
     let mut idle_rollouts = 0u32;
     let mut instant = crate::instant::Recorder::open(&run);
+    // The run's first rollout ends here; a resumed attempt starts past it.
+    let first_rollout_end = config.agent.ppo.num_steps as u64;
     let mut last_republish = Instant::now();
     while !trainer.done()
         && !stop.load(Ordering::Relaxed)
@@ -347,7 +349,12 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                     p.poll_weights(t);
                     Ok(())
                 })?;
-                instant.rollout(trainer.global_step, &trainer.raw().true_rewards, false)?;
+                instant.rollout(
+                    trainer.global_step,
+                    &trainer.raw().true_rewards,
+                    trainer.global_step <= first_rollout_end,
+                    false,
+                )?;
                 if !report.updated {
                     idle_rollouts += 1;
                     if idle_rollouts == 1 {
@@ -365,6 +372,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
             instant.rollout(
                 trainer.global_step,
                 &trainer.raw().true_rewards,
+                trainer.global_step <= first_rollout_end,
                 trainer.done(),
             )?;
         }
