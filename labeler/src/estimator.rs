@@ -98,6 +98,11 @@ pub fn estimated_share(budget: u64, share: f64) -> u64 {
     ((share * budget as f64).floor() as u64).min(budget)
 }
 
+/// Labels the base gives before the estimator takes over: the rest of `budget`.
+pub fn base_limit(budget: u64, share: f64) -> u64 {
+    budget - estimated_share(budget, share)
+}
+
 struct Fit {
     model: Regressor,
     labels: usize,
@@ -221,7 +226,10 @@ impl Estimator {
     fn base_answers(&self, ctx: &Context<'_>) -> anyhow::Result<bool> {
         let share = estimated_share(ctx.budget, self.config.predict_share);
         let estimated = ctx.outbox.count_kind(LabelerKind::Estimator.name())?;
-        Ok(ctx.labels_made < ctx.budget - share || estimated >= share)
+        Ok(
+            ctx.labels_made < base_limit(ctx.budget, self.config.predict_share)
+                || estimated >= share,
+        )
     }
 }
 

@@ -180,7 +180,7 @@ pub fn build(
 pub fn human_limit(config: &rlhps_shared::config::RunConfig) -> u64 {
     let budget = config.labeler.total_labels;
     if config.labeler.kind == LabelerKind::Estimator {
-        budget - crate::estimator::estimated_share(budget, config.labeler.estimator.predict_share)
+        crate::estimator::base_limit(budget, config.labeler.estimator.predict_share)
     } else {
         budget
     }
