@@ -561,9 +561,9 @@ mod tests {
         let smoke = Grid::load(&root.join("deploy/experiments/smoke.toml"), &root).unwrap();
         assert!(smoke.runs.len() >= 2);
         let teachers = Grid::load(&root.join("deploy/experiments/teachers.toml"), &root).unwrap();
-        // 2 robots x 3 seeds x (the perfect rlhp and rlhps + both under 5 presets + rlhps under
-        // noisy-slider).
-        assert_eq!(teachers.runs.len(), 2 * 3 * (2 + 2 * 5 + 1));
+        // 2 robots x 3 seeds x (rlhp and rlhps under 5 presets + rlhps under noisy-slider); the
+        // perfect teacher's runs are the paper grid's.
+        assert_eq!(teachers.runs.len(), 2 * 3 * (2 * 5 + 1));
         assert_eq!(teachers.steps, 1_000_000);
         let spec = RunSpec::from_name("halfcheetah__rlhps-1400-noisy-slider__s3").unwrap();
         assert!(teachers.runs.contains(&spec));

@@ -13,7 +13,8 @@
 //! - [`status`]: done / running / failed / left and the ETA;
 //! - [`summary`]: `summary.json` of a finished run;
 //! - [`stats`]: IQM, stratified bootstrap, probability of improvement (rliable);
-//! - [`report`]: learning-curve PNGs and the markdown tables.
+//! - [`report`]: learning-curve PNGs and the markdown tables;
+//! - [`teachers`]: the report's weak-teacher table (RLHP vs RLHPS under each teacher preset).
 #![deny(missing_docs)]
 
 pub mod grid;
@@ -25,3 +26,4 @@ pub mod state;
 pub mod stats;
 pub mod status;
 pub mod summary;
+pub mod teachers;

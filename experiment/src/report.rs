@@ -461,6 +461,9 @@ pub fn write(summaries: &[Summary], out: &Path, source: &str) -> anyhow::Result<
     );
     for (grid, runs) in &grids {
         write_grid(&mut md, out, grid, runs)?;
+        if let Some(t) = crate::teachers::section(grid, runs, summaries) {
+            md.push_str(&t);
+        }
     }
     let p = out.join("README.md");
     std::fs::write(&p, md).with_context(|| format!("writing {}", p.display()))?;

@@ -1,0 +1,371 @@
+//! The weak-teacher table of the report: for a grid whose label conditions name teacher presets
+//! (`rlhps-1400-stoc`, see `deploy/experiments/teachers.toml`), RLHP (oracle) and RLHPS (scaled) at
+//! the same label budget under each teacher, per robot and pooled over robots, with the
+//! probability that RLHPS beats RLHP under that teacher: where scaled preferences keep their
+//! advantage and where they lose it.
+//!
+//! The perfect teacher's row comes from the grid itself when it has `rlhp-N` / `rlhps-N` runs;
+//! otherwise from another grid's runs of the same conditions, robots, seeds and step budget (the
+//! paper grid runs them already: the teachers grid does not run them twice).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt::Write;
+
+use crate::grid::{Condition, TEACHER_PRESETS};
+use crate::stats::{self, Estimate, REPS, SEED};
+use crate::summary::Summary;
+
+/// The perfect teacher's row name.
+const PERFECT: &str = "perfect";
+
+/// (labeler kind, label budget, teacher) of a label condition; `None` for PPO and the estimator.
+fn parts(condition: &str) -> Option<(&'static str, u64, &'static str)> {
+    match Condition::parse(condition).ok()? {
+        Condition::Pipeline {
+            kind,
+            labels,
+            predict_share: None,
+            teacher,
+        } if kind == "oracle" || kind == "scaled" => {
+            Some((kind, labels, teacher.unwrap_or(PERFECT)))
+        }
+        _ => None,
+    }
+}
+
+/// robot -> (kind, teacher) -> final returns, for one label budget.
+type Cells = BTreeMap<String, BTreeMap<(&'static str, &'static str), Vec<f64>>>;
+
+fn fmt(e: &Estimate, digits: usize, n: usize) -> String {
+    if !e.value.is_finite() {
+        return "-".into();
+    }
+    if n < 2 {
+        return format!("{:.d$} (one seed)", e.value, d = digits);
+    }
+    format!("{:.d$} [{:.d$}, {:.d$}]", e.value, e.lo, e.hi, d = digits)
+}
+
+/// The markdown section for `grid` (its runs `runs`; `all` are every summary, for the perfect
+/// teacher's runs of another grid), or `None` when no condition of the grid names a teacher.
+pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String> {
+    let budgets: BTreeSet<u64> = runs
+        .iter()
+        .filter_map(|s| parts(&s.condition))
+        .filter(|(_, _, t)| *t != PERFECT)
+        .map(|(_, l, _)| l)
+        .collect();
+    if budgets.is_empty() {
+        return None;
+    }
+    let mut md = String::new();
+    for budget in budgets {
+        let (cells, borrowed) = cells(grid, runs, all, budget);
+        write_budget(&mut md, grid, budget, &cells, &borrowed);
+    }
+    Some(md)
+}
+
+/// The final returns by robot, kind and teacher at `budget`, and the grids the perfect teacher's
+/// runs were taken from (when not this one).
+fn cells(grid: &str, runs: &[&Summary], all: &[Summary], budget: u64) -> (Cells, BTreeSet<String>) {
+    let mut cells: Cells = BTreeMap::new();
+    // The seeds and step budget of this grid's teacher runs, per robot: a borrowed perfect run
+    // must match them, so every row compares like with like.
+    let mut seeds: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
+    let mut steps: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
+    for s in runs {
+        if let Some((kind, labels, teacher)) = parts(&s.condition)
+            && labels == budget
+        {
+            cells
+                .entry(s.robot.clone())
+                .or_default()
+                .entry((kind, teacher))
+                .or_default()
+                .push(s.final_return);
+            if teacher != PERFECT {
+                seeds.entry(&s.robot).or_default().insert(s.seed);
+                steps.entry(&s.robot).or_default().insert(s.total_timesteps);
+            }
+        }
+    }
+    let mut borrowed = BTreeSet::new();
+    for (robot, by) in cells.iter_mut() {
+        for kind in ["oracle", "scaled"] {
+            if by.contains_key(&(kind, PERFECT)) {
+                continue;
+            }
+            let (Some(seeds), Some(steps)) = (seeds.get(robot.as_str()), steps.get(robot.as_str()))
+            else {
+                continue;
+            };
+            let mut found: BTreeMap<u64, (&str, f64)> = BTreeMap::new();
+            for s in all.iter().filter(|s| {
+                s.grid != grid
+                    && s.robot == *robot
+                    && seeds.contains(&s.seed)
+                    && steps.contains(&s.total_timesteps)
+                    && parts(&s.condition) == Some((kind, budget, PERFECT))
+            }) {
+                // One run per seed (the first grid by name when several ran it).
+                found
+                    .entry(s.seed)
+                    .or_insert((s.grid.as_str(), s.final_return));
+            }
+            if !found.is_empty() {
+                borrowed.extend(found.values().map(|(g, _)| g.to_string()));
+                by.insert((kind, PERFECT), found.values().map(|(_, v)| *v).collect());
+            }
+        }
+    }
+    (cells, borrowed)
+}
+
+/// The teachers in the table's order: perfect, then the presets.
+fn teachers(cells: &Cells) -> Vec<&'static str> {
+    let present: BTreeSet<&str> = cells
+        .values()
+        .flat_map(|by| by.keys().map(|(_, t)| *t))
+        .collect();
+    std::iter::once(PERFECT)
+        .chain(TEACHER_PRESETS)
+        .filter(|t| present.contains(t))
+        .collect()
+}
+
+/// P(RLHPS > RLHP) under `teacher` on the given robots; RLHP's perfect runs stand in for a
+/// teacher that shapes scaled answers only (`noisy-slider`). Returns the estimate and whether
+/// the perfect RLHP stood in.
+fn improvement(
+    robots: &[&BTreeMap<(&'static str, &'static str), Vec<f64>>],
+    teacher: &str,
+) -> (Estimate, bool, usize) {
+    let mut stand_in = false;
+    let pairs: Vec<(Vec<f64>, Vec<f64>)> = robots
+        .iter()
+        .filter_map(|by| {
+            let x = by.get(&("scaled", teacher))?;
+            let y = match by.get(&("oracle", teacher)) {
+                Some(y) => y,
+                None => {
+                    stand_in = true;
+                    by.get(&("oracle", PERFECT))?
+                }
+            };
+            Some((x.clone(), y.clone()))
+        })
+        .collect();
+    let n = pairs.len();
+    (
+        stats::probability_of_improvement(&pairs, REPS, SEED),
+        stand_in,
+        n,
+    )
+}
+
+fn write_budget(
+    md: &mut String,
+    grid: &str,
+    budget: u64,
+    cells: &Cells,
+    borrowed: &BTreeSet<String>,
+) {
+    let rows = teachers(cells);
+    let _ = writeln!(md, "### Teachers at {budget} labels (grid `{grid}`)\n");
+    let _ = writeln!(
+        md,
+        "RLHP (binary answers, `oracle`) and RLHPS (scaled answers, `scaled`) at {budget} labels under each \
+         simulated teacher (`[labeler.teacher]` presets: `stoc` Boltzmann beta = 1, `mistake` 10 % flipped, \
+         `skip` and `equal` thresholds at 10 % of the mean clip return, `myopic` gamma = 0.9, `noisy-slider` \
+         z + N(0, 0.1) rounded to 0.1, scaled only). IQM of the final return over seeds, 95 % bootstrap CI; \
+         P(RLHPS > RLHP) under the same teacher (for `noisy-slider`: against the perfect RLHP, marked *).{}\n",
+        if borrowed.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " The perfect teacher's runs are those of grid {} (same conditions, seeds and step budget).",
+                borrowed
+                    .iter()
+                    .map(|g| format!("`{g}`"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        }
+    );
+    for (robot, by) in cells {
+        let _ = writeln!(
+            md,
+            "**{robot}**\n\n| teacher | RLHP IQM [95 % CI] | RLHPS IQM [95 % CI] | P(RLHPS > RLHP) [95 % CI] |\n|---|---|---|---|"
+        );
+        for t in &rows {
+            let cell = |kind| {
+                by.get(&(kind, *t)).map_or("-".to_string(), |v| {
+                    fmt(
+                        &stats::stratified(std::slice::from_ref(v), stats::iqm, REPS, SEED),
+                        0,
+                        v.len(),
+                    ) + &format!(" (n={})", v.len())
+                })
+            };
+            let (p, stand_in, n) = improvement(&[by], t);
+            let _ = writeln!(
+                md,
+                "| {t} | {} | {} | {}{} |",
+                cell("oracle"),
+                cell("scaled"),
+                if n == 0 { "-".into() } else { fmt(&p, 2, 2) },
+                if stand_in && n > 0 { " *" } else { "" }
+            );
+        }
+        let _ = writeln!(md);
+    }
+    // Pooled over robots: each run divided by its robot's perfect-teacher RLHP IQM.
+    let norm: Vec<BTreeMap<(&str, &str), Vec<f64>>> = cells
+        .values()
+        .filter_map(|by| {
+            let base = stats::iqm(by.get(&("oracle", PERFECT))?);
+            (base.is_finite() && base.abs() > 1e-9).then(|| {
+                by.iter()
+                    .map(|(k, v)| (*k, v.iter().map(|x| x / base).collect()))
+                    .collect()
+            })
+        })
+        .collect();
+    if cells.len() < 2 {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "**Pooled over {} robots** (final return divided by the robot's perfect-teacher RLHP IQM, so perfect RLHP = 1; \
+         the CI resamples seeds within each robot; P averages the robots)\n\n\
+         | teacher | RLHP normalised IQM [95 % CI] | RLHPS normalised IQM [95 % CI] | P(RLHPS > RLHP) [95 % CI] |\n|---|---|---|---|",
+        cells.len()
+    );
+    for t in &rows {
+        let pooled = |kind| {
+            let tasks: Vec<Vec<f64>> = norm
+                .iter()
+                .filter_map(|by| by.get(&(kind, *t)).cloned())
+                .collect();
+            if tasks.is_empty() {
+                return "-".to_string();
+            }
+            let n = tasks.iter().map(Vec::len).sum();
+            fmt(&stats::stratified(&tasks, stats::iqm, REPS, SEED), 2, n)
+        };
+        let all: Vec<&BTreeMap<(&str, &str), Vec<f64>>> = cells.values().collect();
+        let (p, stand_in, n) = improvement(&all, t);
+        let _ = writeln!(
+            md,
+            "| {t} | {} | {} | {}{} |",
+            pooled("oracle"),
+            pooled("scaled"),
+            if n == 0 { "-".into() } else { fmt(&p, 2, 2) },
+            if stand_in && n > 0 { " *" } else { "" }
+        );
+    }
+    let _ = writeln!(md);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::summary::Curve;
+
+    fn run(grid: &str, robot: &str, condition: &str, seed: u64, final_return: f64) -> Summary {
+        Summary {
+            format: 1,
+            grid: grid.into(),
+            name: format!("{robot}__{condition}__s{seed}"),
+            robot: robot.into(),
+            condition: condition.into(),
+            seed,
+            total_timesteps: 1_000_000,
+            steps: 1_001_472,
+            episodes: 100,
+            final_return,
+            final_episodes: 10,
+            recent_return: Some(final_return),
+            labels: BTreeMap::new(),
+            labels_by_teacher: BTreeMap::new(),
+            wall_secs: 60.0,
+            commit: None,
+            curve: Curve {
+                steps: vec![1_000_000],
+                returns: vec![final_return],
+            },
+            config: String::new(),
+            instant_rewards: None,
+        }
+    }
+
+    #[test]
+    fn a_grid_without_teachers_has_no_section() {
+        let all = vec![
+            run("paper", "hopper", "rlhp-1400", 1, 1.0),
+            run("paper", "hopper", "rlhps-1400", 1, 2.0),
+            run("paper", "hopper", "demo30-1400", 1, 2.0),
+        ];
+        let refs: Vec<&Summary> = all.iter().collect();
+        assert!(section("paper", &refs, &all).is_none());
+    }
+
+    #[test]
+    fn borrows_the_perfect_teacher_from_another_grid_on_the_same_seeds_only() {
+        let mut all = Vec::new();
+        for robot in ["hopper", "halfcheetah"] {
+            for seed in 1..=3 {
+                let s = seed as f64;
+                all.push(run("teachers", robot, "rlhp-1400-mistake", seed, 100.0 + s));
+                all.push(run("teachers", robot, "rlhps-1400-mistake", seed, 50.0 + s));
+                all.push(run(
+                    "teachers",
+                    robot,
+                    "rlhps-1400-noisy-slider",
+                    seed,
+                    300.0 + s,
+                ));
+                all.push(run("paper", robot, "rlhp-1400", seed, 200.0 + s));
+                all.push(run("paper", robot, "rlhps-1400", seed, 400.0 + s));
+            }
+            // A seed the teachers grid did not run, far off: it must not be taken.
+            all.push(run("paper", robot, "rlhp-1400", 4, 1e6));
+            all.push(run("paper", robot, "ppo", 1, 5.0));
+        }
+        let refs: Vec<&Summary> = all.iter().filter(|s| s.grid == "teachers").collect();
+        let md = section("teachers", &refs, &all).unwrap();
+        assert!(
+            md.contains("### Teachers at 1400 labels (grid `teachers`)"),
+            "{md}"
+        );
+        assert!(md.contains("are those of grid `paper`"), "{md}");
+        // Perfect: RLHP 201..203, RLHPS 401..403 -> IQM (mean of 3) 202 and 402; RLHPS always wins.
+        assert!(
+            md.contains(
+                "| perfect | 202 [201, 203] (n=3) | 402 [401, 403] (n=3) | 1.00 [1.00, 1.00] |"
+            ),
+            "{md}"
+        );
+        // Mistake: RLHPS below RLHP on every seed.
+        assert!(
+            md.contains(
+                "| mistake | 102 [101, 103] (n=3) | 52 [51, 53] (n=3) | 0.00 [0.00, 0.00] |"
+            ),
+            "{md}"
+        );
+        // Noisy slider: scaled only, compared with the perfect RLHP (201..203 < 301..303).
+        assert!(
+            md.contains("| noisy-slider | - | 302 [301, 303] (n=3) | 1.00 [1.00, 1.00] * |"),
+            "{md}"
+        );
+        // Pooled: perfect RLHP normalises to 1 on both robots.
+        assert!(md.contains("**Pooled over 2 robots**"), "{md}");
+        assert!(md.contains("| perfect | 1.00 ["), "{md}");
+        // The rows come in the presets' order after perfect.
+        let p = md.find("| perfect |").unwrap();
+        let m = md.find("| mistake |").unwrap();
+        let n = md.find("| noisy-slider |").unwrap();
+        assert!(p < m && m < n);
+    }
+}
