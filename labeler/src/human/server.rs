@@ -367,14 +367,24 @@ fn field_str<'a>(m: &'a serde_json::Map<String, Value>, key: &str) -> Option<&'a
     m.get(key).and_then(Value::as_str)
 }
 
+/// Reads a JSON body that names a session and a pair (answer, skip): the body's fields, the
+/// checked session and the pair id.
+async fn session_and_pair(
+    headers: &HeaderMap,
+    body: Body,
+) -> Result<(serde_json::Map<String, Value>, String, u64), Refusal> {
+    let m = json_body(headers, body).await?;
+    let session = check_session(field_str(&m, "session"))?;
+    let id = parse_pair_id(field_str(&m, "pair").unwrap_or(""))?;
+    Ok((m, session, id))
+}
+
 async fn answer(
     State(s): State<Arc<Shared>>,
     headers: HeaderMap,
     body: Body,
 ) -> Result<Response, Refusal> {
-    let m = json_body(&headers, body).await?;
-    let session = check_session(field_str(&m, "session"))?;
-    let id = parse_pair_id(field_str(&m, "pair").unwrap_or(""))?;
+    let (m, session, id) = session_and_pair(&headers, body).await?;
     let z = match m.get("z").and_then(Value::as_f64) {
         Some(z) if z.is_finite() && (0.0..=1.0).contains(&z) => z,
         Some(z) => {
@@ -466,9 +476,7 @@ async fn skip(
     headers: HeaderMap,
     body: Body,
 ) -> Result<Response, Refusal> {
-    let m = json_body(&headers, body).await?;
-    let session = check_session(field_str(&m, "session"))?;
-    let id = parse_pair_id(field_str(&m, "pair").unwrap_or(""))?;
+    let (_, session, id) = session_and_pair(&headers, body).await?;
     s.queue.lock().map_err(internal)?.skip(id, &session)?;
     Ok(axum::Json(json!({ "skipped": true })).into_response())
 }
