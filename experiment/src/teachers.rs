@@ -164,6 +164,23 @@ fn improvement(
     )
 }
 
+/// One table row: the teacher, the two cells and P(RLHPS > RLHP) (marked * where the perfect RLHP
+/// stood in).
+fn row(
+    md: &mut String,
+    teacher: &str,
+    rlhp: &str,
+    rlhps: &str,
+    (p, stand_in, n): (Estimate, bool, usize),
+) {
+    let _ = writeln!(
+        md,
+        "| {teacher} | {rlhp} | {rlhps} | {}{} |",
+        if n == 0 { "-".into() } else { fmt(&p, 2, 2) },
+        if stand_in && n > 0 { " *" } else { "" }
+    );
+}
+
 fn write_budget(
     md: &mut String,
     grid: &str,
@@ -208,14 +225,12 @@ fn write_budget(
                     ) + &format!(" (n={})", v.len())
                 })
             };
-            let (p, stand_in, n) = improvement(&[by], t);
-            let _ = writeln!(
+            row(
                 md,
-                "| {t} | {} | {} | {}{} |",
-                cell("oracle"),
-                cell("scaled"),
-                if n == 0 { "-".into() } else { fmt(&p, 2, 2) },
-                if stand_in && n > 0 { " *" } else { "" }
+                t,
+                &cell("oracle"),
+                &cell("scaled"),
+                improvement(&[by], t),
             );
         }
         let _ = writeln!(md);
@@ -255,14 +270,12 @@ fn write_budget(
             fmt(&stats::stratified(&tasks, stats::iqm, REPS, SEED), 2, n)
         };
         let all: Vec<&BTreeMap<(&str, &str), Vec<f64>>> = cells.values().collect();
-        let (p, stand_in, n) = improvement(&all, t);
-        let _ = writeln!(
+        row(
             md,
-            "| {t} | {} | {} | {}{} |",
-            pooled("oracle"),
-            pooled("scaled"),
-            if n == 0 { "-".into() } else { fmt(&p, 2, 2) },
-            if stand_in && n > 0 { " *" } else { "" }
+            t,
+            &pooled("oracle"),
+            &pooled("scaled"),
+            improvement(&all, t),
         );
     }
     let _ = writeln!(md);
