@@ -54,7 +54,8 @@ fn robot_key(r: &str) -> (usize, String) {
     )
 }
 
-fn robot_title(r: &str) -> String {
+/// The robot's name as the paper writes it (`halfcheetah` -> `HalfCheetah`).
+pub(crate) fn robot_title(r: &str) -> String {
     match r {
         "hopper" => "Hopper".into(),
         "walker2d" => "Walker2d".into(),

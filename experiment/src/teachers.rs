@@ -41,7 +41,7 @@ fn fmt(e: &Estimate, digits: usize, n: usize) -> String {
         return "-".into();
     }
     if n < 2 {
-        return format!("{:.d$} (one seed)", e.value, d = digits);
+        return format!("{:.d$}", e.value, d = digits);
     }
     format!("{:.d$} [{:.d$}, {:.d$}]", e.value, e.lo, e.hi, d = digits)
 }
@@ -213,7 +213,8 @@ fn write_budget(
     for (robot, by) in cells {
         let _ = writeln!(
             md,
-            "**{robot}**\n\n| teacher | RLHP IQM [95 % CI] | RLHPS IQM [95 % CI] | P(RLHPS > RLHP) [95 % CI] |\n|---|---|---|---|"
+            "**{}**\n\n| teacher | RLHP IQM [95 % CI] | RLHPS IQM [95 % CI] | P(RLHPS > RLHP) [95 % CI] |\n|---|---|---|---|",
+            crate::report::robot_title(robot)
         );
         for t in &rows {
             let cell = |kind| {
@@ -267,7 +268,7 @@ fn write_budget(
                 return "-".to_string();
             }
             let n = tasks.iter().map(Vec::len).sum();
-            fmt(&stats::stratified(&tasks, stats::iqm, REPS, SEED), 2, n)
+            fmt(&stats::stratified(&tasks, stats::iqm, REPS, SEED), 2, n) + &format!(" (n={n})")
         };
         let all: Vec<&BTreeMap<(&str, &str), Vec<f64>>> = cells.values().collect();
         row(
