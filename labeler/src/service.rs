@@ -56,6 +56,9 @@ pub struct Status {
     /// Segments the teacher does not take (kind human: clips across an episode reset).
     #[serde(default)]
     pub skipped_across_reset: u64,
+    /// Pairs a simulated teacher declined since start (its skip threshold; they use no budget).
+    #[serde(default)]
+    pub teacher_skipped: u64,
     /// The labeling page (kind human).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub url: Option<String>,

@@ -132,6 +132,8 @@ pub struct SimulatedTeacher {
     base: Base,
     /// `(label index, answers given at it)` of the last answer.
     last: Option<(u64, u64)>,
+    /// Pairs declined (skip threshold) since the process started.
+    skipped: u64,
 }
 
 impl SimulatedTeacher {
@@ -161,6 +163,7 @@ impl SimulatedTeacher {
             seed,
             base,
             last: None,
+            skipped: 0,
         })
     }
 
@@ -194,6 +197,7 @@ impl SimulatedTeacher {
             let th = t.value(reference);
             let on = matches!(t, Threshold::Return(_)) || th > 0.0;
             if on && l < th && r < th {
+                self.skipped += 1;
                 return Ok(None);
             }
         }
@@ -282,6 +286,10 @@ impl Teacher for SimulatedTeacher {
                 }),
             },
         )
+    }
+
+    fn report(&self, status: &mut crate::service::Status) {
+        status.teacher_skipped = self.skipped;
     }
 }
 
@@ -464,8 +472,11 @@ mod tests {
         assert_eq!(t.judge(cr(&lo), cr(&mid), 0.0, d), Ok(None));
         assert!(t.judge(cr(&lo), cr(&hi), 0.0, d).unwrap().is_some());
         assert!(t.judge(cr(&hi), cr(&lo), 0.0, d).unwrap().is_some());
-        // Skipped pairs are not in the scaled history.
+        // Skipped pairs are not in the scaled history; the status counts them.
         assert!(matches!(&t.base, Base::Scaled(s) if s.len() == 4));
+        let mut status = crate::service::Status::default();
+        t.report(&mut status);
+        assert_eq!(status.teacher_skipped, 1);
         // As a fraction of the reference: 0.1 x 20 = 2; a reference <= 0 switches it off.
         let mut f = teacher(
             LabelerKind::Oracle,
