@@ -254,7 +254,8 @@ fn plot_robot(
     draw().map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
 }
 
-fn fmt_est(e: &Estimate, digits: usize) -> String {
+/// `value [lo, hi]` with `digits` decimals (`n/a` when not finite).
+pub(crate) fn fmt_est(e: &Estimate, digits: usize) -> String {
     if !e.value.is_finite() {
         return "n/a".into();
     }

@@ -36,6 +36,7 @@ fn parts(condition: &str) -> Option<(&'static str, u64, &'static str)> {
 /// robot -> (kind, teacher) -> final returns, for one label budget.
 type Cells = BTreeMap<String, BTreeMap<(&'static str, &'static str), Vec<f64>>>;
 
+/// The estimate with its interval (the report's format), only the value for a single run.
 fn fmt(e: &Estimate, digits: usize, n: usize) -> String {
     if !e.value.is_finite() {
         return "-".into();
@@ -43,7 +44,7 @@ fn fmt(e: &Estimate, digits: usize, n: usize) -> String {
     if n < 2 {
         return format!("{:.d$}", e.value, d = digits);
     }
-    format!("{:.d$} [{:.d$}, {:.d$}]", e.value, e.lo, e.hi, d = digits)
+    crate::report::fmt_est(e, digits)
 }
 
 /// The markdown section for `grid` (its runs `runs`; `all` are every summary, for the perfect
@@ -236,6 +237,9 @@ fn write_budget(
         }
         let _ = writeln!(md);
     }
+    if cells.len() < 2 {
+        return;
+    }
     // Pooled over robots: each run divided by its robot's perfect-teacher RLHP IQM.
     let norm: Vec<BTreeMap<(&str, &str), Vec<f64>>> = cells
         .values()
@@ -248,9 +252,6 @@ fn write_budget(
             })
         })
         .collect();
-    if cells.len() < 2 {
-        return;
-    }
     let _ = writeln!(
         md,
         "**Pooled over {} robots** (final return divided by the robot's perfect-teacher RLHP IQM, so perfect RLHP = 1; \
@@ -258,6 +259,7 @@ fn write_budget(
          | teacher | RLHP normalised IQM [95 % CI] | RLHPS normalised IQM [95 % CI] | P(RLHPS > RLHP) [95 % CI] |\n|---|---|---|---|",
         cells.len()
     );
+    let all: Vec<&BTreeMap<(&str, &str), Vec<f64>>> = cells.values().collect();
     for t in &rows {
         let pooled = |kind| {
             let tasks: Vec<Vec<f64>> = norm
@@ -270,7 +272,6 @@ fn write_budget(
             let n = tasks.iter().map(Vec::len).sum();
             fmt(&stats::stratified(&tasks, stats::iqm, REPS, SEED), 2, n) + &format!(" (n={n})")
         };
-        let all: Vec<&BTreeMap<(&str, &str), Vec<f64>>> = cells.values().collect();
         row(
             md,
             t,

@@ -73,13 +73,8 @@ impl Regressor {
         );
         Ok(match model {
             EstimatorModel::Linear => {
-                let keep: Vec<usize> = (0..x.ncols())
-                    .filter(|&j| {
-                        let c = x.column(j);
-                        let m = c.iter().sum::<f64>() / c.len() as f64;
-                        c.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / c.len() as f64 > 1e-12
-                    })
-                    .collect();
+                let var = x.var_axis(ndarray::Axis(0), 0.0);
+                let keep: Vec<usize> = (0..x.ncols()).filter(|&j| var[j] > 1e-12).collect();
                 let xs = x.select(ndarray::Axis(1), &keep);
                 let fitted = LinearRegression::new()
                     .fit(&Dataset::new(xs, y.clone()))
