@@ -1,0 +1,95 @@
+"""The predictor's reward MLP in numpy, for offline analyses of a finished run's labels.
+
+2 x 64 hidden units, LeakyReLU 0.01, the soft Bradley-Terry loss on z, Adam 3e-4, batches of 64,
+one member: the predictor's defaults (predictor/src/model.rs), without its ensemble and its
+validation split. Used by reward_input_ablation.py and slider_noise.py.
+"""
+import sqlite3
+
+import numpy as np
+
+
+def load_pairs(run):
+    """Every labelled pair of a run, in the order the predictor stored them.
+
+    Returns (XL, XR, Z, label_ids, obs_dim): XL and XR are (pairs, steps, obs_dim + act_dim).
+    """
+    db = sqlite3.connect(f'file:{run}/preferences.sqlite?mode=ro', uri=True)
+    left, right, z, ids = [], [], [], []
+    od = None
+    for label_id, length, od, ad, lo, la, ro, ra, zz in db.execute(
+            'select label_id,len,obs_dim,act_dim,left_obs,left_act,right_obs,right_act,z '
+            'from preferences order by seq'):
+        left.append(np.concatenate([np.frombuffer(lo, '<f4').reshape(length, od),
+                                    np.frombuffer(la, '<f4').reshape(length, ad)], 1))
+        right.append(np.concatenate([np.frombuffer(ro, '<f4').reshape(length, od),
+                                     np.frombuffer(ra, '<f4').reshape(length, ad)], 1))
+        z.append(zz)
+        ids.append(label_id)
+    return (np.array(left, dtype=np.float64), np.array(right, dtype=np.float64), np.array(z),
+            np.array(ids), od)
+
+
+def leaky(x):
+    return np.where(x > 0, x, 0.01 * x)
+
+
+def dleaky(x):
+    return np.where(x > 0, 1.0, 0.01)
+
+
+def init(rng, i, h=64):
+    def u(fan_in, shape):
+        return rng.uniform(-1 / np.sqrt(fan_in), 1 / np.sqrt(fan_in), shape)
+    return [u(i, (h, i)), u(i, (h,)), u(h, (h, h)), u(h, (h,)), u(h, (1, h)), u(h, (1,))]
+
+
+def forward(p, x):
+    """r_hat of every step of x (..., dims), and what backward needs."""
+    a1 = x @ p[0].T + p[1]
+    h1 = leaky(a1)
+    a2 = h1 @ p[2].T + p[3]
+    h2 = leaky(a2)
+    r = (h2 @ p[4].T + p[5])[..., 0]
+    return r, (x, a1, h1, a2, h2)
+
+
+def backward(p, cache, g):
+    """Parameter gradients from g = dLoss/dr, shaped like r."""
+    x, a1, h1, a2, h2 = cache
+    g = g[..., None]
+    gw3 = (g * h2).reshape(-1, h2.shape[-1]).sum(0)[None]
+    gb3 = g.sum(axis=tuple(range(g.ndim - 1)))
+    ga2 = (g @ p[4]) * dleaky(a2)
+    gw2 = ga2.reshape(-1, ga2.shape[-1]).T @ h1.reshape(-1, h1.shape[-1])
+    gb2 = ga2.reshape(-1, ga2.shape[-1]).sum(0)
+    ga1 = (ga2 @ p[2]) * dleaky(a1)
+    gw1 = ga1.reshape(-1, ga1.shape[-1]).T @ x.reshape(-1, x.shape[-1])
+    gb1 = ga1.reshape(-1, ga1.shape[-1]).sum(0)
+    return [gw1, gb1, gw2, gb2, gw3, gb3]
+
+
+def train(rng, xl, xr, z, train_idx, epochs):
+    """Fits the MLP on the pairs train_idx of (xl, xr, z); returns its parameters."""
+    steps = xl.shape[1]
+    p = init(rng, xl.shape[-1])
+    m = [np.zeros_like(q) for q in p]
+    v = [np.zeros_like(q) for q in p]
+    t = 0
+    for _ in range(epochs):
+        idx = rng.permutation(train_idx)
+        for b in range(0, len(idx), 64):
+            bi = idx[b:b + 64]
+            rl, cl = forward(p, xl[bi])
+            rr, cr = forward(p, xr[bi])
+            d = rl.sum(1) - rr.sum(1)
+            gd = (1 / (1 + np.exp(-d)) - z[bi]) / len(bi)
+            gl = backward(p, cl, np.repeat(gd[:, None], steps, 1))
+            gr = backward(p, cr, np.repeat(-gd[:, None], steps, 1))
+            t += 1
+            for k in range(6):
+                g = gl[k] + gr[k]
+                m[k] = 0.9 * m[k] + 0.1 * g
+                v[k] = 0.999 * v[k] + 0.001 * g * g
+                p[k] -= 3e-4 * (m[k] / (1 - 0.9 ** t)) / (np.sqrt(v[k] / (1 - 0.999 ** t)) + 1e-8)
+    return p
