@@ -1,8 +1,9 @@
 """The predictor's reward MLP in numpy, for offline analyses of a finished run's labels.
 
 2 x 64 hidden units, LeakyReLU 0.01, the soft Bradley-Terry loss on z, Adam 3e-4, batches of 64,
-one member: the predictor's defaults (predictor/src/model.rs), without its ensemble and its
-validation split. Used by reward_input_ablation.py and slider_noise.py.
+one member: the predictor's defaults (shared/src/reward_net.rs), without its ensemble and its
+validation split. Used by reward_input_ablation.py, teacher_answers.py and reward_terms.py
+(which evaluates a run's saved ensemble with `forward`).
 """
 import sqlite3
 

@@ -17,12 +17,13 @@ Needs numpy (the project's venv has it, `deploy/rlhps setup`).
 """
 
 import json
-import sqlite3
 import struct
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from reward_mlp import forward, load_pairs
 
 # Gymnasium v5 defaults: (index of the x-velocity in the observation, control-cost weight,
 # contact-cost weight, index where cfrc_ext begins or None).
@@ -52,25 +53,17 @@ def ensemble(path):
             o += size
         members.append(parts)
 
-    def leaky(x):
-        return np.where(x > 0, x, 0.01 * x)
-
     def r_hat(x):
-        return sum((leaky(leaky(x @ w1.T + b1) @ w2.T + b2) @ w3.T + b3)[:, 0] for w1, b1, w2, b2, w3, b3 in members) / m
+        return sum(forward(p, x)[0] for p in members) / m
 
     return r_hat
 
 
-def clips(path):
-    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-    obs, act = [], []
-    for length, od, ad, lo, la, ro, ra in db.execute(
-        "SELECT len, obs_dim, act_dim, left_obs, left_act, right_obs, right_act FROM preferences ORDER BY seq"
-    ):
-        for o, a in ((lo, la), (ro, ra)):
-            obs.append(np.frombuffer(o, "<f4").reshape(length, od))
-            act.append(np.frombuffer(a, "<f4").reshape(length, ad))
-    return np.array(obs), np.array(act)
+def clips(run):
+    """Every labelled clip (left, right of each pair in turn): observations and actions, float32."""
+    xl, xr, _, _, od = load_pairs(run)
+    x = np.stack([xl, xr], 1).reshape(-1, *xl.shape[1:]).astype(np.float32)
+    return x[..., :od], x[..., od:]
 
 
 def analyse(run):
@@ -82,7 +75,7 @@ def analyse(run):
     if robot not in ROBOTS:
         sys.exit(f"{run.name}: the folder name must begin with a robot ({', '.join(ROBOTS)})")
     vel_i, ctrl_w, contact_w, cfrc_i = ROBOTS[robot]
-    obs, act = clips(run / "preferences.sqlite")
+    obs, act = clips(run)
     n, length, _ = obs.shape
     r_hat = ensemble(run / "reward_ensemble.safetensors")
     steps = np.concatenate([obs, act], 2).reshape(n * length, -1)
