@@ -11,8 +11,11 @@ fn by_kind(run: &Run, kind: &str) -> u64 {
 #[test]
 fn estimator_answers_its_share_and_no_more_across_a_kill9_of_the_labeler() {
     let budget = 80;
+    // Least squares, not SVR-RBF: fitted on 40 labels of early clips, scikit-learn's SVR defaults
+    // (which ours match, labeler/src/regression.rs) sometimes do worse than always answering 0.5
+    // (estimator MSE 0.32 in 1 of 17 runs of this test), least squares stayed at or below 0.15.
     let config = Run::config("estimator", budget, 200_000, 0.25)
-        + "[labeler.estimator]\nbase = \"scaled\"\npredict_share = 0.5\nmodel = \"svr-rbf\"\nfeatures = \"returns\"\n";
+        + "[labeler.estimator]\nbase = \"scaled\"\npredict_share = 0.5\nmodel = \"linear\"\nfeatures = \"returns\"\n";
     let run = Run::start_with("estimator", &config);
     run.wait("the first estimated labels", 240, |r| {
         by_kind(r, "estimator") >= 3
