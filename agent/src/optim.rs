@@ -109,43 +109,88 @@ mod tests {
     use super::*;
     use candle_core::Device;
 
+    /// Each step's global gradient norm and both parameters after it, in float64, printed by
+    /// `tests/oracle/adam_reference.py` (Kingma & Ba's Algorithm 1 with PyTorch's eps placement,
+    /// `eps` added to `sqrt(v_hat)`, and `clip_grad_norm_`'s clipping; numpy 2.4.6 in
+    /// `.deps/venv`). Its inputs are the constants below: change both together.
+    const TORCH_ADAM: [(f64, [f64; 3], [f64; 2]); 6] = [
+        (
+            1.7721808598447282,
+            [0.4700354018115647, -1.47021116493253, 1.970105955367231],
+            [0.22041937793461755, -0.7799292798309405],
+        ),
+        (
+            0.7629097259833564,
+            [0.46576810578154226, -1.4717209065387569, 1.9716213484255596],
+            [0.1910699964399963, -0.774145316321467],
+        ),
+        (
+            2.4238399287081647,
+            [0.4550830494951388, -1.482547226253983, 1.9824808704040202],
+            [0.20022315317200018, -0.7735844025275737],
+        ),
+        (
+            0.5762215285808054,
+            [0.4468633121803023, -1.4856949403659547, 1.9950771996740857],
+            [0.18936775473964862, -0.7748819965474746],
+        ),
+        (
+            0.9185586535436918,
+            [0.4416858075342436, -1.490452220866271, 1.9941099822313466],
+            [0.18923854406769658, -0.7739556121851766],
+        ),
+        (
+            2.091650066335189,
+            [0.43751850783268426, -1.5122753299499248, 1.9827998068123263],
+            [0.17749863291323525, -0.7650382855753763],
+        ),
+    ];
+
     #[test]
-    fn matches_torch_adam_with_clipping() {
-        // The same three steps written out by hand (PyTorch's Adam formulas, float64):
-        //   g1 = clip(2p) with p = [1, -2] -> 0.5 * [1, -2] / sqrt(5)
-        //   each step with a gradient of constant sign moves p by lr * m_hat / sqrt(v_hat),
-        //   which is 1 at t = 1 and within 0.2 % of 1 at t = 2, 3 here, so p ~ [0.7, -1.7].
-        // And the first step alone is exact: p - lr * sign(g) * |g| / (|g| + eps * ...).
-        let p = Var::new(&[1.0f32, -2.0], &Device::Cpu).unwrap();
-        let mut adam = Adam::new(&[&p], 1e-5).unwrap();
-        for _ in 0..3 {
-            let loss = p.as_tensor().sqr().unwrap().sum_all().unwrap();
-            let grads = loss.backward().unwrap();
-            let s = adam.step(&[&p], &grads, 0.1, 0.5).unwrap();
-            assert!(s.grad_norm > 0.5);
-        }
-        let got: Vec<f32> = p.to_vec1().unwrap();
-        assert!(
-            (got[0] - 0.7).abs() < 2e-3 && (got[1] + 1.7).abs() < 2e-3,
-            "{got:?}"
-        );
-        // One step from scratch: exactly lr * g / (|g| + eps) per coordinate.
-        let q = Var::new(&[1.0f32, -2.0], &Device::Cpu).unwrap();
-        let mut adam = Adam::new(&[&q], 1e-5).unwrap();
-        let grads = q
-            .as_tensor()
-            .sqr()
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
+    fn matches_torch_adam_reference_values() {
+        // The script's inputs: per-step lr, betas (0.8, 0.95), eps 1e-3, max_norm 1.0, and
+        // per-step gradients that change sign (loss = sum(a * ga) + sum(b * gb), so the
+        // gradients are exactly these); steps 1, 3 and 6 are clipped.
+        let lr = [0.03, 0.03, 0.02, 0.03, 0.01, 0.03];
+        let grads: [([f32; 3], [f32; 2]); 6] = [
+            ([1.5, -0.25, 0.5], [0.125, 0.75]),
+            ([-0.5, 0.125, -0.25], [0.0625, -0.5]),
+            ([2.0, 0.5, -1.0], [-0.75, 0.25]),
+            ([-0.25, -0.125, 0.0], [0.5, 0.0625]),
+            ([0.75, 0.25, 0.375], [-0.25, -0.125]),
+            ([-1.25, 1.0, 0.75], [1.0, -0.5]),
+        ];
+        let dev = Device::Cpu;
+        let a = Var::new(&[0.5f32, -1.5, 2.0], &dev).unwrap();
+        let b = Var::new(&[0.25f32, -0.75], &dev).unwrap();
+        let mut adam = Adam::new(&[&a, &b], 1e-3).unwrap();
+        adam.betas = (0.8, 0.95);
+        let mut worst = 0.0f64;
+        for (t, ((ga, gb), (norm, want_a, want_b))) in grads.iter().zip(TORCH_ADAM).enumerate() {
+            let ga = Tensor::new(ga, &dev).unwrap();
+            let gb = Tensor::new(gb, &dev).unwrap();
+            let loss = ((a.as_tensor() * ga).unwrap().sum_all().unwrap()
+                + (b.as_tensor() * gb).unwrap().sum_all().unwrap())
             .unwrap();
-        adam.step(&[&q], &grads, 0.1, 0.5).unwrap();
-        let g = [0.5 / 5f64.sqrt(), -1.0 / 5f64.sqrt()];
-        let got: Vec<f32> = q.to_vec1().unwrap();
-        for (k, start) in [1.0, -2.0].iter().enumerate() {
-            let want = start - 0.1 * g[k] / (g[k].abs() + 1e-5);
-            assert!((f64::from(got[k]) - want).abs() < 1e-6, "{got:?}");
+            let g = loss.backward().unwrap();
+            let s = adam.step(&[&a, &b], &g, lr[t], 1.0).unwrap();
+            assert!((s.grad_norm - norm).abs() < 1e-12, "step {}: {s:?}", t + 1);
+            let got_a: Vec<f32> = a.to_vec1().unwrap();
+            let got_b: Vec<f32> = b.to_vec1().unwrap();
+            for (got, want) in got_a.iter().zip(want_a).chain(got_b.iter().zip(want_b)) {
+                let d = (f64::from(*got) - want).abs();
+                worst = worst.max(d);
+                // float32 arithmetic against float64: measured at most 6.9e-8 over the six
+                // steps, allowed 5e-7 (about 7x); a wrong beta (0.95 -> 0.96), bias correction,
+                // eps placement or clipping moves a parameter by >= 2e-4 (the script's inputs
+                // run with each mistake).
+                assert!(
+                    d < 5e-7,
+                    "step {}: {got_a:?} {got_b:?} want {want_a:?} {want_b:?}",
+                    t + 1
+                );
+            }
         }
+        eprintln!("max |rust - reference| = {worst:e}");
     }
 }
