@@ -3,7 +3,9 @@
 # folder, logs each to logs/<name>.log, restarts a crashed one with exponential backoff (1 s to
 # 30 s, reset after a minute of good running), restarts the labeler at once with the kind in
 # labeler.kind when swap-labeler asks, and on SIGTERM/SIGINT stops all three with SIGTERM and
-# reaps them (SIGKILL after 30 s). It exits when the agent finishes its budget. A process that
+# reaps them (SIGKILL after 30 s). It exits when the agent finishes its budget (the agent wrote
+# agent-done.json and exited 0): status 0; stopped before that (a signal to it or to the agent, which
+# then exits 75): status 75, the run resumable. A process that
 # exits with status 78 (EX_CONFIG: misconfigured, e.g. an unknown labeler kind, a port in use, a
 # renderer that cannot start) is never restarted: its reason goes to RUN_DIR/fatal, the whole run
 # stops, and the supervisor exits with 78.
@@ -66,10 +68,18 @@ while [ "$stopping" = 0 ]; do
       stopping=1
       break
     fi
-    if [ "$name" = agent ] && [ "$rc" = 0 ] && [ ! -f "$run/agent-restart-requested" ]; then
-      log "agent finished its budget"
-      stopping=1
-      break
+    if [ "$name" = agent ] && [ ! -f "$run/agent-restart-requested" ]; then
+      # Finished is what the agent states (agent-done.json after its last update), with exit 0.
+      if [ "$rc" = 0 ] && [ -f "$run/agent-done.json" ]; then
+        log "agent finished its budget"
+        stopping=1
+        break
+      fi
+      if [ "$rc" = 75 ]; then
+        log "agent was stopped by a signal before its budget (exit 75); stopping the run (it resumes from its checkpoint)"
+        stopping=1
+        break
+      fi
     fi
     if [ "$name" = labeler ] && [ -f "$run/swap-requested" ]; then
       rm -f "$run/swap-requested"
@@ -104,5 +114,7 @@ for name in agent labeler predictor; do
   rm -f "$run/pids/$name.pid"
 done
 rm -f "$run/pids/supervisor.pid"
-log "stopped"
-[ "$fatal" = 0 ] || exit 78
+[ "$fatal" = 0 ] || { log "stopped (misconfigured)"; exit 78; }
+if [ -f "$run/agent-done.json" ]; then log "stopped (run complete)"; exit 0; fi
+log "stopped before the agent's budget (exit 75: resumable)"
+exit 75

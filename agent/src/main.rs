@@ -1,7 +1,7 @@
 //! `rlhps-agent`: PPO on a MuJoCo robot (`train`), and evaluation of a saved policy (`eval`).
 use clap::Parser;
 
-use rlhps_agent::train::{Cli, run_cli};
+use rlhps_agent::train::{Cli, Exit, run_cli};
 
 fn main() -> std::process::ExitCode {
     rlhps_agent::pin_candle_threads();
@@ -14,7 +14,8 @@ fn main() -> std::process::ExitCode {
         .with_writer(std::io::stderr)
         .init();
     match run_cli(Cli::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(Exit::Done) => std::process::ExitCode::SUCCESS,
+        Ok(Exit::Stopped) => std::process::ExitCode::from(rlhps_shared::dir::EXIT_STOPPED),
         Err(e) => {
             tracing::error!("{e:#}");
             eprintln!("error: {e:#}");

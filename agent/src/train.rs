@@ -18,6 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use tracing::info;
 
 use rlhps_shared::config::{RewardSource, RunConfig};
+use rlhps_shared::dir::{self, AgentDone};
 use rlhps_shared::envs::Robot;
 
 use crate::checkpoint;
@@ -180,13 +181,27 @@ pub struct EvalArgs {
     pub seed: u64,
 }
 
+/// Tests only: the agent stops itself (SIGSTOP) right after this update (iteration), so that a
+/// test can send it a real signal at an exact point of its run, then SIGCONT.
+pub const PAUSE_ENV: &str = "RLHPS_TEST_PAUSE_AFTER_ITERATION";
+
 /// Rollouts published before the first weights; then the agent waits for them.
 const PRETRAIN_ROLLOUTS: u32 = 4;
 /// While waiting for the first weights, how often the last rollout's segments are sampled again.
 const REPUBLISH_EVERY: std::time::Duration = std::time::Duration::from_secs(2);
 
+/// How a command ended, for the exit status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exit {
+    /// Its work is done (`train`: every update of the budget, or the iterations asked for).
+    Done,
+    /// `train` was stopped by a signal before its budget, checkpoint written: exit status
+    /// [`dir::EXIT_STOPPED`], never 0, so no supervisor or runner reads it as finished.
+    Stopped,
+}
+
 /// Dispatches a parsed command line.
-pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
+pub fn run_cli(cli: Cli) -> anyhow::Result<Exit> {
     match cli.command {
         Command::Train(args) => {
             let stop = Arc::new(AtomicBool::new(false));
@@ -194,9 +209,13 @@ pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
                 signal_hook::flag::register(sig, Arc::clone(&stop))
                     .context("installing signal handlers")?;
             }
-            train(&args, &stop).map(|_| ())
+            let trainer = train(&args, &stop)?;
+            if stop.load(Ordering::Relaxed) && !trainer.done() {
+                return Ok(Exit::Stopped);
+            }
+            Ok(Exit::Done)
         }
-        Command::Init(args) => init_run(&args),
+        Command::Init(args) => init_run(&args).map(|()| Exit::Done),
         Command::Render(args) => {
             let v = crate::render::render(&args)?;
             println!(
@@ -207,7 +226,7 @@ pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
                 v.steps,
                 v.ret
             );
-            Ok(())
+            Ok(Exit::Done)
         }
         Command::Eval(args) => {
             let r = evaluate(&args.run, args.episodes, !args.stochastic, args.seed)?;
@@ -219,7 +238,7 @@ pub fn run_cli(cli: Cli) -> anyhow::Result<()> {
                 r.iter().copied().fold(f64::INFINITY, f64::min),
                 r.iter().copied().fold(f64::NEG_INFINITY, f64::max)
             );
-            Ok(())
+            Ok(Exit::Done)
         }
     }
 }
@@ -292,6 +311,11 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
         }
         Metrics::create(&run)?
     };
+    // A record of an earlier, shorter budget no longer holds once the run is extended.
+    if !trainer.done() {
+        dir::clear_done(&run)
+            .with_context(|| format!("removing {}", run.join(dir::AGENT_DONE).display()))?;
+    }
     std::fs::write(run.join("config.toml"), config.to_toml())
         .with_context(|| format!("writing {}/config.toml", run.display()))?;
     let learned = config.agent.reward == RewardSource::Learned;
@@ -324,6 +348,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     // The run's first rollout ends here; a resumed attempt starts past it.
     let first_rollout_end = config.agent.ppo.num_steps as u64;
     let mut last_republish = Instant::now();
+    let pause_at: Option<u64> = std::env::var(PAUSE_ENV).ok().and_then(|v| v.parse().ok());
     while !trainer.done()
         && !stop.load(Ordering::Relaxed)
         && args.max_iterations.is_none_or(|m| ran < m)
@@ -402,10 +427,35 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
         if report.iteration % config.agent.checkpoint_every == 0 {
             checkpoint::save(&trainer, &ckpt_path)?;
         }
+        if pause_at == Some(report.iteration) {
+            // A test freezes the agent here to deliver a real signal between two exact updates.
+            info!(
+                iteration = report.iteration,
+                "pausing (SIGSTOP) as {PAUSE_ENV} asks"
+            );
+            signal_hook::low_level::raise(signal_hook::consts::SIGSTOP)
+                .context("raising SIGSTOP")?;
+        }
     }
     checkpoint::save(&trainer, &ckpt_path)?;
     bar.finish_and_clear();
-    if stop.load(Ordering::Relaxed) {
+    if trainer.done() {
+        // The one statement that the run is complete, after the checkpoint that holds its last
+        // update (rlhps_run::dir).
+        let done = AgentDone {
+            updates: trainer.iteration,
+            of: trainer.num_iterations(),
+            global_step: trainer.global_step,
+            total_timesteps: config.agent.total_timesteps,
+            finished_unix: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0),
+        };
+        dir::write_done(&run, &done)
+            .with_context(|| format!("writing {}", run.join(dir::AGENT_DONE).display()))?;
+    }
+    if stop.load(Ordering::Relaxed) && !trainer.done() {
         info!(
             step = trainer.global_step,
             "stopped by signal; checkpoint written, continue with --resume"

@@ -21,18 +21,34 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
+use rlhps_run::config::RunConfig;
+use rlhps_run::kind::LabelerKind;
+use rlhps_run::robot::Robot;
+use rlhps_run::teacher::TeacherPreset;
 use serde::Deserialize;
 
-/// The robots a run can use (`rlhps_shared::envs::Robot`'s names).
-pub const ROBOTS: [&str; 5] = ["hopper", "walker2d", "halfcheetah", "swimmer", "ant"];
+/// The robots a run can use, by name (`rlhps_run::robot::Robot::ALL`).
+pub const ROBOTS: [&str; 5] = {
+    let mut names = [""; Robot::ALL.len()];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = Robot::ALL[i].name();
+        i += 1;
+    }
+    names
+};
 
 /// The teacher presets a label condition may name after its budget (`rlhps-1400-stoc`), as
-/// `labeler.teacher.preset` takes them (`rlhps_shared::teacher::TeacherPreset`).
-pub const TEACHER_PRESETS: [&str; 6] =
-    ["stoc", "mistake", "skip", "equal", "myopic", "noisy-slider"];
-
-/// The presets that shape a scaled answer only (not `rlhp-*`).
-const SCALED_ONLY_PRESETS: [&str; 1] = ["noisy-slider"];
+/// `labeler.teacher.preset` takes them (`rlhps_run::teacher::TeacherPreset::ALL`).
+pub const TEACHER_PRESETS: [&str; 6] = {
+    let mut names = [""; TeacherPreset::ALL.len()];
+    let mut i = 0;
+    while i < names.len() {
+        names[i] = TeacherPreset::ALL[i].name();
+        i += 1;
+    }
+    names
+};
 
 /// Minutes without progress after which a run is stopped and recorded as failed (stalled).
 pub const DEFAULT_STALL_MINUTES: u64 = 20;
@@ -136,7 +152,14 @@ impl Condition {
             return Err(bad());
         }
         match head {
-            "rlhp" if teacher.is_some_and(|t| SCALED_ONLY_PRESETS.contains(&t)) => Err(bad()),
+            // A preset that shapes a scaled answer (noisy-slider) has nothing to shape in a hard one.
+            "rlhp"
+                if teacher
+                    .and_then(TeacherPreset::from_name)
+                    .is_some_and(|p| p.model().check_kind(LabelerKind::Oracle).is_err()) =>
+            {
+                Err(bad())
+            }
             "rlhp" => Ok(Condition::Pipeline {
                 kind: "oracle",
                 labels,
@@ -349,7 +372,7 @@ impl Grid {
         } else {
             root.join(file.folder)
         };
-        Ok(Grid {
+        let grid = Grid {
             results: root.join("results"),
             name,
             folder,
@@ -357,7 +380,54 @@ impl Grid {
             runs: runs.into_iter().map(|(_, _, _, s)| s).collect(),
             stall_minutes: file.stall_minutes.unwrap_or(DEFAULT_STALL_MINUTES).max(1),
             config: file.config,
-        })
+        };
+        grid.check_configs()
+            .with_context(|| format!("grid {}", path.display()))?;
+        Ok(grid)
+    }
+
+    /// The run config `spec` gets, checked as the agent checks it: the defaults, the grid's
+    /// `[config]` and the condition's fields over them, then what the command line sets (robot,
+    /// seed, steps, label budget and kind).
+    pub fn resolved_config(&self, spec: &RunSpec) -> anyhow::Result<RunConfig> {
+        let mut t = toml::Table::try_from(RunConfig::default())
+            .context("the default run config as TOML")?;
+        merge(&mut t, &self.run_config(spec));
+        set(&mut t, &["env"], spec.robot.clone().into());
+        let seed = i64::try_from(spec.seed).context("the seed is too large")?;
+        set(&mut t, &["seed"], seed.into());
+        let steps = i64::try_from(self.steps).context("steps is too large")?;
+        set(&mut t, &["agent", "total_timesteps"], steps.into());
+        if let Condition::Pipeline { kind, labels, .. } = spec.parsed() {
+            set(&mut t, &["agent", "reward"], "learned".into());
+            set(&mut t, &["labeler", "kind"], kind.into());
+            let labels = i64::try_from(labels).context("the label budget is too large")?;
+            set(&mut t, &["labeler", "total_labels"], labels.into());
+        }
+        let text = toml::to_string(&t).context("the run config as TOML")?;
+        Ok(RunConfig::parse(
+            &text,
+            &format!("[config] for {}", spec.name()),
+        )?)
+    }
+
+    /// Every condition's run config is one the agent takes (unknown keys, values out of range,
+    /// `steps` below one rollout): checked when the grid loads, before anything is written.
+    fn check_configs(&self) -> anyhow::Result<()> {
+        let mut seen: Vec<(&str, &str)> = Vec::new();
+        for spec in &self.runs {
+            if seen.contains(&(spec.robot.as_str(), spec.condition.as_str())) {
+                continue;
+            }
+            seen.push((spec.robot.as_str(), spec.condition.as_str()));
+            self.resolved_config(spec).with_context(|| {
+                format!(
+                    "condition {} on {}: fix the grid's [config] or steps (every key and range as in deploy/configs/default.toml)",
+                    spec.condition, spec.robot
+                )
+            })?;
+        }
+        Ok(())
     }
 
     /// The run folder of `spec`.
@@ -521,7 +591,7 @@ mod tests {
         let file = root.join("g.toml");
         std::fs::write(
             &file,
-            "name = \"g\"\nfolder = \"runs/g\"\nsteps = 1000\nrobots = [\"hopper\"]\nconditions = [\"ppo\"]\nseeds = [1, 2]\n",
+            "name = \"g\"\nfolder = \"runs/g\"\nsteps = 4096\nrobots = [\"hopper\"]\nconditions = [\"ppo\"]\nseeds = [1, 2]\n",
         )
         .unwrap();
         let g = Grid::load(&file, &root).unwrap();

@@ -29,7 +29,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Run (or carry on) a grid: complete runs are skipped, stopped ones resume.
+    /// Run (or carry on) a grid: complete runs are skipped, stopped ones resume. One runner per
+    /// grid folder. Exit status: 0 every run done, 1 some failed (recorded; the same command
+    /// retries them), 130 stopped (the same command carries on), 3 runs left to another process.
     Run {
         /// The grid file (deploy/experiments/*.toml).
         grid: PathBuf,
@@ -104,6 +106,13 @@ enum Cmd {
         out: Option<PathBuf>,
     },
 }
+
+/// Exit status of `run`: stopped by a signal (Ctrl-C, SIGTERM) or a run stopped from outside;
+/// the same command carries on.
+const EXIT_STOPPED: u8 = 130;
+/// Exit status of `run`: runs were left to another process that works on them (a Slurm task, a
+/// `deploy/rlhps run` of the same folder), so the grid is not complete.
+const EXIT_BUSY: u8 = 3;
 
 /// The checkout this binary was built in (target/<profile>/rlhps-experiment -> ../..), if it has
 /// deploy/rlhps; else the current folder.
@@ -266,17 +275,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             let t = runner::run_grid(&g, &setup, jobs.unwrap_or(1), &stop)?;
             let (text, c) = status::report(&g);
             eprint!("{text}");
-            if !t.busy.is_empty() {
-                warn!(
-                    "left alone because another process works on them: {}",
-                    t.busy.join(", ")
-                );
-            }
             if t.interrupted > 0
                 || t.not_started > 0 && stop.load(std::sync::atomic::Ordering::SeqCst)
             {
                 info!("stopped; carry on with the same command");
-                return Ok(ExitCode::from(130));
+                return Ok(ExitCode::from(EXIT_STOPPED));
             }
             if !t.failed.is_empty() {
                 error!(
@@ -286,6 +289,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     grid.display()
                 );
                 return Ok(ExitCode::FAILURE);
+            }
+            if !t.busy.is_empty() {
+                warn!(
+                    "not complete: left to the other process that works on them: {} (exit {EXIT_BUSY}; run the same command once they are done)",
+                    t.busy.join(", ")
+                );
+                return Ok(ExitCode::from(EXIT_BUSY));
             }
             info!(
                 "grid {}: {} done ({} now), {} left",
@@ -309,10 +319,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(if !t.failed.is_empty() {
                 ExitCode::FAILURE
             } else if t.interrupted > 0 || t.not_started > 0 {
-                ExitCode::from(130)
+                ExitCode::from(EXIT_STOPPED)
             } else if !t.busy.is_empty() {
                 error!("another process works on run {index}: left alone");
-                ExitCode::FAILURE
+                ExitCode::from(EXIT_BUSY)
             } else {
                 ExitCode::SUCCESS
             })

@@ -1,41 +1,37 @@
 //! What a run folder says about its progress, read cheaply (the tail of `metrics.csv`, the config's
-//! budget, the supervisor's pid), without trusting any marker file another runner may write.
+//! budget, the supervisor's pid, the agent's completion record), without trusting any marker file
+//! another runner may write.
 
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
-/// The default `agent.total_timesteps` (deploy/configs/default.toml).
-const DEFAULT_TOTAL_TIMESTEPS: u64 = 1_000_000;
-
-/// The default `agent.ppo.num_steps`.
-const DEFAULT_NUM_STEPS: u64 = 2048;
+use rlhps_run::config::RunConfig;
+use rlhps_run::dir;
 
 /// The run's `agent.total_timesteps` and `agent.ppo.num_steps` from its `config.toml` (None: no
-/// config yet).
+/// config yet, or one the run config refuses).
 pub fn budget(run: &Path) -> Option<(u64, u64)> {
-    let text = std::fs::read_to_string(run.join("config.toml")).ok()?;
-    let t: toml::Table = toml::from_str(&text).ok()?;
-    let agent = t.get("agent");
-    let int = |v: Option<&toml::Value>| {
-        v.and_then(toml::Value::as_integer)
-            .and_then(|v| u64::try_from(v).ok())
-    };
-    let total =
-        int(agent.and_then(|a| a.get("total_timesteps"))).unwrap_or(DEFAULT_TOTAL_TIMESTEPS);
-    let num_steps = int(agent
-        .and_then(|a| a.get("ppo"))
-        .and_then(|p| p.get("num_steps")))
-    .unwrap_or(DEFAULT_NUM_STEPS)
-    .max(1);
-    Some((total, num_steps))
+    let c = RunConfig::load(&run.join(dir::CONFIG)).ok()?;
+    Some((
+        c.agent.total_timesteps,
+        (c.agent.ppo.num_steps as u64).max(1),
+    ))
 }
 
-/// The last step of a complete run: the agent trains `total_timesteps / num_steps` whole
-/// iterations (CleanRL's floor), so PPO alone ends at 999 424 of 1 000 000 with 2048-step rollouts.
-pub fn target_steps(run: &Path) -> Option<u64> {
+/// The PPO updates of the run's budget (`total_timesteps / num_steps`, at least 1).
+pub fn target_updates(run: &Path) -> Option<u64> {
     let (total, num_steps) = budget(run)?;
-    Some((total / num_steps).max(1) * num_steps)
+    Some(dir::updates_for(total, num_steps).max(1))
+}
+
+/// The step a run with no rollout besides its updates ends at: the agent trains
+/// `total_timesteps / num_steps` whole iterations (CleanRL's floor), so PPO alone ends at
+/// 999 424 of 1 000 000 with 2048-step rollouts. (A learned-reward run takes a rollout or two
+/// more before its first weights, so its steps say nothing of its completion: [`is_complete`].)
+pub fn target_steps(run: &Path) -> Option<u64> {
+    let (_, num_steps) = budget(run)?;
+    Some(target_updates(run)? * num_steps)
 }
 
 /// The last `global_step` in the run's `metrics.csv` (0 when there is none).
@@ -68,12 +64,10 @@ pub fn last_step(run: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-/// The run's agent reached its budget.
+/// The run's agent stated that it did every update of the run's budget
+/// (`rlhps_run::dir::AGENT_DONE`). Steps in `metrics.csv` never make a run complete.
 pub fn is_complete(run: &Path) -> bool {
-    match target_steps(run) {
-        Some(t) => last_step(run) >= t,
-        None => false,
-    }
+    target_updates(run).is_some_and(|u| dir::is_complete(run, u))
 }
 
 /// Fraction of the budget done, in [0, 1].
@@ -170,37 +164,51 @@ mod tests {
 
     #[test]
     fn reads_budget_and_last_step() {
-        let dir = std::env::temp_dir().join(format!("rlhps-exp-progress-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        assert_eq!(target_steps(&dir), None);
-        assert!(!is_complete(&dir));
-        std::fs::write(dir.join("config.toml"), "[agent]\ntotal_timesteps = 4096\n").unwrap();
-        assert_eq!(target_steps(&dir), Some(4096));
+        let run = std::env::temp_dir().join(format!("rlhps-exp-progress-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&run);
+        std::fs::create_dir_all(&run).unwrap();
+        assert_eq!(target_steps(&run), None);
+        assert!(!is_complete(&run));
+        std::fs::write(run.join("config.toml"), "[agent]\ntotal_timesteps = 4096\n").unwrap();
+        assert_eq!(target_steps(&run), Some(4096));
         let mut csv = String::from("global_step,wall_time,key,value\n");
         for s in (0..=2048).step_by(16) {
             csv.push_str(&format!("{s},1.0,charts/episodic_return,{s}.5\n"));
         }
         // A half-written last line must not count.
         csv.push_str("40");
-        std::fs::write(dir.join("metrics.csv"), &csv).unwrap();
-        assert_eq!(last_step(&dir), 2048);
-        assert!(!is_complete(&dir));
-        assert!((fraction(&dir) - 0.5).abs() < 1e-12);
+        std::fs::write(run.join("metrics.csv"), &csv).unwrap();
+        assert_eq!(last_step(&run), 2048);
+        assert!(!is_complete(&run));
+        assert!((fraction(&run) - 0.5).abs() < 1e-12);
         csv.push_str("96,1.0,charts/SPS,1\n");
-        std::fs::write(dir.join("metrics.csv"), &csv).unwrap();
-        assert_eq!(last_step(&dir), 4096);
-        assert!(is_complete(&dir));
-        std::fs::write(dir.join("config.toml"), "env = \"hopper\"\n").unwrap();
+        std::fs::write(run.join("metrics.csv"), &csv).unwrap();
+        assert_eq!(last_step(&run), 4096);
+        // Steps at the budget are not completion (a learned-reward run gets there with updates
+        // left): only the agent's record is.
+        assert!(!is_complete(&run));
+        let record = |updates| dir::AgentDone {
+            updates,
+            of: 2,
+            global_step: 4096,
+            total_timesteps: 4096,
+            finished_unix: 1,
+        };
+        dir::write_done(&run, &record(1)).unwrap();
+        assert!(!is_complete(&run));
+        dir::write_done(&run, &record(2)).unwrap();
+        assert!(is_complete(&run));
+        assert_eq!(target_updates(&run), Some(2));
+        std::fs::write(run.join("config.toml"), "env = \"hopper\"\n").unwrap();
         // 1 000 000 / 2048 = 488 whole iterations.
-        assert_eq!(target_steps(&dir), Some(999_424));
+        assert_eq!(target_steps(&run), Some(999_424));
         std::fs::write(
-            dir.join("config.toml"),
+            run.join("config.toml"),
             "[agent]\ntotal_timesteps = 5000\n[agent.ppo]\nnum_steps = 1024\n",
         )
         .unwrap();
-        assert_eq!(target_steps(&dir), Some(4096));
-        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(target_steps(&run), Some(4096));
+        let _ = std::fs::remove_dir_all(&run);
     }
 
     #[test]

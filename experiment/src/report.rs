@@ -672,6 +672,7 @@ mod tests {
             seed,
             total_timesteps: 10_000,
             steps: 10_240,
+            updates: Some(5),
             episodes: 50,
             final_return,
             final_episodes: 5,

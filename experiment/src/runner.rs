@@ -3,6 +3,10 @@
 //! skipped (their summaries made if missing); interrupted ones resume from their checkpoints; a run
 //! that fails or stalls is recorded with its reason and the grid goes on; SIGINT / SIGTERM stops
 //! every child cleanly (each finishes its iteration and checkpoints) and leaves the grid resumable.
+//!
+//! A run is complete only when its agent says so (`rlhps_run::dir::AGENT_DONE`); every attempt
+//! ends `done`, `stopped` or `failed` (one a dead runner left `running` is closed by the next);
+//! one runner holds a grid folder at a time (`runner.lock`).
 
 use std::fs::File;
 use std::io::Write;
@@ -14,6 +18,8 @@ use std::time::{Duration, Instant, SystemTime};
 
 use anyhow::Context;
 use tracing::{error, info, warn};
+
+use rlhps_run::dir;
 
 use crate::grid::{Condition, Grid, RunSpec};
 use crate::progress;
@@ -299,6 +305,10 @@ pub fn run_grid(
     let state = StateDir::new(grid.state_dir());
     std::fs::create_dir_all(&grid.folder)
         .with_context(|| format!("creating the grid folder {}", grid.folder.display()))?;
+    // One runner per grid folder, held until this function returns.
+    let _grid_lock = state
+        .lock_grid()
+        .with_context(|| format!("grid {}", grid.name))?;
     state.save_runner(jobs)?;
     let mut tally = Tally::default();
     let queue = to_run(grid, &grid.runs, setup, &mut tally);
@@ -346,7 +356,9 @@ pub fn run_one(
 /// The runs of `specs` still to run (first first), counting and summarising the complete ones.
 fn to_run(grid: &Grid, specs: &[RunSpec], setup: &Setup, tally: &mut Tally) -> Vec<RunSpec> {
     let mut queue: Vec<RunSpec> = Vec::new();
+    let state = StateDir::new(grid.state_dir());
     for spec in specs {
+        close_dead_attempts(&state, spec, &grid.run_dir(spec));
         if progress::is_complete(&grid.run_dir(spec)) {
             tally.already_done += 1;
             ensure_summary(grid, spec, setup, false);
@@ -357,6 +369,32 @@ fn to_run(grid: &Grid, specs: &[RunSpec], setup: &Setup, tally: &mut Tally) -> V
         }
     }
     queue
+}
+
+/// Closes the attempts at a run that a dead runner left `running` (when no live runner holds the
+/// run: its lock is free), so every attempt ends as done, stopped or failed and the run's wall
+/// time adds up.
+fn close_dead_attempts(state: &StateDir, spec: &RunSpec, dir: &Path) {
+    let name = spec.name();
+    let mut attempts = state.attempts(&name);
+    if !attempts
+        .attempts
+        .iter()
+        .any(|a| a.outcome == Outcome::Running)
+    {
+        return;
+    }
+    let Ok(Some(_lock)) = state.try_lock(&name) else {
+        return;
+    };
+    let activity = progress::last_activity(dir)
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map(|d| d.as_secs());
+    let n = attempts.close_dead(progress::is_complete(dir), activity);
+    match state.save_attempts(&name, &attempts) {
+        Ok(()) => info!("{name}: closed {n} attempt(s) left open by a runner that died"),
+        Err(e) => error!("{name}: cannot record the attempts: {e:#}"),
+    }
 }
 
 /// The Slurm array task this process runs in (`<array job id>_<task id>`), if any.
@@ -415,18 +453,29 @@ fn run_queue(
         let mut i = 0;
         while i < active.len() {
             let exited = match active[i].child.try_wait() {
-                Ok(Some(st)) => Some(st.to_string()),
+                Ok(Some(st)) => Some((st.to_string(), st.code())),
                 Ok(None) => None,
-                Err(e) => Some(format!("wait failed: {e}")),
+                Err(e) => Some((format!("wait failed: {e}"), None)),
             };
-            if let Some(status) = exited {
+            if let Some((status, code)) = exited {
                 let a = active.swap_remove(i);
-                finish(grid, setup, &state, a, &status, stopping, &mut tally);
+                // Stopped before its budget, resumable (a signal to the run from outside this
+                // runner: deploy/rlhps stop, a preemption): the agent, the supervisor and
+                // deploy/rlhps run exit with EXIT_STOPPED.
+                let stopped = stopping || code == Some(i32::from(dir::EXIT_STOPPED));
+                finish(grid, setup, &state, a, &status, stopped, &mut tally);
                 continue;
             }
             let a = &mut active[i];
             if a.last_watch.elapsed() >= WATCH_EVERY {
                 a.last_watch = Instant::now();
+                // The attempt's seconds so far: what a later runner keeps if this one dies.
+                heartbeat(
+                    &state,
+                    &a.spec,
+                    a.attempt,
+                    a.started.elapsed().as_secs_f64(),
+                );
                 let act = progress::last_activity(&a.dir);
                 if act != a.last_activity {
                     a.last_activity = act;
@@ -543,6 +592,20 @@ fn start(
     }))
 }
 
+/// Writes the seconds a running attempt has worked so far (its outcome stays `running`).
+fn heartbeat(state: &StateDir, spec: &RunSpec, index: usize, secs: f64) {
+    let name = spec.name();
+    let mut a = state.attempts(&name);
+    if let Some(at) = a.attempts.get_mut(index)
+        && at.outcome == Outcome::Running
+    {
+        at.secs = (secs * 10.0).round() / 10.0;
+        if let Err(e) = state.save_attempts(&name, &a) {
+            warn!("{name}: cannot record the attempt's time: {e:#}");
+        }
+    }
+}
+
 /// Records how an attempt ended (attempt `index`, or a new one when `index` is None).
 pub fn record_end(
     state: &StateDir,
@@ -643,7 +706,7 @@ fn finish(
     state: &StateDir,
     a: Active,
     status: &str,
-    stopping: bool,
+    stopped: bool,
     tally: &mut Tally,
 ) {
     let name = a.spec.name();
@@ -654,13 +717,13 @@ fn finish(
         info!("{name}: done in {secs:.0} s");
         ensure_summary(grid, &a.spec, setup, true);
         tally.finished += 1;
-    } else if stopping && !a.stalled {
+    } else if stopped && !a.stalled {
         record_end(
             state,
             &a.spec,
             Some(a.attempt),
             secs,
-            Outcome::Interrupted,
+            Outcome::Stopped,
             None,
         );
         info!(

@@ -481,7 +481,7 @@ fn reconcile(grid: &Grid, job: &SlurmJob, dir: &Path) -> Vec<String> {
             .unwrap_or_else(|| "with no record in squeue, the job-completion log or sacct".into());
         match ours.map(|i| (i, attempts.attempts[i].outcome)) {
             Some((_, Outcome::Failed)) => failed.push(name.clone()),
-            Some((_, Outcome::Interrupted | Outcome::Done)) => {}
+            Some((_, Outcome::Stopped | Outcome::Done)) => {}
             // Cancelled while it waited in the queue: not started, so left, not failed.
             None if end.is_some_and(|e| e.state.starts_with("CANCELLED")) => {}
             open => {

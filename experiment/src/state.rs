@@ -3,6 +3,7 @@
 //! - `<run>.json`: every attempt at the run (commit, start, seconds, outcome, reason);
 //! - `<run>.lock`: held (flock) by the runner working on the run, so two runners never share one;
 //! - `<run>.log`: what `deploy/rlhps run` / `rlhps-agent train` printed, appended per attempt;
+//! - `runner.lock`: held (flock) by the one runner of the grid (`run`), its pid written in it;
 //! - `runner.json`: the pid and `--jobs` of the runner that last started (for the ETA);
 //! - `slurm.json`: the Slurm job arrays submitted for the grid (`--slurm`), which run each task
 //!   ran; `slurm/` holds each submission's batch script, frozen grid file and task outputs.
@@ -18,12 +19,15 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Outcome {
-    /// Still running (or its runner died without a word).
+    /// Still running (its runner alive: a later runner closes it as `stopped` when its runner
+    /// died without a word).
     Running,
-    /// The agent reached its budget.
+    /// The agent did every update of its budget.
     Done,
-    /// Stopped by Ctrl-C / SIGTERM; a later runner resumes it.
-    Interrupted,
+    /// Stopped before its budget (Ctrl-C / SIGTERM, or its runner died); a later runner resumes
+    /// it. (`interrupted` in files from before.)
+    #[serde(alias = "interrupted")]
+    Stopped,
     /// Failed: exited without finishing, or made no progress for too long.
     Failed,
 }
@@ -55,13 +59,38 @@ pub struct Attempts {
 }
 
 impl Attempts {
-    /// Seconds of the attempts that ended.
-    pub fn finished_secs(&self) -> f64 {
-        self.attempts
-            .iter()
-            .filter(|a| a.outcome != Outcome::Running)
-            .map(|a| a.secs)
-            .sum()
+    /// Seconds of real work over every attempt: those that ended, and what a running one's
+    /// runner recorded so far (it writes its attempt's seconds every few seconds).
+    pub fn work_secs(&self) -> f64 {
+        self.attempts.iter().map(|a| a.secs).sum()
+    }
+
+    /// Closes the attempts left `running` by a runner that died (call it holding the run's lock,
+    /// so no live runner has one open): each becomes `done` when the run is complete now, else
+    /// `stopped`; its seconds are the most it is known to have worked (what its runner last
+    /// recorded, or until `last_activity`, the run folder's last write, whichever is more).
+    /// Returns how many it closed.
+    pub fn close_dead(&mut self, complete: bool, last_activity: Option<u64>) -> usize {
+        let n = self.attempts.len();
+        let mut closed = 0;
+        for (i, a) in self.attempts.iter_mut().enumerate() {
+            if a.outcome != Outcome::Running {
+                continue;
+            }
+            let until_activity = last_activity
+                .filter(|t| *t >= a.started)
+                .map_or(0.0, |t| (t - a.started) as f64);
+            a.secs = a.secs.max(until_activity);
+            // Only the latest attempt can have finished the run.
+            a.outcome = if complete && i + 1 == n {
+                Outcome::Done
+            } else {
+                Outcome::Stopped
+            };
+            a.reason = Some("its runner died without closing it (closed by a later runner)".into());
+            closed += 1;
+        }
+        closed
     }
 
     /// The commit of the latest attempt that knew it.
@@ -220,6 +249,55 @@ impl StateDir {
         Ok(())
     }
 
+    /// Takes the grid's runner lock (`runner.lock`, flock, the holder's pid written in it): one
+    /// runner per grid folder. Err names the live holder.
+    pub fn lock_grid(&self) -> anyhow::Result<File> {
+        std::fs::create_dir_all(&self.dir)
+            .with_context(|| format!("creating {}", self.dir.display()))?;
+        let p = self.dir.join("runner.lock");
+        let mut f = File::options()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(&p)
+            .with_context(|| format!("opening {}", p.display()))?;
+        match f.try_lock() {
+            Ok(()) => {
+                use std::io::{Seek, Write};
+                f.set_len(0)?;
+                f.rewind()?;
+                writeln!(f, "{}", std::process::id())?;
+                Ok(f)
+            }
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let holder = self
+                    .grid_holder()
+                    .map_or("another process".to_string(), |p| format!("runner pid {p}"));
+                anyhow::bail!(
+                    "{holder} already runs this grid ({}): wait for it, stop it (kill -INT of that pid; it checkpoints and the same command carries on), or see it with --status",
+                    p.display()
+                )
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                Err(e).with_context(|| format!("locking {}", p.display()))
+            }
+        }
+    }
+
+    /// The pid of the live runner holding the grid's lock, if one holds it.
+    pub fn grid_holder(&self) -> Option<u32> {
+        let p = self.dir.join("runner.lock");
+        let f = File::options().write(true).open(&p).ok()?;
+        match f.try_lock() {
+            Ok(()) => None,
+            Err(std::fs::TryLockError::WouldBlock) => std::fs::read_to_string(&p)
+                .ok()
+                .and_then(|t| t.trim().parse().ok()),
+            Err(std::fs::TryLockError::Error(_)) => None,
+        }
+    }
+
     /// Records the runner that works on the grid now.
     pub fn save_runner(&self, jobs: usize) -> anyhow::Result<()> {
         std::fs::create_dir_all(&self.dir)
@@ -271,7 +349,7 @@ mod tests {
             commit: Some("abc".into()),
             started: 1,
             secs: 2.5,
-            outcome: Outcome::Interrupted,
+            outcome: Outcome::Stopped,
             reason: None,
             slurm: Some("12_0".into()),
         });
@@ -285,7 +363,7 @@ mod tests {
         });
         s.save_attempts("a", &a).unwrap();
         assert_eq!(s.attempts("a"), a);
-        assert_eq!(a.finished_secs(), 2.5);
+        assert_eq!(a.work_secs(), 2.5);
         assert_eq!(a.last_commit().as_deref(), Some("abc"));
         // Attempts written before the Slurm field existed still read.
         std::fs::write(
@@ -312,6 +390,79 @@ mod tests {
         assert_eq!(jobs.latest_for("a").map(|(_, t)| t), Some("7_0".into()));
         assert_eq!(jobs.latest_for("b").map(|(_, t)| t), Some("9_3".into()));
         assert!(jobs.latest_for("c").is_none());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn dead_attempts_close_with_the_time_they_worked() {
+        let at = |started, secs, outcome| Attempt {
+            commit: None,
+            started,
+            secs,
+            outcome,
+            reason: None,
+            slurm: None,
+        };
+        let mut a = Attempts {
+            attempts: vec![
+                at(100, 5.0, Outcome::Stopped),
+                at(200, 10.0, Outcome::Running),
+                at(300, 2.0, Outcome::Running),
+            ],
+        };
+        // Last written to at 340: the latest attempt worked 40 s (more than its last heartbeat).
+        assert_eq!(a.close_dead(false, Some(340)), 2);
+        let o: Vec<Outcome> = a.attempts.iter().map(|x| x.outcome).collect();
+        assert_eq!(o, [Outcome::Stopped, Outcome::Stopped, Outcome::Stopped]);
+        assert_eq!(a.attempts[0].secs, 5.0, "an ended attempt is left alone");
+        assert_eq!(a.attempts[0].reason, None);
+        assert_eq!(a.attempts[1].secs, 140.0);
+        assert_eq!(a.attempts[2].secs, 40.0);
+        assert!(
+            a.attempts[2]
+                .reason
+                .as_deref()
+                .unwrap()
+                .contains("runner died")
+        );
+        assert_eq!(a.work_secs(), 185.0);
+        assert_eq!(a.close_dead(false, Some(999)), 0, "nothing left open");
+        // The run is complete: its latest open attempt finished it; no activity known: the
+        // heartbeat's seconds stand.
+        let mut b = Attempts {
+            attempts: vec![at(10, 3.0, Outcome::Running), at(20, 7.0, Outcome::Running)],
+        };
+        assert_eq!(b.close_dead(true, None), 2);
+        assert_eq!(b.attempts[0].outcome, Outcome::Stopped);
+        assert_eq!(b.attempts[1].outcome, Outcome::Done);
+        assert_eq!(b.work_secs(), 10.0);
+        // Files from before name a stop "interrupted".
+        let old: Attempt = serde_json::from_str(
+            r#"{"commit":null,"started":1,"secs":1.0,"outcome":"interrupted"}"#,
+        )
+        .unwrap();
+        assert_eq!(old.outcome, Outcome::Stopped);
+    }
+
+    #[test]
+    fn one_runner_holds_a_grid() {
+        let dir = std::env::temp_dir().join(format!("rlhps-exp-gridlock-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let s = StateDir::new(dir.clone());
+        assert_eq!(s.grid_holder(), None);
+        let held = s.lock_grid().unwrap();
+        assert_eq!(s.grid_holder(), Some(std::process::id()));
+        let e = s.lock_grid().unwrap_err().to_string();
+        assert!(
+            e.contains(&format!(
+                "runner pid {} already runs this grid",
+                std::process::id()
+            )),
+            "{e}"
+        );
+        drop(held);
+        assert_eq!(s.grid_holder(), None);
+        assert!(s.lock_grid().is_ok());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -42,7 +42,7 @@ fn run_state_with(grid: &Grid, spec: &RunSpec, slurm: Option<&str>) -> RunState 
         let secs = summary_secs(&dir)
             .or_else(|| {
                 let a = state.attempts(&name);
-                (a.finished_secs() > 0.0).then(|| a.finished_secs())
+                (a.work_secs() > 0.0).then(|| a.work_secs())
             })
             .or_else(|| crate::summary::active_secs(&dir));
         return RunState::Done { secs };
@@ -193,6 +193,16 @@ pub fn report(grid: &Grid) -> (String, Counts) {
         c.failed,
         c.left
     );
+    match (state.grid_holder(), state.live_runner_jobs()) {
+        (Some(pid), jobs) => {
+            let _ = writeln!(
+                out,
+                "runner: pid {pid} holds the grid ({}a second runner is refused)",
+                jobs.map(|j| format!("{j} at a time; ")).unwrap_or_default()
+            );
+        }
+        (None, _) => out.push_str("runner: none\n"),
+    }
     out.push_str(&lines);
     if !slurm.is_empty() {
         // Per job array: its tasks (the latest of each run) by state.

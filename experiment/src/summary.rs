@@ -41,6 +41,10 @@ pub struct Summary {
     pub total_timesteps: u64,
     /// The last step the agent logged.
     pub steps: u64,
+    /// PPO updates the agent did, from its completion record: every one of the budget's
+    /// (`total_timesteps / num_steps`). None in summaries from before the record existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub updates: Option<u64>,
     /// Training episodes finished.
     pub episodes: u64,
     /// Mean true return of the last 10 % of training episodes.
@@ -322,13 +326,18 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
     let total = crate::progress::budget(run).map_or(0, |b| b.0);
     let target = crate::progress::target_steps(run).unwrap_or(0);
     let m = read_metrics(&run.join("metrics.csv"))?;
-    if target == 0 || m.last_step < target {
-        bail!(
-            "{} is not finished: step {} of {target}; carry it on with deploy/rlhps experiment",
+    let want = crate::progress::target_updates(run).unwrap_or(0);
+    let done = rlhps_run::dir::read_done(run);
+    let updates = match &done {
+        Some(d) if want > 0 && d.all_done() && d.updates >= want => d.updates,
+        _ => bail!(
+            "{} is not finished: {} of {want} updates done (step {} of {target}; the agent writes {} after its last); carry it on with deploy/rlhps experiment",
             run.display(),
-            m.last_step
-        );
-    }
+            done.as_ref().map_or(0, |d| d.updates),
+            m.last_step,
+            rlhps_run::dir::AGENT_DONE
+        ),
+    };
     if m.episodes.is_empty() {
         bail!(
             "{} finished no episode: nothing to summarise",
@@ -340,7 +349,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
     let tail = &m.episodes[m.episodes.len() - n_final..];
     let final_return = tail.iter().map(|e| e.1).sum::<f64>() / n_final as f64;
     let (wall_secs, commit) = match attempts {
-        Some(a) if a.finished_secs() > 0.0 => (a.finished_secs(), a.last_commit()),
+        Some(a) if a.work_secs() > 0.0 => (a.work_secs(), a.last_commit()),
         Some(a) => (m.active_secs, a.last_commit()),
         None => (m.active_secs, None),
     };
@@ -353,6 +362,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
         seed: spec.seed,
         total_timesteps: total,
         steps: m.last_step,
+        updates: Some(updates),
         episodes: m.episodes.len() as u64,
         final_return: round3(final_return),
         final_episodes: n_final as u64,
@@ -454,7 +464,23 @@ mod tests {
             r#"{"labels": 64, "by_kind": {"scaled": 60, "oracle": 4}, "by_teacher": {"stoc": 64}}"#,
         )
         .unwrap();
+        // Every step logged, no completion record: not finished.
+        let e = build(&run, "smoke", None).unwrap_err().to_string();
+        assert!(e.contains("0 of 10 updates"), "{e}");
+        let mut done = rlhps_run::dir::AgentDone {
+            updates: 9,
+            of: 10,
+            global_step: 1000,
+            total_timesteps: 1000,
+            finished_unix: 1,
+        };
+        rlhps_run::dir::write_done(&run, &done).unwrap();
+        let e = build(&run, "smoke", None).unwrap_err().to_string();
+        assert!(e.contains("9 of 10 updates"), "{e}");
+        done.updates = 10;
+        rlhps_run::dir::write_done(&run, &done).unwrap();
         let s = build(&run, "smoke", None).unwrap();
+        assert_eq!(s.updates, Some(10));
         assert_eq!(
             (s.robot.as_str(), s.condition.as_str(), s.seed),
             ("hopper", "rlhps-64", 2)

@@ -298,6 +298,7 @@ mod tests {
             seed,
             total_timesteps: 1_000_000,
             steps: 1_001_472,
+            updates: Some(488),
             episodes: 100,
             final_return,
             final_episodes: 10,

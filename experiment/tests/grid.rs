@@ -163,7 +163,7 @@ fn smoke_grid_stops_resumes_and_runs_nothing_twice() {
     // start would begin again at 1024), from where it stopped to the budget.
     let a2 = attempts(&folder, "hopper__rlhps-48__s1");
     assert_eq!(a2.len(), 2, "{a2:?}");
-    assert_eq!(a2[0]["outcome"], "interrupted");
+    assert_eq!(a2[0]["outcome"], "stopped");
     assert_eq!(a2[1]["outcome"], "done");
     let steps = iteration_steps(&second);
     assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");

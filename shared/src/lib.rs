@@ -1,8 +1,8 @@
 //! What more than one RLHPS-rs process must agree on.
 //!
 //! # Layout
-//! - [`config`]: the run config (TOML) all processes read.
-//! - [`teacher`]: `[labeler.teacher]`, synthetic teachers that err like people (B-Pref).
+//! - [`config`], [`teacher`], [`dir`]: the run config, its teacher section and the run folder's
+//!   files, from the light crate `rlhps_run` (re-exported here under the same paths).
 //! - [`wire`]: the messages between the processes (headers, layouts, validation).
 //! - [`services`]: one builder per iceoryx2 service, the run's domain.
 //! - [`reward_net`]: the reward-model ensemble both the agent and the predictor evaluate.
@@ -12,12 +12,12 @@
 //! - [`envs`]: Hopper, Walker2d, HalfCheetah, Swimmer and Ant on mujoco-rs, Gymnasium-v5-exact.
 #![deny(missing_docs)]
 
-pub mod config;
 pub mod envs;
 pub mod fast_tanh;
 pub mod files;
 pub mod mujoco_log;
 pub mod reward_net;
 pub mod services;
-pub mod teacher;
 pub mod wire;
+
+pub use rlhps_run::{config, dir, teacher};

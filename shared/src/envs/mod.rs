@@ -9,7 +9,7 @@
 //! `ctrl = action`, `mj_step` x frame_skip, `mj_rnePostConstraint`; `reset`: `mj_resetData`,
 //! noise, `mj_forward`), so that the same qpos/qvel and actions give the same floats.
 
-pub mod robot;
+pub use rlhps_run::robot;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

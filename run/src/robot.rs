@@ -93,7 +93,7 @@ impl Robot {
     ];
 
     /// The lower-case name used in configs and on the command line.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             Robot::Hopper => "hopper",
             Robot::Walker2d => "walker2d",

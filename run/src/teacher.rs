@@ -42,7 +42,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::ConfigError;
-use crate::wire::{LabelerKind, TEACHER_LEN};
+use crate::kind::LabelerKind;
+
+/// Bytes of the wire's `PreferenceHeader::teacher`: the longest teacher name a label can record.
+pub const TEACHER_LEN: usize = 96;
 
 /// A named set of teacher options (B-Pref's simulated teachers, plus a slider for `scaled`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -75,7 +78,7 @@ impl TeacherPreset {
     ];
 
     /// The name in the config, on the command line and in the label records.
-    pub fn name(self) -> &'static str {
+    pub const fn name(self) -> &'static str {
         match self {
             TeacherPreset::Stoc => "stoc",
             TeacherPreset::Mistake => "mistake",

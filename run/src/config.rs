@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::envs::Robot;
+use crate::robot::Robot;
 
 /// A config that cannot be used, with what to change.
 #[derive(Debug, thiserror::Error)]
@@ -115,7 +115,7 @@ pub enum LabelLossKind {
 #[serde(deny_unknown_fields, default)]
 pub struct LabelerConfig {
     /// oracle (RLHP), scaled (RLHPS); the supervisor's `swap-labeler` changes it live.
-    pub kind: crate::wire::LabelerKind,
+    pub kind: crate::kind::LabelerKind,
     /// Label budget (the paper: 700 or 1400).
     pub total_labels: u64,
     /// Share of the budget asked for at the start, before training (Christiano: 0.25).
@@ -150,11 +150,11 @@ pub enum EstimatorBase {
 
 impl EstimatorBase {
     /// The labeler kind that answers as the base.
-    pub fn kind(self) -> crate::wire::LabelerKind {
+    pub fn kind(self) -> crate::kind::LabelerKind {
         match self {
-            EstimatorBase::Scaled => crate::wire::LabelerKind::Scaled,
-            EstimatorBase::Oracle => crate::wire::LabelerKind::Oracle,
-            EstimatorBase::Human => crate::wire::LabelerKind::Human,
+            EstimatorBase::Scaled => crate::kind::LabelerKind::Scaled,
+            EstimatorBase::Oracle => crate::kind::LabelerKind::Oracle,
+            EstimatorBase::Human => crate::kind::LabelerKind::Human,
         }
     }
 }
@@ -267,7 +267,7 @@ pub struct PredictorConfig {
 impl Default for LabelerConfig {
     fn default() -> Self {
         Self {
-            kind: crate::wire::LabelerKind::Scaled,
+            kind: crate::kind::LabelerKind::Scaled,
             total_labels: 1400,
             initial_fraction: 0.25,
             pool_size: 200,
@@ -545,12 +545,12 @@ impl RunConfig {
         for (kind, role) in [
             (Some(l.kind), "labeler.kind"),
             (
-                (l.kind == crate::wire::LabelerKind::Estimator).then(|| e.base.kind()),
+                (l.kind == crate::kind::LabelerKind::Estimator).then(|| e.base.kind()),
                 "labeler.estimator.base",
             ),
         ] {
             if let Some(kind) = kind
-                && kind != crate::wire::LabelerKind::Estimator
+                && kind != crate::kind::LabelerKind::Estimator
                 && let Err(fix) = teacher.check_kind(kind)
             {
                 return Err(ConfigError::Teacher {

@@ -1,0 +1,402 @@
+//! A grid interrupted at the points where its bookkeeping used to go wrong, on the real binaries
+//! through `deploy/rlhps experiment`:
+//!
+//! - a learned-reward run of 8 updates whose agent gets a real SIGTERM after update 6 and after
+//!   update 7, i.e. during the last two iterations of the 256-update run where it was seen (its
+//!   steps reach the budget there already, since the rollouts before the first reward weights
+//!   are not updates): the run is recorded `stopped`, never complete, and a resume does every
+//!   remaining update (the summary says all 8). The agent freezes itself (SIGSTOP) at the exact
+//!   update (`RLHPS_TEST_PAUSE_AFTER_ITERATION`), the test sends SIGTERM, then SIGCONT;
+//! - a SIGKILL of the runner: the next runner closes the dead attempt, and the run's wall time is
+//!   the sum of its attempts' real work;
+//! - a second runner on a busy grid is refused, naming the first; a run held by another process
+//!   makes the runner exit with its own status (3), not 0;
+//! - a misspelled `[config]` key and `steps` below one rollout are refused when the grid loads,
+//!   before anything is written.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// The agent's test pause (`rlhps_agent::train::PAUSE_ENV`).
+const PAUSE_ENV: &str = "RLHPS_TEST_PAUSE_AFTER_ITERATION";
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn bin_dir() -> PathBuf {
+    let dir = Path::new(env!("CARGO_BIN_EXE_rlhps-experiment"))
+        .parent()
+        .expect("the binary's folder")
+        .to_path_buf();
+    for b in ["rlhps-agent", "rlhps-labeler", "rlhps-predictor"] {
+        assert!(
+            dir.join(b).is_file(),
+            "{} is missing: build the binaries first (`cargo build --release --workspace --bins`, as `deploy/rlhps test` does)",
+            dir.join(b).display()
+        );
+    }
+    dir
+}
+
+fn test_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rlhps-int-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("creating the test folder");
+    d
+}
+
+/// A grid file in `root` with the smoke grid's small rollouts (1024 steps an update).
+fn grid_file(root: &Path, name: &str, steps: u64, conditions: &str, extra: &str) -> PathBuf {
+    let p = root.join(format!("{name}.toml"));
+    std::fs::write(
+        &p,
+        format!(
+            "name = \"{name}\"\nfolder = \"{}\"\nsteps = {steps}\nrobots = [\"hopper\"]\nconditions = [{conditions}]\nseeds = [1]\nstall_minutes = 5\n\
+             [config]\nagent.checkpoint_every = 1\nagent.segment_len = 25\nagent.segments_per_rollout = 6\n\
+             agent.ppo.num_steps = 1024\nagent.ppo.num_minibatches = 16\nagent.ppo.update_epochs = 2\n\
+             labeler.initial_fraction = 0.25\nlabeler.resend_after_ms = 300\npredictor.min_labels = 8\npredictor.epochs_per_round = 2\n{extra}",
+            root.join("runs").display()
+        ),
+    )
+    .expect("writing the grid file");
+    p
+}
+
+fn experiment(grid: &Path, results: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(repo().join("deploy/rlhps"));
+    c.arg("experiment")
+        .arg(grid)
+        .arg("--results")
+        .arg(results)
+        .args(extra)
+        .env("RLHPS_BIN_DIR", bin_dir())
+        .env_remove(PAUSE_ENV)
+        .stdin(Stdio::null());
+    c
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn attempts(folder: &Path, run: &str) -> Vec<Value> {
+    let p = folder.join(".experiment").join(format!("{run}.json"));
+    let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let v: Value = serde_json::from_str(&t).expect("attempts json");
+    v["attempts"].as_array().cloned().unwrap_or_default()
+}
+
+/// The PPO updates in `metrics.csv` (one `charts/learning_rate` row each) and their steps.
+fn update_steps(run: &Path) -> Vec<u64> {
+    let t = std::fs::read_to_string(run.join("metrics.csv")).unwrap_or_default();
+    t.lines()
+        .filter(|l| l.contains(",charts/learning_rate,"))
+        .filter_map(|l| l.split(',').next()?.parse().ok())
+        .collect()
+}
+
+/// The process state letter of `pid` (`T` stopped, `Z` zombie), None when it is gone.
+fn proc_state(pid: i32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit_once(") ")?.1.chars().next()
+}
+
+fn pid_file(run: &Path, name: &str) -> Option<i32> {
+    std::fs::read_to_string(run.join("pids").join(format!("{name}.pid")))
+        .ok()?
+        .trim()
+        .parse()
+        .ok()
+}
+
+fn wait_for(what: &str, timeout: Duration, child: &mut Child, mut ok: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !ok() {
+        if let Ok(Some(st)) = child.try_wait() {
+            panic!("the runner exited ({st}) before {what}");
+        }
+        assert!(t.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn signal(pid: i32, sig: i32) {
+    // SAFETY: kill(2) of a process this test started (or one of its run's processes).
+    unsafe {
+        libc::kill(pid, sig);
+    }
+}
+
+/// One learned-reward run of 8 updates whose agent is frozen right after update `pause_after`
+/// and then sent a real SIGTERM: the run must stop, not finish, and resume to all 8 updates.
+fn stop_after_update(pause_after: u64) {
+    let root = test_dir(&format!("late-stop-{pause_after}"));
+    let results = root.join("results");
+    let folder = root.join("runs");
+    let grid = grid_file(&root, "late", 8192, "\"rlhps-24\"", "");
+    let run = folder.join("hopper__rlhps-24__s1");
+    let mut runner = experiment(&grid, &results, &[])
+        .env(PAUSE_ENV, pause_after.to_string())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting deploy/rlhps experiment");
+    let mut agent = 0;
+    wait_for(
+        &format!("the agent to pause after update {pause_after}"),
+        Duration::from_secs(300),
+        &mut runner,
+        || {
+            agent = pid_file(&run, "agent").unwrap_or(0);
+            agent > 0 && proc_state(agent) == Some('T')
+        },
+    );
+    let updates = update_steps(&run);
+    assert_eq!(updates.len() as u64, pause_after, "{updates:?}");
+    // Rollouts before the first weights are not updates: the steps are past those of the
+    // updates alone (the old completion test, steps >= budget, could pass here).
+    let last = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let max_step = last
+        .lines()
+        .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
+        .max()
+        .unwrap_or(0);
+    assert!(
+        max_step > pause_after * 1024,
+        "steps {max_step} after {pause_after} updates"
+    );
+    signal(agent, libc::SIGTERM);
+    signal(agent, libc::SIGCONT);
+    let out = runner.wait_with_output().expect("waiting for the runner");
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(130), "{log}");
+    let agent_log = std::fs::read_to_string(run.join("logs/agent.log")).unwrap();
+    assert!(agent_log.contains("stopped by signal"), "{agent_log}");
+    let sup_log = std::fs::read_to_string(run.join("logs/supervisor.log")).unwrap();
+    assert!(sup_log.contains("exit 75"), "{sup_log}");
+    assert!(!sup_log.contains("finished its budget"), "{sup_log}");
+    assert!(!run.join("agent-done.json").exists());
+    assert!(!run.join("summary.json").exists(), "{log}");
+    assert!(!results.join("late/hopper__rlhps-24__s1.json").exists());
+    let a = attempts(&folder, "hopper__rlhps-24__s1");
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(a[0]["outcome"], "stopped", "{a:?}");
+
+    // The same command resumes it to the end.
+    let out = experiment(&grid, &results, &[])
+        .output()
+        .expect("running the grid again");
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    let a = attempts(&folder, "hopper__rlhps-24__s1");
+    let outcomes: Vec<&str> = a.iter().filter_map(|x| x["outcome"].as_str()).collect();
+    assert_eq!(outcomes, ["stopped", "done"], "{a:?}");
+    let updates = update_steps(&run);
+    assert_eq!(updates.len(), 8, "{updates:?}");
+    assert!(updates.windows(2).all(|w| w[0] < w[1]), "{updates:?}");
+    let done: Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("agent-done.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        (done["updates"].as_u64(), done["of"].as_u64()),
+        (Some(8), Some(8))
+    );
+    let s: Value = serde_json::from_str(
+        &std::fs::read_to_string(results.join("late/hopper__rlhps-24__s1.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(s["updates"], 8, "{s}");
+    assert_eq!(s["labels"]["scaled"], 24, "{s}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_sigterm_two_updates_before_the_end_leaves_the_run_resumable() {
+    stop_after_update(6);
+}
+
+#[test]
+fn a_sigterm_one_update_before_the_end_leaves_the_run_resumable() {
+    stop_after_update(7);
+}
+
+#[test]
+fn a_killed_runner_is_closed_by_the_next_and_a_second_runner_is_refused() {
+    let root = test_dir("killed-runner");
+    let results = root.join("results");
+    let folder = root.join("runs");
+    // PPO alone, about 20 s of work on this machine.
+    let grid = grid_file(&root, "kill", 65536 * 3, "\"ppo\"", "");
+    let run = folder.join("hopper__ppo__s1");
+    let mut runner = experiment(&grid, &results, &[])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting deploy/rlhps experiment");
+    let started = Instant::now();
+    wait_for(
+        "the run to pass a few updates and its runner to record its time",
+        Duration::from_secs(120),
+        &mut runner,
+        || {
+            update_steps(&run).len() >= 20
+                && attempts(&folder, "hopper__ppo__s1")
+                    .first()
+                    .and_then(|a| a["secs"].as_f64())
+                    .is_some_and(|s| s > 0.0)
+        },
+    );
+
+    // A second runner on the same grid is refused, naming the first; --status shows the holder.
+    let out = experiment(&grid, &results, &[]).output().unwrap();
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    let pid = runner.id();
+    assert!(
+        log.contains(&format!("runner pid {pid} already runs this grid")),
+        "{log}"
+    );
+    let st = Command::new(repo().join("deploy/rlhps"))
+        .arg("experiment")
+        .arg(&grid)
+        .arg("--status")
+        .env("RLHPS_BIN_DIR", bin_dir())
+        .output()
+        .unwrap();
+    assert!(
+        text(&st).contains(&format!("runner: pid {pid} holds the grid")),
+        "{}",
+        text(&st)
+    );
+    assert_eq!(attempts(&folder, "hopper__ppo__s1").len(), 1);
+
+    // SIGKILL: the runner says nothing; its child is told to stop (parent-death signal).
+    signal(pid as i32, libc::SIGKILL);
+    let _ = runner.wait();
+    let killed_after = started.elapsed().as_secs_f64();
+    let t = Instant::now();
+    while Command::new("pgrep")
+        .args(["-f", "--", &format!("--run {}", run.display())])
+        .output()
+        .is_ok_and(|o| o.status.success())
+    {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "the agent outlived its runner"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let a = attempts(&folder, "hopper__ppo__s1");
+    assert_eq!(a[0]["outcome"], "running", "nobody closed it yet: {a:?}");
+    assert!(!run.join("agent-done.json").exists());
+
+    let out = experiment(&grid, &results, &[]).output().unwrap();
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    let a = attempts(&folder, "hopper__ppo__s1");
+    let outcomes: Vec<&str> = a.iter().filter_map(|x| x["outcome"].as_str()).collect();
+    assert_eq!(outcomes, ["stopped", "done"], "{a:?}");
+    let first = a[0]["secs"].as_f64().unwrap();
+    let second = a[1]["secs"].as_f64().unwrap();
+    // The dead attempt keeps the time it worked: at least what its runner last recorded (every
+    // 5 s), at most the time until the kill plus the agent's stop.
+    assert!(
+        first >= (killed_after - 6.0).max(1.0) && first <= killed_after + 30.0,
+        "first attempt {first} s, killed after {killed_after:.1} s"
+    );
+    let s: Value = serde_json::from_str(
+        &std::fs::read_to_string(results.join("kill/hopper__ppo__s1.json")).unwrap(),
+    )
+    .unwrap();
+    let wall = s["wall_secs"].as_f64().unwrap();
+    assert!(
+        (wall - (first + second)).abs() < 0.11,
+        "wall {wall} != {first} + {second}"
+    );
+    assert_eq!(s["updates"], 192, "{s}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_run_held_by_another_process_leaves_the_grid_incomplete() {
+    let root = test_dir("busy");
+    let results = root.join("results");
+    let folder = root.join("runs");
+    let grid = grid_file(&root, "busy", 8192, "\"ppo\"", "");
+    let run = folder.join("hopper__ppo__s1");
+    std::fs::create_dir_all(&folder).unwrap();
+    // Another process trains the grid's run folder, frozen after its first update.
+    let mut agent = Command::new(bin_dir().join("rlhps-agent"))
+        .args(["train", "--quiet", "--env", "hopper", "--run"])
+        .arg(&run)
+        .env(PAUSE_ENV, "1")
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while proc_state(agent.id() as i32) != Some('T') {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "the agent never paused"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let out = experiment(&grid, &results, &[]).output().unwrap();
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(3), "{log}");
+    assert!(log.contains("left to the other process"), "{log}");
+    // SIGTERM then SIGCONT: the frozen agent stops with its own status, 75, not 0.
+    signal(agent.id() as i32, libc::SIGTERM);
+    signal(agent.id() as i32, libc::SIGCONT);
+    let st = agent.wait().unwrap();
+    assert_eq!(
+        st.code(),
+        Some(75),
+        "the agent stopped by a signal exits 75"
+    );
+    assert!(!run.join("agent-done.json").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn a_bad_config_key_or_steps_below_one_rollout_are_refused_at_load() {
+    let root = test_dir("bad-config");
+    let results = root.join("results");
+    for (name, steps, extra, want) in [
+        (
+            "typo",
+            8192,
+            "agent.ppo.learnin_rate = 0.001\n",
+            "learnin_rate",
+        ),
+        ("short", 512, "", "agent.total_timesteps"),
+        (
+            "range",
+            8192,
+            "labeler.initial_fraction = 1.5\n",
+            "initial_fraction",
+        ),
+    ] {
+        let grid = grid_file(&root, name, steps, "\"ppo\", \"rlhps-24\"", extra);
+        let out = experiment(&grid, &results, &[]).output().unwrap();
+        let log = text(&out);
+        assert_eq!(out.status.code(), Some(1), "{name}: {log}");
+        assert!(log.contains(want), "{name}: {log}");
+        assert!(log.contains("[config]"), "{name}: {log}");
+        assert!(
+            !root.join("runs").exists(),
+            "{name}: the grid wrote its folder before refusing: {log}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}

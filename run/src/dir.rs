@@ -1,0 +1,128 @@
+//! The files a run folder holds, by name, and the agent's completion record.
+//!
+//! A run is complete when its agent says so: after its last PPO update and the checkpoint that
+//! follows it, `rlhps-agent train` writes [`AGENT_DONE`] (an [`AgentDone`]), atomically. Nothing
+//! else (steps in `metrics.csv`, an exit status, a summary) makes a run complete: a learned-reward
+//! run takes rollouts that are not updates (before its first reward weights), so its step count
+//! reaches the budget before its last updates are done.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// The run config (`config.toml`).
+pub const CONFIG: &str = "config.toml";
+/// The agent's checkpoint (policy, value, normalisers, optimiser).
+pub const CHECKPOINT: &str = "checkpoint.safetensors";
+/// The agent's metrics (`global_step,wall_time,key,value` rows).
+pub const METRICS: &str = "metrics.csv";
+/// The agent's completion record ([`AgentDone`]).
+pub const AGENT_DONE: &str = "agent-done.json";
+
+/// Exit status of a process stopped by a signal before it finished its work, its state saved so
+/// that it resumes (`EX_TEMPFAIL`): never read as "finished". The agent, the supervisor and
+/// `deploy/rlhps run` exit with it.
+pub const EXIT_STOPPED: u8 = 75;
+
+/// Exit status of a misconfigured process (`EX_CONFIG`): never restarted.
+pub const EXIT_CONFIG: u8 = 78;
+
+/// What the agent states when it has done every PPO update of its budget.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct AgentDone {
+    /// PPO updates done (iterations).
+    pub updates: u64,
+    /// Updates the budget asks for (`total_timesteps / num_steps`).
+    pub of: u64,
+    /// Environment steps taken, rollouts without an update included.
+    pub global_step: u64,
+    /// `agent.total_timesteps` of the run when it finished.
+    pub total_timesteps: u64,
+    /// Unix seconds when it finished.
+    pub finished_unix: u64,
+}
+
+impl AgentDone {
+    /// Every update asked for is done.
+    pub fn all_done(&self) -> bool {
+        self.updates >= self.of
+    }
+}
+
+/// The updates a budget asks for: `total_timesteps / num_steps` whole iterations (CleanRL's
+/// floor), as the agent counts them.
+pub fn updates_for(total_timesteps: u64, num_steps: u64) -> u64 {
+    total_timesteps / num_steps.max(1)
+}
+
+/// The path of `file` in the run folder `run`.
+pub fn path(run: &Path, file: &str) -> PathBuf {
+    run.join(file)
+}
+
+/// Reads the run's completion record (None: not finished, or unreadable).
+pub fn read_done(run: &Path) -> Option<AgentDone> {
+    let text = std::fs::read_to_string(run.join(AGENT_DONE)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// Writes the run's completion record through a temporary file and a rename.
+pub fn write_done(run: &Path, done: &AgentDone) -> std::io::Result<()> {
+    let p = run.join(AGENT_DONE);
+    let tmp = run.join(format!("{AGENT_DONE}.tmp"));
+    let text = serde_json::to_string_pretty(done).map_err(std::io::Error::other)? + "\n";
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, &p)
+}
+
+/// Removes a completion record that no longer holds (a run extended past it). Missing: fine.
+pub fn clear_done(run: &Path) -> std::io::Result<()> {
+    match std::fs::remove_file(run.join(AGENT_DONE)) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    }
+}
+
+/// The run is complete for a budget of `updates` updates: its agent stated that it did at least
+/// that many.
+pub fn is_complete(run: &Path, updates: u64) -> bool {
+    read_done(run).is_some_and(|d| d.all_done() && d.updates >= updates)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn completion_is_the_agents_record() {
+        let dir = std::env::temp_dir().join(format!("rlhps-run-dir-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        assert!(!is_complete(&dir, 1));
+        assert_eq!(read_done(&dir), None);
+        clear_done(&dir).unwrap();
+        let d = AgentDone {
+            updates: 256,
+            of: 256,
+            global_step: 528_384,
+            total_timesteps: 524_288,
+            finished_unix: 1,
+        };
+        write_done(&dir, &d).unwrap();
+        assert_eq!(read_done(&dir), Some(d.clone()));
+        assert!(is_complete(&dir, 256));
+        // A budget extended past what was done is not complete.
+        assert!(!is_complete(&dir, 257));
+        let short = AgentDone { updates: 255, ..d };
+        write_done(&dir, &short).unwrap();
+        assert!(!is_complete(&dir, 255), "255 of 256 is not done");
+        // Half a file (a crash mid-write cannot leave one, but a hand edit can) is not done.
+        std::fs::write(dir.join(AGENT_DONE), "{\"updates\": 2").unwrap();
+        assert!(!is_complete(&dir, 1));
+        clear_done(&dir).unwrap();
+        assert!(!dir.join(AGENT_DONE).exists());
+        assert_eq!(updates_for(1_000_000, 2048), 488);
+        assert_eq!(updates_for(100, 0), 100);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,17 @@
+//! What a run folder is, for every program that reads or writes one: the three processes, the
+//! grid runner and the report. Light on purpose (serde, toml, serde_json, thiserror only), so the
+//! experiment crate builds and checks configs without MuJoCo.
+//!
+//! # Layout
+//! - [`config`]: the run config (TOML) all processes read, with its validation.
+//! - [`teacher`]: `[labeler.teacher]`, synthetic teachers that err like people (B-Pref).
+//! - [`robot`]: the five robots and their Gymnasium v5 constants.
+//! - [`kind`]: the labeler kinds.
+//! - [`dir`]: the files a run folder holds, and the agent's completion record.
+#![deny(missing_docs)]
+
+pub mod config;
+pub mod dir;
+pub mod kind;
+pub mod robot;
+pub mod teacher;
