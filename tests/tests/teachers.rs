@@ -1,9 +1,20 @@
 //! A synthetic teacher that errs like a person, through the real binaries: a short RLHP run whose
 //! oracle is B-Pref's `mistake` teacher records the teacher beside every label, in the labeler's
-//! outbox, its status file and the predictor's database, and each of its answers is the perfect
-//! oracle's or its flip.
+//! outbox, its status file and the predictor's database, and it flips exactly the answers its
+//! keyed draws say it flips.
 
+use rlhps_labeler::simulated::Draws;
 use rlhps_tests::run::Run;
+
+/// The run's seed (`Run::config`) and the `mistake` preset's probability.
+const SEED: u64 = 11;
+const MISTAKE: f64 = 0.1;
+
+/// Whether the `mistake` teacher flips the answer at label index `i` (its first attempt there:
+/// an oracle-kind teacher never skips, so every index is answered once).
+fn flips(i: u64) -> bool {
+    Draws::keyed(SEED, i, 0).mistake < MISTAKE
+}
 
 #[test]
 fn a_run_with_preset_mistake_records_the_teacher_of_every_label() {
@@ -41,20 +52,49 @@ fn a_run_with_preset_mistake_records_the_teacher_of_every_label() {
 
     let outbox = rusqlite::Connection::open(run.dir.join("labeler-outbox.sqlite")).unwrap();
     let mut stmt = outbox
-        .prepare("SELECT z, left_return, right_return, teacher FROM made")
+        .prepare(
+            "SELECT created_unix_ms, z, left_return, right_return, teacher FROM made \
+             ORDER BY created_unix_ms",
+        )
         .unwrap();
-    let rows: Vec<(f64, f64, f64, String)> = stmt
-        .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))
+    let rows: Vec<(i64, f64, f64, f64, String)> = stmt
+        .query_map([], |r| {
+            Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?, r.get(4)?))
+        })
         .unwrap()
         .collect::<Result<_, _>>()
         .unwrap();
     assert_eq!(rows.len() as u64, budget);
-    for (z, l, r, teacher) in rows {
-        assert_eq!(teacher, "mistake");
-        let perfect = rlhps_labeler::oracle::oracle_label(l, r).unwrap();
-        assert!(
-            z == perfect || z == 1.0 - perfect,
-            "z {z} for returns {l} / {r}"
+    // The label made k-th (k from 0) drew at index k. The outbox orders labels by their creation
+    // millisecond only (label ids are random), so the labels of one millisecond span a known
+    // range of indices in an unknown order: there the flips must match as a count.
+    let want_flips: Vec<u64> = (0..budget).filter(|&i| flips(i)).collect();
+    assert!(
+        !want_flips.is_empty(),
+        "seed {SEED} must flip some of {budget} labels, or a teacher that never errs would pass"
+    );
+    let (mut start, mut got_flips) = (0usize, 0usize);
+    while start < rows.len() {
+        let ms = rows[start].0;
+        let end = start + rows[start..].iter().take_while(|r| r.0 == ms).count();
+        let mut flipped = 0;
+        for (_, z, l, r, teacher) in &rows[start..end] {
+            assert_eq!(teacher, "mistake");
+            let perfect = rlhps_labeler::oracle::oracle_label(*l, *r).unwrap();
+            assert_ne!(perfect, 0.5, "a tie hides a flip: returns {l} / {r}");
+            if *z != perfect {
+                assert_eq!(*z, 1.0 - perfect, "a mistake is z -> 1 - z");
+                flipped += 1;
+            }
+        }
+        let want = (start..end).filter(|&i| flips(i as u64)).count();
+        assert_eq!(
+            flipped, want,
+            "labels {start}..{end} (made at {ms} ms): flips at {want_flips:?}"
         );
+        got_flips += flipped;
+        start = end;
     }
+    assert_eq!(got_flips, want_flips.len());
+    eprintln!("flipped labels (indices): {want_flips:?}");
 }
