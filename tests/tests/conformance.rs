@@ -2,9 +2,11 @@
 //!
 //! Trajectories: the same initial qpos/qvel and the same random actions (a third of the episodes
 //! with actions up to 1.5x outside the [-1, 1] box) for at least 2,000 steps per robot over
-//! several episodes; observations, rewards, reward terms, terminated and truncated must agree
-//! within 1e-9. Reset noise: 2,000 resets on each side, compared per coordinate with a
-//! two-sample Kolmogorov-Smirnov test and against the distribution's bounds and moments.
+//! several episodes; terminated and truncated must agree at every step and observations,
+//! rewards and reward terms to the differences measured ([`tolerance`]): the same floats for
+//! Hopper, Walker2d, HalfCheetah and Swimmer, Ant's control cost and reward within a few ulps.
+//! Reset noise: 2,000 resets on each side, compared per coordinate with a two-sample
+//! Kolmogorov-Smirnov test and against the distribution's bounds and moments.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -12,7 +14,46 @@ use rlhps_shared::envs::{Env, Noise, Robot};
 use rlhps_tests::oracle;
 use serde_json::{Value, json};
 
-const TOL: f64 = 1e-9;
+/// The reward terms, in the order of `OurStep::terms`.
+const TERMS: [&str; 4] = ["forward", "ctrl", "survive", "contact"];
+
+/// How far a robot's floats may be from Gymnasium's.
+struct Tolerance {
+    /// Observations, in ulps of the larger magnitude.
+    obs_ulps: f64,
+    /// Each reward term ([`TERMS`]), in ulps of the larger magnitude.
+    terms_ulps: [f64; 4],
+    /// The reward, in units of `f64::EPSILON * sum |terms|` (the rounding of a sum of the
+    /// terms; a cancelling sum has a small reward and large ulps): 0 means equal.
+    reward_eps: f64,
+}
+
+/// The tolerances, at what was measured (`cargo test --release -p rlhps-tests --test
+/// conformance -- --nocapture`, dev-2c, 2026-12-15, MuJoCo 3.17.0, Gymnasium 1.4.0, the
+/// trajectories of `run_ours` at seed 11):
+///
+/// - Hopper, Walker2d, HalfCheetah, Swimmer: every observation, reward and term equal (0).
+/// - Ant: observations, forward and survive terms equal; the control cost within 2 ulps (max
+///   |diff| 8.9e-16, at -3.739), the contact cost within 2 ulps (max |diff| 1.7e-18); the reward
+///   within 1.02 eps * sum |terms| (max |diff| 8.9e-16; 256 ulps of a cancelling reward of
+///   7.5e-4). Allowed: twice each. The cause: Gymnasium's costs are `np.sum` of squares, which
+///   numpy adds in its 8-way unrolled pairwise order, `shared::envs` in sequence (on 10,000
+///   uniform 8-vectors, Ant's action size, the two orders give different doubles 41 % of the
+///   time; numpy's order replayed gives none).
+fn tolerance(robot: Robot) -> Tolerance {
+    match robot {
+        Robot::Ant => Tolerance {
+            obs_ulps: 0.0,
+            terms_ulps: [0.0, 4.0, 0.0, 4.0],
+            reward_eps: 2.0,
+        },
+        _ => Tolerance {
+            obs_ulps: 0.0,
+            terms_ulps: [0.0; 4],
+            reward_eps: 0.0,
+        },
+    }
+}
 const MIN_STEPS: usize = 2000;
 
 struct OurStep {
@@ -84,12 +125,40 @@ fn floats(v: &Value) -> Vec<f64> {
         .collect()
 }
 
-fn max_diff(a: &[f64], b: &[f64]) -> f64 {
-    assert_eq!(a.len(), b.len(), "length differs");
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
+/// Distance between `a` and `b` in units in the last place of the larger magnitude (0 when
+/// they are equal, +0 and -0 included).
+fn ulps(a: f64, b: f64) -> f64 {
+    if a == b {
+        return 0.0;
+    }
+    let m = a.abs().max(b.abs());
+    (a - b).abs() / (f64::from_bits(m.to_bits() + 1) - m)
+}
+
+/// The largest differences seen, absolute and in ulps, and where.
+#[derive(Default)]
+struct Worst {
+    abs: f64,
+    abs_at: String,
+    ulps: f64,
+    ulps_at: String,
+}
+
+impl Worst {
+    fn see(&mut self, ours: &[f64], theirs: &[f64], at: impl Fn() -> String) {
+        assert_eq!(ours.len(), theirs.len(), "length differs at {}", at());
+        for (k, (&a, &b)) in ours.iter().zip(theirs).enumerate() {
+            let (d, u) = ((a - b).abs(), ulps(a, b));
+            if d > self.abs {
+                self.abs = d;
+                self.abs_at = format!("{}[{k}] ({a:e} vs {b:e})", at());
+            }
+            if u > self.ulps {
+                self.ulps = u;
+                self.ulps_at = format!("{}[{k}] ({a:e} vs {b:e})", at());
+            }
+        }
+    }
 }
 
 fn check_trajectories(robot: Robot) {
@@ -102,9 +171,14 @@ fn check_trajectories(robot: Robot) {
     let answer = oracle::ask(&request).expect("Gymnasium oracle");
     let theirs = answer["episodes"].as_array().expect("episodes");
     assert_eq!(theirs.len(), ours.len());
-    let (mut worst, mut steps, mut truncations, mut terminations) = (0.0f64, 0, 0, 0);
+    let (mut obs_w, mut rew_w) = (Worst::default(), Worst::default());
+    let mut terms_w: [Worst; 4] = Default::default();
+    let mut rew_rel = 0.0f64;
+    let (mut steps, mut truncations, mut terminations) = (0, 0, 0);
     for (i, (ep, g)) in ours.iter().zip(theirs).enumerate() {
-        worst = worst.max(max_diff(&ep.obs0, &floats(&g["obs0"])));
+        obs_w.see(&ep.obs0, &floats(&g["obs0"]), || {
+            format!("episode {i} obs0")
+        });
         let g_steps = g["steps"].as_array().expect("steps");
         assert_eq!(
             g_steps.len(),
@@ -114,16 +188,23 @@ fn check_trajectories(robot: Robot) {
             ep.steps.len()
         );
         for (t, (s, gs)) in ep.steps.iter().zip(g_steps).enumerate() {
-            let d_obs = max_diff(&s.obs, &floats(&gs["obs"]));
+            obs_w.see(&s.obs, &floats(&gs["obs"]), || {
+                format!("episode {i} step {t} obs")
+            });
+            rew_w.see(&[s.reward], &[gs["reward"].as_f64().unwrap()], || {
+                format!("episode {i} step {t} reward")
+            });
+            let g_terms = TERMS.map(|k| gs["terms"][k].as_f64().unwrap());
             let d_rew = (s.reward - gs["reward"].as_f64().unwrap()).abs();
-            let g_terms =
-                ["forward", "ctrl", "survive", "contact"].map(|k| gs["terms"][k].as_f64().unwrap());
-            let d_terms = max_diff(&s.terms, &g_terms);
-            let d = d_obs.max(d_rew).max(d_terms);
-            assert!(
-                d <= TOL,
-                "{robot} episode {i} step {t}: obs {d_obs:e}, reward {d_rew:e}, terms {d_terms:e}"
-            );
+            if d_rew > 0.0 {
+                let scale: f64 = s.terms.iter().map(|x| x.abs()).sum();
+                rew_rel = rew_rel.max(d_rew / (f64::EPSILON * scale));
+            }
+            for (k, w) in terms_w.iter_mut().enumerate() {
+                w.see(&s.terms[k..=k], &g_terms[k..=k], || {
+                    format!("episode {i} step {t} {}", TERMS[k])
+                });
+            }
             assert_eq!(
                 s.terminated,
                 gs["terminated"].as_bool().unwrap(),
@@ -134,15 +215,45 @@ fn check_trajectories(robot: Robot) {
                 gs["truncated"].as_bool().unwrap(),
                 "{robot} ep {i} step {t} truncated"
             );
-            worst = worst.max(d);
         }
         steps += ep.steps.len();
         truncations += usize::from(ep.steps.last().is_some_and(|s| s.truncated));
         terminations += usize::from(ep.steps.last().is_some_and(|s| s.terminated));
     }
+    let named = [("obs", &obs_w), ("reward", &rew_w)];
+    for (name, worst) in named.into_iter().chain(TERMS.into_iter().zip(&terms_w)) {
+        println!(
+            "{robot} {name}: max |diff| {:e} at {}; max {} ulps at {}",
+            worst.abs, worst.abs_at, worst.ulps, worst.ulps_at
+        );
+    }
+    println!("{robot} reward: max |diff| / (eps * sum |terms|) = {rew_rel}");
+    let tol = tolerance(robot);
+    assert!(
+        obs_w.ulps <= tol.obs_ulps,
+        "{robot} obs: {} ulps at {} (allowed {})",
+        obs_w.ulps,
+        obs_w.ulps_at,
+        tol.obs_ulps
+    );
+    for (w, allowed) in terms_w.iter().zip(tol.terms_ulps) {
+        assert!(
+            w.ulps <= allowed,
+            "{robot}: {} ulps at {} (allowed {allowed})",
+            w.ulps,
+            w.ulps_at
+        );
+    }
+    assert!(
+        rew_rel <= tol.reward_eps,
+        "{robot} reward: {rew_rel} eps * sum |terms| (max |diff| {:e} at {}; allowed {})",
+        rew_w.abs,
+        rew_w.abs_at,
+        tol.reward_eps
+    );
     assert!(steps >= MIN_STEPS);
     println!(
-        "{robot}: {steps} steps, {} episodes ({terminations} terminated, {truncations} truncated), max |diff| {worst:e}",
+        "{robot}: {steps} steps, {} episodes ({terminations} terminated, {truncations} truncated)",
         ours.len()
     );
 }

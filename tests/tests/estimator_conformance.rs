@@ -3,11 +3,20 @@
 //! data: clip returns of Hopper's scale labelled by Algorithm 1 (the paper's estimator input and
 //! target), and a smooth nonlinear relation.
 //!
-//! Tolerances: least squares has one exact solution, so the two must agree to rounding
-//! (1e-9). The SVR is one convex QP solved by two SMO implementations that stop at different
-//! points: libsvm when the largest KKT violation is below `tol` (1e-3 by default), linfa at
-//! 1e-7. Predictions may differ by O(tol), so with scikit-learn's default `tol` they must agree
-//! within 5e-3 and their test MSEs within 2 %; with `tol = 1e-7` on both sides within 1e-4.
+//! Tolerances, a small factor above what was measured (`RAYON_NUM_THREADS=1 cargo test
+//! --release -p rlhps-tests --test estimator_conformance -- --nocapture`, dev-2c, 2026-12-15,
+//! scikit-learn 1.9.1; Algorithm 1 labels / nonlinear):
+//!
+//! | what | measured | allowed |
+//! |---|---|---|
+//! | least squares, max abs difference of the predictions | 8.3e-16 / 3.3e-16 | 4e-15 (5x) |
+//! | SVR, scikit-learn's default `tol = 1e-3`, predictions | 2.13e-3 / 1.01e-3 | 5e-3 (2.3x) |
+//! | SVR, default `tol`, relative test-MSE difference | 0.10 % / 0.19 % | 0.5 % (2.6x) |
+//! | SVR, `tol = 1e-7` on both sides, predictions | 7.5e-7 / 1.7e-7 | 2e-6 (2.7x) |
+//!
+//! Least squares has one exact solution: the two agree to rounding. The SVR is one convex QP
+//! solved by two SMO implementations that stop at different points: libsvm when the largest KKT
+//! violation is below `tol`, linfa at 1e-7, so predictions differ by O(tol).
 
 use ndarray::{Array1, Array2};
 use rand::{Rng, SeedableRng};
@@ -84,6 +93,11 @@ fn max_diff(a: &Array1<f64>, b: &Array1<f64>) -> f64 {
     (a - b).mapv(f64::abs).fold(0.0, |m, &x| m.max(x))
 }
 
+/// The linear fit's allowed max abs difference of the predictions (module docs).
+const LINEAR_TOL: f64 = 4e-15;
+/// The SVR's allowed relative difference of the test MSEs at scikit-learn's default `tol`.
+const SVR_MSE_REL: f64 = 0.005;
+
 fn check(name: &str, d: &Data, sk_tol: f64, svr_tol: f64) {
     let answer = rlhps_tests::oracle::ask_named(
         "sklearn_oracle.py",
@@ -103,21 +117,25 @@ fn check(name: &str, d: &Data, sk_tol: f64, svr_tol: f64) {
     let (p_lin, p_svr) = (lin.predict(&d.xt), svr.predict(&d.xt));
     let (dl, ds) = (max_diff(&p_lin, &sk_lin), max_diff(&p_svr, &sk_svr));
     let (m_svr, m_sk) = (mse(&p_svr, &d.yt), mse(&sk_svr, &d.yt));
+    let mse_rel = (m_svr - m_sk).abs() / m_sk.max(1e-12);
     println!(
         "{name} (scikit-learn {}, tol {sk_tol}): linear max |diff| {dl:.2e}, MSE {:.6} vs {:.6}; \
-         SVR max |diff| {ds:.2e}, MSE {m_svr:.6} vs {m_sk:.6}",
+         SVR max |diff| {ds:.2e}, MSE {m_svr:.6} vs {m_sk:.6} (relative {mse_rel:.2e})",
         answer["version"],
         mse(&p_lin, &d.yt),
         mse(&sk_lin, &d.yt)
     );
-    assert!(dl <= 1e-9, "{name}: linear predictions differ by {dl}");
+    assert!(
+        dl <= LINEAR_TOL,
+        "{name}: linear predictions differ by {dl} (> {LINEAR_TOL})"
+    );
     assert!(
         ds <= svr_tol,
         "{name}: SVR predictions differ by {ds} (> {svr_tol})"
     );
     assert!(
-        (m_svr - m_sk).abs() <= 0.02 * m_sk.max(1e-12),
-        "{name}: SVR test MSE {m_svr} vs scikit-learn's {m_sk}"
+        mse_rel <= SVR_MSE_REL,
+        "{name}: SVR test MSE {m_svr} vs scikit-learn's {m_sk} (relative {mse_rel} > {SVR_MSE_REL})"
     );
 }
 
@@ -125,12 +143,12 @@ fn check(name: &str, d: &Data, sk_tol: f64, svr_tol: f64) {
 fn linfa_fits_match_scikit_learn_on_algorithm_1_labels() {
     let d = returns_labelled_by_algorithm_1(3);
     check("Algorithm 1 labels", &d, 1e-3, 5e-3);
-    check("Algorithm 1 labels", &d, 1e-7, 1e-4);
+    check("Algorithm 1 labels", &d, 1e-7, 2e-6);
 }
 
 #[test]
 fn linfa_fits_match_scikit_learn_on_a_nonlinear_relation() {
     let d = nonlinear(4);
     check("nonlinear", &d, 1e-3, 5e-3);
-    check("nonlinear", &d, 1e-7, 1e-4);
+    check("nonlinear", &d, 1e-7, 2e-6);
 }
