@@ -7,7 +7,7 @@
 # agent-done.json and exited 0): status 0; stopped before that (a signal to it or to the agent, which
 # then exits 75): status 75, the run resumable. A process that
 # exits with status 78 (EX_CONFIG: misconfigured, e.g. an unknown labeler kind, a port in use, a
-# renderer that cannot start) is never restarted: its reason goes to RUN_DIR/fatal, the whole run
+# renderer that cannot start) is never restarted: it wrote its reason to RUN_DIR/fatal, the whole run
 # stops, and the supervisor exits with 78.
 #
 #   deploy/supervisor.sh RUN_DIR BIN_DIR        (started by `deploy/rlhps run`)
@@ -60,8 +60,9 @@ while [ "$stopping" = 0 ]; do
     alive "$p" && continue
     wait "$p" 2>/dev/null; rc=$?
     if [ "$rc" = 78 ]; then
-      reason="$(sed 's/\x1b\[[0-9;]*m//g' "$run/logs/$name.log" 2>/dev/null | grep -a 'misconfigured' | tail -1 | sed 's/.*misconfigured, not restarting: //')"
-      printf '%s: %s\n' "$name" "${reason:-misconfigured (see $run/logs/$name.log)}" > "$run/fatal"
+      # The process wrote its reason into $run/fatal (rlhps_run::dir::write_fatal).
+      [ -s "$run/fatal" ] || printf '%s: misconfigured (see %s)\n' "$name" "$run/logs/$name.log" > "$run/fatal"
+      reason="$(cat "$run/fatal")"
       rm -f "$run/swap-requested"
       log "$name is misconfigured (exit 78), not restarting it; stopping the run: $reason"
       fatal=1

@@ -366,3 +366,35 @@ fn a_failed_start_leaves_no_folder_and_status_knows_a_run_folder() {
     assert!(text(&o).contains("not a run folder"), "{}", text(&o));
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn every_command_answers_help() {
+    for cmd in [
+        "setup",
+        "build",
+        "test",
+        "bench",
+        "run",
+        "stop",
+        "status",
+        "swap-labeler",
+        "experiment",
+        "render",
+        "report",
+    ] {
+        for flag in ["--help", "-h"] {
+            let o = output(deploy(&[cmd, flag]));
+            let t = text(&o);
+            assert!(o.status.success(), "{cmd} {flag}: {t}");
+            assert!(
+                t.lines()
+                    .any(|l| l.trim_start().starts_with(&format!("deploy/rlhps {cmd}"))),
+                "{cmd} {flag}: {t}"
+            );
+        }
+    }
+    // An unknown command with --help is still unknown.
+    let o = output(deploy(&["nosuchcommand", "--help"]));
+    assert!(!o.status.success());
+    assert!(text(&o).contains("unknown command 'nosuchcommand'"));
+}

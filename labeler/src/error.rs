@@ -1,8 +1,9 @@
 //! Errors that restarting cannot fix.
 
 /// Exit status of a labeler stopped by a misconfiguration (`EX_CONFIG` of sysexits.h): the
-/// supervisor stops the whole run with the reason instead of restarting the labeler.
-pub const EXIT_MISCONFIGURED: u8 = 78;
+/// supervisor stops the whole run with the reason (the run folder's fatal file) instead of
+/// restarting the labeler.
+pub const EXIT_MISCONFIGURED: u8 = rlhps_shared::dir::EXIT_CONFIG;
 
 /// A misconfiguration (unknown kind, port in use, renderer that cannot start, ...): permanent,
 /// so the process exits with [`EXIT_MISCONFIGURED`] and is not restarted.

@@ -256,6 +256,10 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) if is_misconfigured(&e) => {
             tracing::error!("misconfigured, not restarting: {e:#}");
+            if let Err(w) = rlhps_shared::dir::write_fatal(&args.run, "labeler", &format!("{e:#}"))
+            {
+                tracing::error!("cannot write the reason into the run folder: {w}");
+            }
             ExitCode::from(EXIT_MISCONFIGURED)
         }
         Err(e) => {

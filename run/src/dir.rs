@@ -19,6 +19,10 @@ pub const METRICS: &str = "metrics.csv";
 /// The agent's completion record ([`AgentDone`]).
 pub const AGENT_DONE: &str = "agent-done.json";
 
+/// Why the run stopped for good: `<process>: <reason>`, written by the process that exits with
+/// [`EXIT_CONFIG`] (the supervisor reads it, `deploy/rlhps` shows it; a new run start removes it).
+pub const FATAL: &str = "fatal";
+
 /// Exit status of a process stopped by a signal before it finished its work, its state saved so
 /// that it resumes (`EX_TEMPFAIL`): never read as "finished". The agent, the supervisor and
 /// `deploy/rlhps run` exit with it.
@@ -58,6 +62,14 @@ pub fn updates_for(total_timesteps: u64, num_steps: u64) -> u64 {
 /// The path of `file` in the run folder `run`.
 pub fn path(run: &Path, file: &str) -> PathBuf {
     run.join(file)
+}
+
+/// Writes the run's fatal-error file ([`FATAL`]) for `process` (one line; atomically).
+pub fn write_fatal(run: &Path, process: &str, reason: &str) -> std::io::Result<()> {
+    let one_line = reason.split_whitespace().collect::<Vec<_>>().join(" ");
+    let tmp = run.join(format!("{FATAL}.tmp"));
+    std::fs::write(&tmp, format!("{process}: {one_line}\n"))?;
+    std::fs::rename(&tmp, run.join(FATAL))
 }
 
 /// Reads the run's completion record (None: not finished, or unreadable).
@@ -122,6 +134,11 @@ mod tests {
         clear_done(&dir).unwrap();
         assert!(!dir.join(AGENT_DONE).exists());
         assert_eq!(updates_for(1_000_000, 2048), 488);
+        write_fatal(&dir, "labeler", "port in use:\n  try another").unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.join(FATAL)).unwrap(),
+            "labeler: port in use: try another\n"
+        );
         assert_eq!(updates_for(100, 0), 100);
         let _ = std::fs::remove_dir_all(&dir);
     }
