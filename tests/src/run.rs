@@ -201,3 +201,70 @@ pub fn alive(pid: u32) -> bool {
         })
         .unwrap_or(false)
 }
+
+/// Labels as a store keeps them: `(z, kind)` by label id (the u64 as its i64 bit pattern).
+pub type Labels = std::collections::BTreeMap<i64, (f64, String)>;
+
+/// Rows `(label_id, z, kind)` of `sql` in the SQLite file `path`, each id once (a second row
+/// of an id panics). Errs while the file cannot be read (not there yet, busy).
+fn read_labels(path: &Path, sql: &str) -> rusqlite::Result<Labels> {
+    let conn =
+        rusqlite::Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_WRITE)?;
+    conn.busy_timeout(Duration::from_secs(5))?;
+    let mut stmt = conn.prepare(sql)?;
+    let rows = stmt.query_map([], |r| {
+        Ok((
+            r.get::<_, i64>(0)?,
+            r.get::<_, f64>(1)?,
+            r.get::<_, String>(2)?,
+        ))
+    })?;
+    let mut out = Labels::new();
+    for row in rows {
+        let (id, z, kind) = row?;
+        if let Some(old) = out.insert(id, (z, kind.clone())) {
+            panic!(
+                "label {id} twice in {}: {old:?} and {:?}",
+                path.display(),
+                (z, kind)
+            );
+        }
+    }
+    Ok(out)
+}
+
+/// Every label in the predictor's database of run folder `dir`.
+pub fn db_labels(dir: &Path) -> rusqlite::Result<Labels> {
+    read_labels(
+        &dir.join("preferences.sqlite"),
+        "SELECT label_id, z, labeler_kind FROM preferences",
+    )
+}
+
+/// Every label the labelers of run folder `dir` made (their outbox's `made`).
+pub fn made_labels(dir: &Path) -> rusqlite::Result<Labels> {
+    read_labels(
+        &dir.join("labeler-outbox.sqlite"),
+        "SELECT label_id, z, kind FROM made",
+    )
+}
+
+/// Label ids in the outbox of run folder `dir` not yet acknowledged by the predictor.
+pub fn pending_ids(dir: &Path) -> rusqlite::Result<std::collections::BTreeSet<i64>> {
+    let conn = rusqlite::Connection::open(dir.join("labeler-outbox.sqlite"))?;
+    conn.busy_timeout(Duration::from_secs(5))?;
+    let mut stmt = conn.prepare("SELECT label_id FROM pending")?;
+    let ids = stmt.query_map([], |r| r.get(0))?;
+    ids.collect()
+}
+
+/// What of `want` is not in `have` with the same z and kind (empty: all of it is).
+pub fn missing(want: &Labels, have: &Labels) -> Vec<String> {
+    want.iter()
+        .filter_map(|(id, w)| match have.get(id) {
+            Some(h) if h == w => None,
+            Some(h) => Some(format!("label {id}: {w:?} became {h:?}")),
+            None => Some(format!("label {id} {w:?} missing")),
+        })
+        .collect()
+}

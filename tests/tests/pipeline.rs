@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use rlhps_shared::services;
 use rlhps_shared::wire::{self, LabelerKind, MAGIC, PreferenceHeader, SegmentHeader, WIRE_VERSION};
-use rlhps_tests::run::{Run, alive};
+use rlhps_tests::run::{Run, alive, db_labels, made_labels, missing, pending_ids};
 use rlhps_tests::util::read_metrics;
 use serde_json::Value;
 
@@ -23,16 +23,15 @@ fn pipeline_moves_labels_and_weights_and_survives_kills_and_a_swap() {
         r.agent_metric("reward/weights_version") >= 1.0
     });
 
-    // kill -9 of the predictor: no stored label lost, training resumes from the database and
-    // the agent receives newer weights.
-    let stored_before = run.db_counts()["labels"].as_u64().unwrap();
+    // kill -9 of the predictor: every label stored before it is still there, with its z and
+    // kind; training resumes from the database and the agent receives newer weights.
+    let stored = db_labels(&run.dir).unwrap();
+    let stored_before = stored.len() as u64;
     let version_before = run.predictor("weights_version");
     let old = run.kill9("predictor");
     run.wait_restarted("predictor", old);
-    assert!(
-        run.db_counts()["labels"].as_u64().unwrap() >= stored_before,
-        "labels lost with the predictor"
-    );
+    let lost = missing(&stored, &db_labels(&run.dir).unwrap());
+    assert!(lost.is_empty(), "labels lost with the predictor: {lost:?}");
     // The restarted predictor first re-publishes its saved weights, then trains on the whole
     // database: wait for weights trained on at least everything stored before the kill.
     run.wait("newer weights trained on the whole database", 120, |r| {
@@ -43,15 +42,16 @@ fn pipeline_moves_labels_and_weights_and_survives_kills_and_a_swap() {
         r.agent_metric("reward/weights_version") > version_before as f64
     });
 
-    // kill -9 of the labeler: every label it made (so every label it sent) reaches the database.
+    // kill -9 of the labeler: every label it made (in its outbox when it died, sent or not)
+    // reaches the database, by id, with its z and kind.
     run.wait("the labeler status", 30, |r| r.labeler("labels_made") > 0);
-    let made_before = run.labeler("labels_made");
     let old = run.kill9("labeler");
+    let made_at_kill = made_labels(&run.dir).unwrap();
     run.wait_restarted("labeler", old);
     run.wait(
         "every label the killed labeler made in the database",
         120,
-        |r| r.db_counts()["labels"].as_u64().unwrap_or(0) >= made_before,
+        |r| db_labels(&r.dir).is_ok_and(|db| missing(&made_at_kill, &db).is_empty()),
     );
 
     // swap-labeler oracle -> scaled: the agent keeps its PID, both kinds end up in the database.
@@ -102,6 +102,48 @@ fn pipeline_moves_labels_and_weights_and_survives_kills_and_a_swap() {
         text.contains("agent      running") && text.contains("labeler kind: scaled"),
         "{text}"
     );
+
+    // At the end, the label sets: with the agent frozen (SIGSTOP) no new segments and so, once
+    // the schedule's due labels are made, no new labels come; the outbox drains and then the
+    // labels made (by the oracle labeler, the one killed, its successor and the scaled one) are
+    // exactly the database's, each once, with the same z and kind.
+    let agent = run.pid("agent").unwrap().to_string();
+    let signal = |sig: &str| {
+        assert!(
+            std::process::Command::new("kill")
+                .args([sig, &agent])
+                .status()
+                .unwrap()
+                .success()
+        )
+    };
+    signal("-STOP");
+    let drained = |r: &Run| {
+        let (Ok(made), Ok(db), Ok(pending)) =
+            (made_labels(&r.dir), db_labels(&r.dir), pending_ids(&r.dir))
+        else {
+            return false;
+        };
+        pending.is_empty() && made == db
+    };
+    let start = std::time::Instant::now();
+    let mut ok = drained(&run);
+    while !ok && start.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(500));
+        ok = drained(&run);
+    }
+    let (made, db) = (made_labels(&run.dir).unwrap(), db_labels(&run.dir).unwrap());
+    let pending = pending_ids(&run.dir).map(|p| p.len()).unwrap_or(0);
+    signal("-CONT");
+    assert!(
+        ok,
+        "made but not in the database: {:?}; in the database but not made: {:?}; {pending} pending",
+        missing(&made, &db),
+        missing(&db, &made),
+    );
+    assert!(made.len() as u64 > stored_before, "{} labels", made.len());
+    println!("label sets equal at the end: {} labels", made.len());
+
     let pids: Vec<u32> = ["supervisor", "predictor", "labeler", "agent"]
         .iter()
         .filter_map(|n| run.pid(n))
@@ -281,6 +323,9 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
     run.wait("the agent to count rejected weights", 120, |r| {
         r.agent_metric("reward/rejected_weights") >= 1.0
     });
+    // Not an exact count: the weights service keeps one sample per subscriber (safe overflow)
+    // and the agent reads it twice per iteration, so the second bad message, or the predictor's
+    // next weights, may overwrite the first unread. At most the two sent.
 
     // Nothing crashed, no bad label was stored, and labels keep flowing.
     let before = run.predictor("labels");
@@ -300,4 +345,10 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
         Value::Null,
         "a rejected label was stored"
     );
+    // Preferences and segments are never overwritten (no safe overflow): each bad message is
+    // counted, once; the agent's own segments and the labeler's labels never are.
+    assert_eq!(run.predictor("rejected"), 5, "rejected preferences");
+    assert_eq!(run.labeler("rejected_segments"), 2, "rejected segments");
+    let weights = run.agent_metric("reward/rejected_weights");
+    assert!((1.0..=2.0).contains(&weights), "rejected weights {weights}");
 }
