@@ -10,13 +10,25 @@ use rlhps_run::config::RunConfig;
 use rlhps_run::dir;
 
 /// The run's `agent.total_timesteps` and `agent.ppo.num_steps` from its `config.toml` (None: no
-/// config yet, or one the run config refuses).
+/// config yet, or not TOML). Only these two keys are read, the run config's defaults standing in
+/// for missing ones, so a config written by a newer or older agent (other fields) still reads.
 pub fn budget(run: &Path) -> Option<(u64, u64)> {
-    let c = RunConfig::load(&run.join(dir::CONFIG)).ok()?;
-    Some((
-        c.agent.total_timesteps,
-        (c.agent.ppo.num_steps as u64).max(1),
-    ))
+    let text = std::fs::read_to_string(run.join(dir::CONFIG)).ok()?;
+    let t: toml::Table = toml::from_str(&text).ok()?;
+    let defaults = RunConfig::default().agent;
+    let agent = t.get("agent");
+    let int = |v: Option<&toml::Value>| {
+        v.and_then(toml::Value::as_integer)
+            .and_then(|v| u64::try_from(v).ok())
+    };
+    let total =
+        int(agent.and_then(|a| a.get("total_timesteps"))).unwrap_or(defaults.total_timesteps);
+    let num_steps = int(agent
+        .and_then(|a| a.get("ppo"))
+        .and_then(|p| p.get("num_steps")))
+    .unwrap_or(defaults.ppo.num_steps as u64)
+    .max(1);
+    Some((total, num_steps))
 }
 
 /// The PPO updates of the run's budget (`total_timesteps / num_steps`, at least 1).
@@ -208,6 +220,13 @@ mod tests {
         )
         .unwrap();
         assert_eq!(target_steps(&run), Some(4096));
+        // A field this build does not know (a newer agent's config) does not hide the budget.
+        std::fs::write(
+            run.join("config.toml"),
+            "[agent]\ntotal_timesteps = 5000\nsome_new_field = 1\n[agent.ppo]\nnum_steps = 1024\n",
+        )
+        .unwrap();
+        assert_eq!(target_updates(&run), Some(4));
         let _ = std::fs::remove_dir_all(&run);
     }
 
