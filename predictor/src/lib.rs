@@ -1,7 +1,10 @@
 //! The RLHPS-rs predictor: the preference database and the reward-model ensemble.
 //!
 //! # Layout
-//! - [`db`]: the SQLite preference database (WAL, committed before acked, idempotent).
+//! - [`db`]: the SQLite preference database (WAL, committed before acked, idempotent), one
+//!   module per job: `schema` (version, migration, opening), `error` (errors and their hints),
+//!   `preference` (the stored label and its validation), `queries` (insert, counts, loads) and
+//!   `rows` (a row's decoding and its `f32` blobs).
 //! - [`service`]: the process: preferences in, acks out, training thread, weights out.
 
 //!
