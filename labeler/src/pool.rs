@@ -20,6 +20,8 @@ use rand::Rng;
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::fmt;
 
+use rlhps_shared::reward_net::sigmoid;
+
 /// Random draws tried per pair before giving up on finding a not-yet-asked pair.
 pub const MAX_PAIR_TRIES: usize = 64;
 
@@ -59,16 +61,6 @@ pub struct SegmentPool<T> {
 /// The unordered key of a pair of ids.
 fn key(a: u64, b: u64) -> (u64, u64) {
     (a.min(b), a.max(b))
-}
-
-/// Numerically stable logistic function.
-fn sigmoid(x: f64) -> f64 {
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
-    }
 }
 
 /// Population variance across members of `P_m[left > right] = sigmoid(l_m - r_m)`, or

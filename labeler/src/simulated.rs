@@ -37,6 +37,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use rlhps_shared::reward_net::sigmoid;
 use rlhps_shared::teacher::{TeacherModel, Threshold};
 use rlhps_shared::wire::LabelerKind;
 
@@ -76,16 +77,6 @@ impl Draws {
             mistake: rng.random(),
             normal: rng.sample(StandardNormal),
         }
-    }
-}
-
-/// Numerically stable logistic function.
-pub fn sigmoid(x: f64) -> f64 {
-    if x >= 0.0 {
-        1.0 / (1.0 + (-x).exp())
-    } else {
-        let e = x.exp();
-        e / (1.0 + e)
     }
 }
 

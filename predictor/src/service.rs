@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
-use rlhps_shared::config::{LabelLossKind, RunConfig};
+use rlhps_shared::config::RunConfig;
 use rlhps_shared::reward_net::{
     Clip, EnsembleTrainer, LabelLoss, LabeledPair, RewardEnsemble, RewardNetSpec,
 };
@@ -167,10 +167,7 @@ fn trainer_thread(
 ) -> anyhow::Result<()> {
     let p = &config.predictor;
     let spec = spec(&config);
-    let loss = match p.loss {
-        LabelLossKind::Soft => LabelLoss::Soft,
-        LabelLossKind::Rounded => LabelLoss::Rounded,
-    };
+    let loss = LabelLoss::from(p.loss);
     let mut trainer = match start {
         Some(flat) => EnsembleTrainer::with_ensemble(
             RewardEnsemble::from_flat(spec.clone(), &flat)?,

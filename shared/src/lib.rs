@@ -5,7 +5,9 @@
 //!   files, from the light crate `rlhps_run` (re-exported here under the same paths).
 //! - [`wire`]: the messages between the processes (headers, layouts, validation).
 //! - [`services`]: one builder per iceoryx2 service, the run's domain.
-//! - [`reward_net`]: the reward-model ensemble both the agent and the predictor evaluate.
+//! - [`reward_net`]: the reward-model ensemble both the agent and the predictor evaluate, one
+//!   module per job: `spec` (sizes and errors), `ensemble` (parameters, forward), `clip` (training
+//!   data), `loss` (label targets, minibatches, cross-entropy) and `trainer` (Adam, epochs).
 //! - [`files`]: atomic JSON status files, clock.
 //! - [`mujoco_log`]: MuJoCo's warnings into the log.
 //! - [`fast_tanh`]: a vectorised f32 tanh for candle on CPU (autograd included).

@@ -1,0 +1,382 @@
+//! The ensemble's parameters, the flat round trip, and the forward pass both processes run.
+
+use candle_core::{DType, Device, Tensor, Var};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::loss::Batch;
+use super::spec::{check_finite, check_len, member_shapes};
+use super::{RewardNetError, RewardNetSpec};
+
+/// Negative slope of the LeakyReLU activations.
+pub const LEAKY_SLOPE: f32 = 0.01;
+
+/// The reward ensemble's parameters (candle `Var`s on the CPU).
+///
+/// Cloning is deliberately not offered: a shallow clone would share storage
+/// with a trainer's variables. Copy through [`Self::to_flat`] /
+/// [`Self::from_flat`] instead.
+pub struct RewardEnsemble {
+    /// The sizes.
+    pub(super) spec: RewardNetSpec,
+    /// Per member, the six tensors in flat order.
+    pub(super) members: Vec<[Var; 6]>,
+}
+
+impl std::fmt::Debug for RewardEnsemble {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RewardEnsemble")
+            .field("spec", &self.spec)
+            .field("param_count", &self.spec.param_count())
+            .finish_non_exhaustive()
+    }
+}
+
+impl RewardEnsemble {
+    /// A freshly initialised ensemble: every weight and bias uniform in
+    /// `±1/sqrt(fan_in)` (PyTorch `nn.Linear`), drawn in flat order from
+    /// `ChaCha8Rng::seed_from_u64(seed)`.
+    pub fn new(spec: RewardNetSpec, seed: u64) -> Result<Self, RewardNetError> {
+        spec.validate()?;
+        let shapes = member_shapes(&spec)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut flat = Vec::with_capacity(spec.param_count());
+        for _ in 0..spec.members {
+            for shape in &shapes {
+                // fan_in >= 1 after validate, so the range is never empty.
+                let bound = 1.0 / (shape.fan_in as f32).sqrt();
+                let n = shape.numel().unwrap_or(0);
+                flat.extend((0..n).map(|_| rng.random_range(-bound..bound)));
+            }
+        }
+        Self::from_flat(spec, &flat)
+    }
+
+    /// Rebuilds an ensemble from [`Self::to_flat`]'s output (order in the
+    /// module docs). Fails if `flat.len() != spec.param_count()` or a value is
+    /// not finite.
+    pub fn from_flat(spec: RewardNetSpec, flat: &[f32]) -> Result<Self, RewardNetError> {
+        spec.validate()?;
+        let expected = spec.param_count();
+        if flat.len() != expected {
+            return Err(RewardNetError::FlatLength {
+                spec,
+                expected,
+                got: flat.len(),
+            });
+        }
+        if let Some((index, &value)) = flat.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(RewardNetError::NonFiniteParam { index, value });
+        }
+        let shapes = member_shapes(&spec)?;
+        let mut members = Vec::with_capacity(spec.members);
+        let mut offset = 0;
+        for _ in 0..spec.members {
+            let mut vars = Vec::with_capacity(6);
+            for shape in &shapes {
+                let n = shape.numel().unwrap_or(0);
+                let chunk = flat
+                    .get(offset..offset + n)
+                    .ok_or(RewardNetError::FlatLength {
+                        spec: spec.clone(),
+                        expected,
+                        got: flat.len(),
+                    })?;
+                vars.push(Var::from_slice(chunk, shape.dims(), &Device::Cpu)?);
+                offset += n;
+            }
+            let vars: [Var; 6] = vars.try_into().map_err(|_| RewardNetError::InvalidSpec {
+                spec: spec.clone(),
+                reason: "internal: a member must have six tensors",
+            })?;
+            members.push(vars);
+        }
+        Ok(Self { spec, members })
+    }
+
+    /// All parameters as one flat vector, in the order of the module docs;
+    /// its length is `spec().param_count()`.
+    ///
+    /// Fallible only because candle's tensor read-back is; on the CPU with
+    /// `f32` it does not fail.
+    pub fn to_flat(&self) -> Result<Vec<f32>, RewardNetError> {
+        let mut flat = Vec::with_capacity(self.spec.param_count());
+        for member in &self.members {
+            for var in member {
+                flat.extend(var.as_tensor().flatten_all()?.to_vec1::<f32>()?);
+            }
+        }
+        Ok(flat)
+    }
+
+    /// The sizes.
+    pub fn spec(&self) -> &RewardNetSpec {
+        &self.spec
+    }
+
+    /// Per-step reward, averaged over members, for `n_steps` steps.
+    ///
+    /// `obs` is `[n_steps, obs_dim]` and `act` is `[n_steps, act_dim]`, both
+    /// row-major. One forward per member over all rows; the member mean is
+    /// accumulated in member order, so the result is deterministic. Fails on
+    /// wrong lengths, non-finite inputs, or a non-finite result.
+    pub fn step_rewards(
+        &self,
+        obs: &[f32],
+        act: &[f32],
+        n_steps: usize,
+    ) -> Result<Vec<f32>, RewardNetError> {
+        let per_member = self.member_step_rewards(obs, act, n_steps)?;
+        let mut mean = vec![0f32; n_steps];
+        for rewards in &per_member {
+            for (m, r) in mean.iter_mut().zip(rewards) {
+                *m += r;
+            }
+        }
+        let inv = 1.0 / self.members.len() as f32;
+        for m in &mut mean {
+            *m *= inv;
+        }
+        Ok(mean)
+    }
+
+    /// Per-step reward of every member: `result[m][t]` is member `m`'s reward
+    /// for step `t`. Inputs and failures as in [`Self::step_rewards`].
+    pub fn member_step_rewards(
+        &self,
+        obs: &[f32],
+        act: &[f32],
+        n_steps: usize,
+    ) -> Result<Vec<Vec<f32>>, RewardNetError> {
+        let spec = &self.spec;
+        check_len("obs (n_steps * obs_dim)", obs.len(), n_steps, spec.obs_dim)?;
+        check_len("act (n_steps * act_dim)", act.len(), n_steps, spec.act_dim)?;
+        check_finite("obs", obs)?;
+        check_finite("act", act)?;
+        if n_steps == 0 {
+            return Ok(vec![Vec::new(); self.members.len()]);
+        }
+        let input = spec.input_dim();
+        let mut x = Vec::with_capacity(n_steps * input);
+        for t in 0..n_steps {
+            x.extend_from_slice(&obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
+            x.extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
+        }
+        let x = Tensor::from_vec(x, (n_steps, input), &Device::Cpu)?;
+        let mut out = Vec::with_capacity(self.members.len());
+        for member in &self.members {
+            let params = detached(member);
+            let r = forward(&params, &x)?.flatten_all()?.to_vec1::<f32>()?;
+            if let Some(&bad) = r.iter().find(|v| !v.is_finite()) {
+                return Err(RewardNetError::NonFiniteResult {
+                    what: "step reward",
+                    value: f64::from(bad),
+                });
+            }
+            out.push(r);
+        }
+        Ok(out)
+    }
+
+    /// Per member, `[n_pairs, 2]` summed returns `[R_left, R_right]` of a batch;
+    /// `track` keeps the autograd graph (training), otherwise parameters are
+    /// detached.
+    pub(super) fn member_returns(
+        &self,
+        member: usize,
+        batch: &Batch,
+        track: bool,
+    ) -> Result<Tensor, RewardNetError> {
+        let vars = self
+            .members
+            .get(member)
+            .ok_or(RewardNetError::InvalidSetting {
+                what: "member index",
+                value: member as f64,
+            })?;
+        let params = if track {
+            vars.clone().map(|v| v.as_tensor().clone())
+        } else {
+            detached(vars)
+        };
+        let r = forward(&params, &batch.x)?;
+        let r = r.reshape((2 * batch.n_pairs, batch.max_len))?;
+        let r = match &batch.mask {
+            Some(mask) => r.mul(mask)?,
+            None => r,
+        };
+        Ok(r.sum(1)?.reshape((batch.n_pairs, 2))?)
+    }
+}
+
+/// The six tensors of a member, detached from autograd.
+fn detached(vars: &[Var; 6]) -> [Tensor; 6] {
+    vars.clone().map(|v| v.as_detached_tensor())
+}
+
+/// One member's forward: `[rows, in] -> [rows, 1]`.
+fn forward(p: &[Tensor; 6], x: &Tensor) -> candle_core::Result<Tensor> {
+    let h = leaky_relu(&x.matmul(&p[0].t()?)?.broadcast_add(&p[1])?)?;
+    let h = leaky_relu(&h.matmul(&p[2].t()?)?.broadcast_add(&p[3])?)?;
+    h.matmul(&p[4].t()?)?.broadcast_add(&p[5])
+}
+
+/// `LeakyReLU(x) = x * s` with `s = 1` where `x >= 0` and [`LEAKY_SLOPE`]
+/// elsewhere; `s` is computed from a detached `x`, so the backward pass is a
+/// single multiply by `s`. NaN propagates.
+fn leaky_relu(x: &Tensor) -> candle_core::Result<Tensor> {
+    let slope = f64::from(LEAKY_SLOPE);
+    let s = x
+        .detach()
+        .ge(0f32)?
+        .to_dtype(DType::F32)?
+        .affine(1.0 - slope, slope)?;
+    x.mul(&s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reward_net::test_util::{normal_vec, spec};
+
+    /// Plain-Rust f64 forward of member `m` straight from the flat vector, in
+    /// the documented order.
+    fn reference_reward(s: &RewardNetSpec, flat: &[f32], m: usize, x: &[f32]) -> f64 {
+        let (i, h) = (s.input_dim(), s.hidden);
+        let mut p = &flat[m * s.member_param_count()..];
+        let mut take = |n: usize| {
+            let (a, b) = p.split_at(n);
+            p = b;
+            a.iter().map(|&v| f64::from(v)).collect::<Vec<f64>>()
+        };
+        let (w1, b1, w2, b2, w3, b3) =
+            (take(h * i), take(h), take(h * h), take(h), take(h), take(1));
+        let leaky = |v: f64| if v >= 0.0 { v } else { 0.01 * v };
+        let h1: Vec<f64> = (0..h)
+            .map(|o| leaky(b1[o] + (0..i).map(|k| w1[o * i + k] * f64::from(x[k])).sum::<f64>()))
+            .collect();
+        let h2: Vec<f64> = (0..h)
+            .map(|o| leaky(b2[o] + (0..h).map(|k| w2[o * h + k] * h1[k]).sum::<f64>()))
+            .collect();
+        b3[0] + (0..h).map(|k| w3[k] * h2[k]).sum::<f64>()
+    }
+
+    #[test]
+    fn param_count_and_layout_match_reference_forward() {
+        let s = spec(3, 2, 5, 2);
+        assert_eq!(s.member_param_count(), 5 * 5 + 5 + 25 + 5 + 5 + 1);
+        assert_eq!(s.param_count(), 2 * 66);
+        let net = RewardEnsemble::new(s.clone(), 7).unwrap();
+        let flat = net.to_flat().unwrap();
+        assert_eq!(flat.len(), s.param_count());
+        // Init bounds: fc1 uses 1/sqrt(5), fc2 and out 1/sqrt(5) too (hidden = 5).
+        assert!(flat.iter().all(|v| v.abs() <= 1.0 / 5f32.sqrt()));
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let n = 4;
+        let obs = normal_vec(&mut rng, n * 3);
+        let act = normal_vec(&mut rng, n * 2);
+        let per = net.member_step_rewards(&obs, &act, n).unwrap();
+        let mean = net.step_rewards(&obs, &act, n).unwrap();
+        for t in 0..n {
+            let x: Vec<f32> = obs[t * 3..t * 3 + 3]
+                .iter()
+                .chain(&act[t * 2..t * 2 + 2])
+                .copied()
+                .collect();
+            let r0 = reference_reward(&s, &flat, 0, &x);
+            let r1 = reference_reward(&s, &flat, 1, &x);
+            assert!((f64::from(per[0][t]) - r0).abs() < 1e-5);
+            assert!((f64::from(per[1][t]) - r1).abs() < 1e-5);
+            assert!((f64::from(mean[t]) - (r0 + r1) / 2.0).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn seeds_are_deterministic_and_distinct() {
+        let s = spec(4, 2, 8, 3);
+        let a = RewardEnsemble::new(s.clone(), 3)
+            .unwrap()
+            .to_flat()
+            .unwrap();
+        let b = RewardEnsemble::new(s.clone(), 3)
+            .unwrap()
+            .to_flat()
+            .unwrap();
+        let c = RewardEnsemble::new(s, 4).unwrap().to_flat().unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn flat_round_trip_gives_identical_rewards() {
+        let s = spec(11, 3, 64, 3);
+        let net = RewardEnsemble::new(s.clone(), 42).unwrap();
+        let copy = RewardEnsemble::from_flat(s.clone(), &net.to_flat().unwrap()).unwrap();
+        assert_eq!(copy.spec(), &s);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let obs = normal_vec(&mut rng, 100 * 11);
+        let act = normal_vec(&mut rng, 100 * 3);
+        let a = net.step_rewards(&obs, &act, 100).unwrap();
+        let b = copy.step_rewards(&obs, &act, 100).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(
+            net.member_step_rewards(&obs, &act, 100).unwrap(),
+            copy.member_step_rewards(&obs, &act, 100).unwrap()
+        );
+        assert!(net.step_rewards(&[], &[], 0).unwrap().is_empty());
+    }
+
+    #[test]
+    fn from_flat_rejects_wrong_length_and_non_finite() {
+        let s = spec(2, 1, 4, 2);
+        let n = s.param_count();
+        let err = RewardEnsemble::from_flat(s.clone(), &vec![0.0; n - 1]).unwrap_err();
+        assert!(
+            matches!(err, RewardNetError::FlatLength { expected, got, .. } if expected == n && got == n - 1)
+        );
+        let msg = err.to_string();
+        assert!(
+            msg.contains(&n.to_string()) && msg.contains(&(n - 1).to_string()),
+            "{msg}"
+        );
+        assert!(RewardEnsemble::from_flat(s.clone(), &vec![0.0; n + 1]).is_err());
+        let mut bad = vec![0.0; n];
+        bad[3] = f32::NAN;
+        assert!(matches!(
+            RewardEnsemble::from_flat(s, &bad),
+            Err(RewardNetError::NonFiniteParam { index: 3, .. })
+        ));
+        assert!(matches!(
+            RewardEnsemble::new(spec(2, 1, 0, 2), 0),
+            Err(RewardNetError::InvalidSpec { .. })
+        ));
+        assert!(RewardEnsemble::new(spec(2, 1, 4, 0), 0).is_err());
+        assert!(RewardEnsemble::new(spec(0, 0, 4, 1), 0).is_err());
+        assert!(spec(usize::MAX, 1, 4, 1).validate().is_err());
+        assert!(spec(1, 1, usize::MAX, 1).validate().is_err());
+    }
+
+    #[test]
+    fn step_rewards_validate_inputs() {
+        let net = RewardEnsemble::new(spec(3, 2, 4, 2), 0).unwrap();
+        assert!(matches!(
+            net.step_rewards(&[0.0; 8], &[0.0; 6], 3),
+            Err(RewardNetError::Length {
+                expected: 9,
+                got: 8,
+                ..
+            })
+        ));
+        assert!(net.step_rewards(&[0.0; 9], &[0.0; 5], 3).is_err());
+        let mut obs = [0.0; 9];
+        obs[4] = f32::INFINITY;
+        assert!(matches!(
+            net.step_rewards(&obs, &[0.0; 6], 3),
+            Err(RewardNetError::NonFiniteInput { index: 4, .. })
+        ));
+        let mut act = [0.0; 6];
+        act[0] = f32::NAN;
+        assert!(net.member_step_rewards(&[0.0; 9], &act, 3).is_err());
+        assert!(net.step_rewards(&[0.0; 9], &[0.0; 6], usize::MAX).is_err());
+    }
+}

@@ -1,0 +1,374 @@
+//! Training the ensemble: one Adam per member, bootstrap-resampled epochs, loss and held-out
+//! accuracy.
+
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use super::loss::{batch_loss, build_batch, sigmoid, validate_pairs};
+use super::{LabelLoss, LabeledPair, RewardEnsemble, RewardNetError, RewardNetSpec};
+
+/// Adam's `beta1` (PyTorch default).
+const BETA1: f64 = 0.9;
+/// Adam's `beta2` (PyTorch default).
+const BETA2: f64 = 0.999;
+/// Adam's `eps`.
+const ADAM_EPS: f64 = 1e-8;
+/// Pairs per forward in [`EnsembleTrainer::loss`] and [`EnsembleTrainer::accuracy`].
+const EVAL_CHUNK: usize = 256;
+
+/// Trains a [`RewardEnsemble`] from labeled pairs: one Adam per member
+/// (`candle_nn::AdamW`, weight decay 0, betas 0.9/0.999, eps 1e-8).
+pub struct EnsembleTrainer {
+    /// The ensemble; the optimizers hold the same `Var`s.
+    ensemble: RewardEnsemble,
+    /// One optimizer per member.
+    optimizers: Vec<AdamW>,
+    /// Label handling.
+    loss: LabelLoss,
+}
+
+impl std::fmt::Debug for EnsembleTrainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EnsembleTrainer")
+            .field("ensemble", &self.ensemble)
+            .field("loss", &self.loss)
+            .field("lr", &self.learning_rate())
+            .finish_non_exhaustive()
+    }
+}
+
+impl EnsembleTrainer {
+    /// A trainer around `RewardEnsemble::new(spec, seed)`.
+    pub fn new(
+        spec: RewardNetSpec,
+        seed: u64,
+        lr: f64,
+        loss: LabelLoss,
+    ) -> Result<Self, RewardNetError> {
+        Self::with_ensemble(RewardEnsemble::new(spec, seed)?, lr, loss)
+    }
+
+    /// A trainer around an existing ensemble (for example one restored with
+    /// [`RewardEnsemble::from_flat`]); the Adam moments start at zero.
+    pub fn with_ensemble(
+        ensemble: RewardEnsemble,
+        lr: f64,
+        loss: LabelLoss,
+    ) -> Result<Self, RewardNetError> {
+        if !(lr.is_finite() && lr > 0.0) {
+            return Err(RewardNetError::InvalidSetting {
+                what: "learning rate",
+                value: lr,
+            });
+        }
+        let params = ParamsAdamW {
+            lr,
+            beta1: BETA1,
+            beta2: BETA2,
+            eps: ADAM_EPS,
+            weight_decay: 0.0,
+        };
+        let optimizers = ensemble
+            .members
+            .iter()
+            .map(|vars| AdamW::new(vars.to_vec(), params.clone()))
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            ensemble,
+            optimizers,
+            loss,
+        })
+    }
+
+    /// One epoch. For each member in turn: draw `pairs.len()` indices uniformly
+    /// with replacement from `rng` (a fresh bootstrap resample, see the module
+    /// docs), and take one Adam step per minibatch of `batch_size` of them (the
+    /// last one may be smaller). Returns the mean per-pair loss over all
+    /// members' minibatches, measured before each step.
+    ///
+    /// All pairs are validated before any update; an invalid pair, an empty
+    /// slice, `batch_size == 0` or a non-finite loss is an error.
+    pub fn train_epoch(
+        &mut self,
+        pairs: &[&LabeledPair],
+        batch_size: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<f64, RewardNetError> {
+        if pairs.is_empty() {
+            return Err(RewardNetError::NoPairs);
+        }
+        if batch_size == 0 {
+            return Err(RewardNetError::InvalidSetting {
+                what: "batch size",
+                value: 0.0,
+            });
+        }
+        validate_pairs(&self.ensemble.spec, pairs)?;
+        let n = pairs.len();
+        let mut total = 0f64;
+        let mut count = 0usize;
+        for member in 0..self.ensemble.members.len() {
+            let order: Vec<usize> = (0..n).map(|_| rng.random_range(0..n)).collect();
+            for idx in order.chunks(batch_size) {
+                let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss)?;
+                let returns = self.ensemble.member_returns(member, &batch, true)?;
+                let loss = batch_loss(&returns, &batch)?;
+                let value = f64::from(loss.to_scalar::<f32>()?);
+                if !value.is_finite() {
+                    return Err(RewardNetError::NonFiniteResult {
+                        what: "training loss",
+                        value,
+                    });
+                }
+                let opt =
+                    self.optimizers
+                        .get_mut(member)
+                        .ok_or(RewardNetError::InvalidSetting {
+                            what: "member index",
+                            value: member as f64,
+                        })?;
+                opt.backward_step(&loss)?;
+                total += value * idx.len() as f64;
+                count += idx.len();
+            }
+        }
+        Ok(total / count as f64)
+    }
+
+    /// Mean per-pair loss over all members and pairs, without updating.
+    pub fn loss(&self, pairs: &[&LabeledPair]) -> Result<f64, RewardNetError> {
+        if pairs.is_empty() {
+            return Err(RewardNetError::NoPairs);
+        }
+        validate_pairs(&self.ensemble.spec, pairs)?;
+        let all: Vec<usize> = (0..pairs.len()).collect();
+        let mut total = 0f64;
+        for idx in all.chunks(EVAL_CHUNK) {
+            let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss)?;
+            for member in 0..self.ensemble.members.len() {
+                let returns = self.ensemble.member_returns(member, &batch, false)?;
+                let loss = batch_loss(&returns, &batch)?.to_scalar::<f32>()?;
+                total += f64::from(loss) * idx.len() as f64;
+            }
+        }
+        let mean = total / (pairs.len() * self.ensemble.members.len()) as f64;
+        if !mean.is_finite() {
+            return Err(RewardNetError::NonFiniteResult {
+                what: "loss",
+                value: mean,
+            });
+        }
+        Ok(mean)
+    }
+
+    /// Fraction of the pairs with `z != 0.5` on which the ensemble agrees with
+    /// the label: `mean_m P_m[left > right] > 0.5` equals `z > 0.5`. NaN if no
+    /// pair has `z != 0.5`.
+    pub fn accuracy(&self, pairs: &[&LabeledPair]) -> Result<f64, RewardNetError> {
+        validate_pairs(&self.ensemble.spec, pairs)?;
+        let decided: Vec<usize> = (0..pairs.len()).filter(|&i| pairs[i].z != 0.5).collect();
+        if decided.is_empty() {
+            return Ok(f64::NAN);
+        }
+        let members = self.ensemble.members.len();
+        let mut correct = 0usize;
+        for idx in decided.chunks(EVAL_CHUNK) {
+            let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss)?;
+            let mut p_left = vec![0f64; batch.n_pairs];
+            for member in 0..members {
+                let returns = self
+                    .ensemble
+                    .member_returns(member, &batch, false)?
+                    .to_vec2::<f32>()?;
+                for (p, r) in p_left.iter_mut().zip(&returns) {
+                    let (left, right) = (f64::from(r[0]), f64::from(r[1]));
+                    *p += sigmoid(left - right);
+                }
+            }
+            correct += p_left
+                .iter()
+                .zip(&batch.z)
+                .filter(|&(&p, &z)| (p / members as f64 > 0.5) == (z > 0.5))
+                .count();
+        }
+        Ok(correct as f64 / decided.len() as f64)
+    }
+
+    /// The ensemble being trained.
+    pub fn ensemble(&self) -> &RewardEnsemble {
+        &self.ensemble
+    }
+
+    /// `self.ensemble().to_flat()`.
+    pub fn to_flat(&self) -> Result<Vec<f32>, RewardNetError> {
+        self.ensemble.to_flat()
+    }
+
+    /// The label handling.
+    pub fn label_loss(&self) -> LabelLoss {
+        self.loss
+    }
+
+    /// The Adam learning rate.
+    pub fn learning_rate(&self) -> f64 {
+        self.optimizers
+            .first()
+            .map_or(f64::NAN, Optimizer::learning_rate)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reward_net::Clip;
+    use crate::reward_net::test_util::{normal_vec, spec};
+    use rand::SeedableRng;
+
+    #[test]
+    fn a_training_step_lowers_the_loss_and_moves_only_via_adam() {
+        let s = spec(2, 1, 8, 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let pairs: Vec<LabeledPair> = (0..16)
+            .map(|_| {
+                let l =
+                    Clip::new(normal_vec(&mut rng, 10), normal_vec(&mut rng, 5), 5, 2, 1).unwrap();
+                let r =
+                    Clip::new(normal_vec(&mut rng, 10), normal_vec(&mut rng, 5), 5, 2, 1).unwrap();
+                let z = if l.obs.iter().sum::<f32>() > r.obs.iter().sum::<f32>() {
+                    1.0
+                } else {
+                    0.0
+                };
+                LabeledPair::new(l, r, z).unwrap()
+            })
+            .collect();
+        let refs: Vec<&LabeledPair> = pairs.iter().collect();
+        let mut t = EnsembleTrainer::new(s, 1, 1e-2, LabelLoss::Soft).unwrap();
+        let before = t.loss(&refs).unwrap();
+        let flat0 = t.to_flat().unwrap();
+        for _ in 0..20 {
+            t.train_epoch(&refs, 8, &mut rng).unwrap();
+        }
+        let after = t.loss(&refs).unwrap();
+        assert!(after < before, "{before} -> {after}");
+        assert_ne!(flat0, t.to_flat().unwrap());
+        // The ensemble view and the trainer agree.
+        assert_eq!(t.ensemble().to_flat().unwrap(), t.to_flat().unwrap());
+    }
+
+    /// Synthetic task: 50-step clips, obs_dim 11, act_dim 3, i.i.d. N(0, 1)
+    /// steps plus a per-clip offset of scale `shift`, and a hidden linear
+    /// reward `w . (obs, act)`. `label` maps `R_left - R_right` to `z`. Trains
+    /// on 240 pairs (3 members, minibatch 32) and returns the held-out (60
+    /// pairs) accuracy before training and after each epoch, stopping early
+    /// once it exceeds 0.9.
+    fn synthetic_run(
+        loss: LabelLoss,
+        shift: f32,
+        label: fn(f64) -> f32,
+        max_epochs: usize,
+    ) -> Vec<f64> {
+        let (od, ad, len) = (11, 3, 50);
+        let s = spec(od, ad, 64, 3);
+        let mut rng = ChaCha8Rng::seed_from_u64(2024);
+        let w = normal_vec(&mut rng, od + ad);
+        let make_clip = |rng: &mut ChaCha8Rng| {
+            let offset: Vec<f32> = normal_vec(rng, od + ad).iter().map(|v| v * shift).collect();
+            let mut obs = normal_vec(rng, len * od);
+            let mut act = normal_vec(rng, len * ad);
+            let mut ret = 0f64;
+            for t in 0..len {
+                for k in 0..od {
+                    obs[t * od + k] += offset[k];
+                    ret += f64::from(w[k] * obs[t * od + k]);
+                }
+                for k in 0..ad {
+                    act[t * ad + k] += offset[od + k];
+                    ret += f64::from(w[od + k] * act[t * ad + k]);
+                }
+            }
+            (Clip::new(obs, act, len, od, ad).unwrap(), ret)
+        };
+        let pairs: Vec<LabeledPair> = (0..300)
+            .map(|_| {
+                let (l, rl) = make_clip(&mut rng);
+                let (r, rr) = make_clip(&mut rng);
+                LabeledPair::new(l, r, label(rl - rr)).unwrap()
+            })
+            .collect();
+        let refs: Vec<&LabeledPair> = pairs.iter().collect();
+        let (train, held_out) = refs.split_at(240);
+        let mut t = EnsembleTrainer::new(s.clone(), 11, 1e-3, loss).unwrap();
+        let mut accs = vec![t.accuracy(held_out).unwrap()];
+        for _ in 0..max_epochs {
+            t.train_epoch(train, 32, &mut rng).unwrap();
+            accs.push(t.accuracy(held_out).unwrap());
+            if accs.last().is_some_and(|&a| a > 0.9) {
+                break;
+            }
+        }
+        // The agent's view (flat copy, mean step rewards summed per clip) ranks
+        // held-out clips like the trainer's batched path.
+        let agent = RewardEnsemble::from_flat(s, &t.to_flat().unwrap()).unwrap();
+        let decided: Vec<&&LabeledPair> = held_out.iter().filter(|p| p.z != 0.5).collect();
+        let ret = |c: &Clip| -> f32 {
+            agent
+                .step_rewards(&c.obs, &c.act, c.len)
+                .unwrap()
+                .iter()
+                .sum()
+        };
+        let agree = decided
+            .iter()
+            .filter(|p| (ret(&p.left) > ret(&p.right)) == (p.z > 0.5))
+            .count();
+        let agent_acc = agree as f64 / decided.len() as f64;
+        let last = accs.last().copied().unwrap_or(0.0);
+        assert!(
+            (agent_acc - last).abs() < 0.1,
+            "agent {agent_acc} vs trainer {last}"
+        );
+        accs
+    }
+
+    fn check_learning(name: &str, accs: &[f64]) {
+        let (first, last) = (accs[0], accs[accs.len() - 1]);
+        eprintln!(
+            "{name}: held-out accuracy {first:.3} -> {last:.3} in {} epochs: {accs:.2?}",
+            accs.len() - 1
+        );
+        assert!(first < 0.75, "{name}: untrained accuracy {first}");
+        assert!(
+            last > 0.85,
+            "{name}: accuracy {last} after {} epochs",
+            accs.len() - 1
+        );
+    }
+
+    #[test]
+    fn learns_hidden_linear_reward_from_soft_labels() {
+        let start = std::time::Instant::now();
+        let accs = synthetic_run(LabelLoss::Soft, 0.0, |d| sigmoid(d / 5.0) as f32, 40);
+        check_learning("soft", &accs);
+        eprintln!("soft: {:.2?}", start.elapsed());
+    }
+
+    #[test]
+    fn learns_hidden_linear_reward_from_rounded_hard_labels() {
+        let start = std::time::Instant::now();
+        // Hard labels, with exact-looking ties (|d| < 1) labeled 0.5.
+        let hard = |d: f64| {
+            if d.abs() < 1.0 {
+                0.5
+            } else if d > 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        };
+        let accs = synthetic_run(LabelLoss::Rounded, 0.0, hard, 40);
+        check_learning("rounded", &accs);
+        eprintln!("rounded: {:.2?}", start.elapsed());
+    }
+}
