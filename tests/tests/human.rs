@@ -3,7 +3,8 @@
 //! fantoccini). The page plays two clips whose frames change; the slider at 0.8 and Submit put a
 //! label with z = 0.8 and kind `human` into the predictor's `preferences.sqlite`; each bad input
 //! is refused with a 4xx that the page shows and changes nothing; a reload keeps the open pair,
-//! two pages get two pairs; a kill -9 of the predictor and of the labeler loses no answer;
+//! two pages get two pairs; a kill -9 of the predictor and of the labeler loses no answer (the
+//! answers by label id, z and kind, in the outbox and the database);
 //! human -> scaled -> human keeps every answer, and a swap to the
 //! estimator fits it on the person's labels (clip features); a token-protected
 //! labeler answers 401 without its token and serves the page with it; misconfigurations (port in
@@ -19,6 +20,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use fantoccini::{Client, ClientBuilder, Locator};
+use rlhps_tests::run::{Labels, db_labels, made_labels};
 use rlhps_tests::util::{bin, test_dir};
 use serde_json::{Value, json};
 
@@ -557,6 +559,14 @@ async fn a_person_labels_in_chromium_while_training_runs() {
     run.wait("both human answers in the database", 30, |r| {
         r.human_labels() >= 2
     });
+    // The answers by label id, as the outbox made them: the slider's 0.8 (as the wire's f32)
+    // and the right button's 0.
+    let human =
+        |l: Labels| -> Labels { l.into_iter().filter(|(_, (_, k))| k == "human").collect() };
+    let answers = human(made_labels(&run.dir).unwrap());
+    let mut zs: Vec<f64> = answers.values().map(|(z, _)| *z).collect();
+    zs.sort_by(f64::total_cmp);
+    assert_eq!(zs, [0.0, f64::from(0.8f32)], "{answers:?}");
     // A kill -9 of the predictor, then of the labeler, loses no answer.
     for name in ["predictor", "labeler"] {
         let pid_file = run.dir.join("pids").join(format!("{name}.pid"));
@@ -575,11 +585,14 @@ async fn a_person_labels_in_chromium_while_training_runs() {
             std::fs::read_to_string(&pid_file).is_ok_and(|p| p.trim() != pid)
         });
     }
+    // Both answers in the database by label id, once, with their z, and the outbox still has
+    // exactly them.
     run.wait(
         "both human answers in the database after kill -9",
         60,
-        |r| r.human_labels() == 2,
+        |r| db_labels(&r.dir).is_ok_and(|db| human(db) == answers),
     );
+    assert_eq!(human(made_labels(&run.dir).unwrap()), answers);
     let out = deploy(&[
         "swap-labeler",
         run.dir.to_str().unwrap(),
