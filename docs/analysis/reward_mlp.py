@@ -1,11 +1,13 @@
 """The predictor's reward MLP in numpy, for offline analyses of a finished run's labels.
 
 2 x 64 hidden units, LeakyReLU 0.01, the soft Bradley-Terry loss on z, Adam 3e-4, batches of 64,
-one member: the predictor's defaults (shared/src/reward_net.rs), without its ensemble and its
+one member: the predictor's defaults (shared/src/reward_net/), without its ensemble and its
 validation split. Used by reward_input_ablation.py, teacher_answers.py and reward_terms.py
-(which evaluates a run's saved ensemble with `forward`).
+(which evaluates a run's saved ensemble, read by `load_ensemble`, with `forward`).
 """
+import json
 import sqlite3
+import struct
 
 import numpy as np
 
@@ -29,6 +31,48 @@ def load_pairs(run):
         ids.append(label_id)
     return (np.array(left, dtype=np.float64), np.array(right, dtype=np.float64), np.array(z),
             np.array(ids), od)
+
+
+TENSORS = ("fc1.weight", "fc1.bias", "fc2.weight", "fc2.bias", "out.weight", "out.bias")
+
+
+def load_ensemble(path):
+    """A saved reward ensemble (reward_ensemble.safetensors): its spec (a dict) and, per member,
+    the six parameters of `forward` as float32 arrays.
+
+    Reads both formats the predictor has written: one tensor per member and layer, named
+    `member.<m>.fc1.weight` ... `member.<m>.out.bias`, and the older single `flat` tensor (every
+    member's fc1.weight, fc1.bias, fc2.weight, fc2.bias, out.weight, out.bias in turn, row-major).
+    """
+    b = open(path, "rb").read()
+    n = struct.unpack("<Q", b[:8])[0]
+    header = json.loads(b[8 : 8 + n])
+    data = b[8 + n :]
+    spec = json.loads(header["__metadata__"]["spec"])
+    i, h, m = spec["obs_dim"] + spec["act_dim"], spec["hidden"], spec["members"]
+    shapes = ((h, i), (h,), (h, h), (h,), (1, h), (1,))
+
+    def tensor(name, shape):
+        t = header[name]
+        if t["dtype"] != "F32" or tuple(t["shape"]) != shape:
+            raise ValueError(f"{path}: {name} is {t['dtype']} {t['shape']}, expected F32 {list(shape)}")
+        start, end = t["data_offsets"]
+        return np.frombuffer(data[start:end], dtype="<f4").reshape(shape)
+
+    if "flat" in header:
+        flat = tensor("flat", (m * sum(int(np.prod(s)) for s in shapes),))
+        members, o = [], 0
+        for _ in range(m):
+            parts = []
+            for shape in shapes:
+                size = int(np.prod(shape))
+                parts.append(flat[o : o + size].reshape(shape))
+                o += size
+            members.append(parts)
+    else:
+        members = [[tensor(f"member.{k}.{name}", shape) for name, shape in zip(TENSORS, shapes)]
+                   for k in range(m)]
+    return spec, members
 
 
 def leaky(x):

@@ -16,14 +16,12 @@ step-level incentive PPO sees to act gently.
 Needs numpy (the project's venv has it, `deploy/rlhps setup`).
 """
 
-import json
-import struct
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from reward_mlp import forward, load_pairs
+from reward_mlp import forward, load_ensemble, load_pairs
 
 # Gymnasium v5 defaults: (index of the x-velocity in the observation, control-cost weight,
 # contact-cost weight, index where cfrc_ext begins or None).
@@ -37,21 +35,8 @@ ROBOTS = {
 
 
 def ensemble(path):
-    b = path.read_bytes()
-    n = struct.unpack("<Q", b[:8])[0]
-    header = json.loads(b[8 : 8 + n])
-    spec = json.loads(header["__metadata__"]["spec"])
-    flat = np.frombuffer(b[8 + n :], dtype="<f4")
-    i, h, m = spec["obs_dim"] + spec["act_dim"], spec["hidden"], spec["members"]
-    per = i * h + h + h * h + h + h + 1
-    members = []
-    for k in range(m):
-        p, o = flat[k * per : (k + 1) * per], 0
-        parts = []
-        for size, shape in ((h * i, (h, i)), (h, (h,)), (h * h, (h, h)), (h, (h,)), (h, (1, h)), (1, (1,))):
-            parts.append(p[o : o + size].reshape(shape))
-            o += size
-        members.append(parts)
+    _, members = load_ensemble(path)
+    m = len(members)
 
     def r_hat(x):
         return sum(forward(p, x)[0] for p in members) / m

@@ -39,6 +39,10 @@
 //! 5. `out.weight`, `[1, hidden]`;
 //! 6. `out.bias`, `[1]`.
 //!
+//! Saved (the predictor's `reward_ensemble.safetensors`), member `m`'s tensors are named
+//! `member.<m>.fc1.weight` ... `member.<m>.out.bias` with these shapes
+//! ([`RewardNetSpec::named_shapes`]); the wire carries the flat vector.
+//!
 //! # Preference model and loss
 //! For member `m` and a pair, `R_left` and `R_right` are the sums of the
 //! member's per-step rewards over each clip, and
@@ -70,5 +74,5 @@ mod trainer;
 pub use clip::{Clip, LabeledPair};
 pub use ensemble::{LEAKY_SLOPE, RewardEnsemble};
 pub use loss::{LabelLoss, sigmoid};
-pub use spec::{RewardNetError, RewardNetSpec};
+pub use spec::{MEMBER_TENSORS, RewardNetError, RewardNetSpec};
 pub use trainer::EnsembleTrainer;

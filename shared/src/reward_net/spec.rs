@@ -237,6 +237,36 @@ impl ParamShape {
     }
 }
 
+/// Names of a member's six tensors, in flat order. In a saved ensemble member `m`'s tensor `name`
+/// is `member.<m>.<name>` (`member.0.fc1.weight`), as candle's `VarBuilder` paths name them.
+pub const MEMBER_TENSORS: [&str; 6] = [
+    "fc1.weight",
+    "fc1.bias",
+    "fc2.weight",
+    "fc2.bias",
+    "out.weight",
+    "out.bias",
+];
+
+impl RewardNetSpec {
+    /// Every tensor of the ensemble in flat order, with its name (`member.<m>.<tensor>`, see
+    /// [`MEMBER_TENSORS`]) and shape: consecutive slices of
+    /// [`RewardEnsemble::to_flat`](super::RewardEnsemble::to_flat) of these shapes are these
+    /// tensors. Fails as [`Self::validate`] does.
+    pub fn named_shapes(&self) -> Result<Vec<(String, Vec<usize>)>, RewardNetError> {
+        self.validate()?;
+        let shapes = member_shapes(self)?;
+        Ok((0..self.members)
+            .flat_map(|m| {
+                MEMBER_TENSORS
+                    .iter()
+                    .zip(&shapes)
+                    .map(move |(name, shape)| (format!("member.{m}.{name}"), shape.dims()))
+            })
+            .collect())
+    }
+}
+
 /// Shapes of a validated spec's member tensors.
 pub(super) fn member_shapes(spec: &RewardNetSpec) -> Result<[ParamShape; 6], RewardNetError> {
     spec.member_shapes()
@@ -271,5 +301,40 @@ pub(super) fn check_finite(what: &'static str, values: &[f32]) -> Result<(), Rew
     match values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         Some((index, &value)) => Err(RewardNetError::NonFiniteInput { what, index, value }),
         None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::reward_net::test_util::spec;
+
+    #[test]
+    fn named_shapes_cover_the_flat_order() {
+        let s = spec(3, 2, 5, 2);
+        let named = s.named_shapes().unwrap();
+        let names: Vec<&str> = named.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "member.0.fc1.weight",
+                "member.0.fc1.bias",
+                "member.0.fc2.weight",
+                "member.0.fc2.bias",
+                "member.0.out.weight",
+                "member.0.out.bias",
+                "member.1.fc1.weight",
+                "member.1.fc1.bias",
+                "member.1.fc2.weight",
+                "member.1.fc2.bias",
+                "member.1.out.weight",
+                "member.1.out.bias",
+            ]
+        );
+        assert_eq!(named[0].1, [5, 5]);
+        assert_eq!(named[4].1, [1, 5]);
+        assert_eq!(named[5].1, [1]);
+        let total: usize = named.iter().map(|(_, d)| d.iter().product::<usize>()).sum();
+        assert_eq!(total, s.param_count());
+        assert!(spec(2, 1, 0, 2).named_shapes().is_err());
     }
 }
