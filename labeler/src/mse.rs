@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use rusqlite::{Connection, OpenFlags};
 use serde::Serialize;
 
-use rlhps_shared::config::{EstimatorFeatures, EstimatorModel, LabelLossKind, RunConfig};
+use rlhps_shared::config::{EstimatorFeatures, EstimatorModel, RunConfig};
 use rlhps_shared::envs::Robot;
 use rlhps_shared::reward_net::{Clip, EnsembleTrainer, LabelLoss, LabeledPair, RewardNetSpec};
 
@@ -185,10 +185,7 @@ fn train_ensemble(
         hidden: p.hidden,
         members: p.members,
     };
-    let loss = match p.loss {
-        LabelLossKind::Soft => LabelLoss::Soft,
-        LabelLossKind::Rounded => LabelLoss::Rounded,
-    };
+    let loss = LabelLoss::from(p.loss);
     let pairs = train
         .iter()
         .map(|&i| {
