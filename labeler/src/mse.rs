@@ -110,12 +110,48 @@ pub fn squared_errors(
     test_share: f64,
     seed: u64,
 ) -> anyhow::Result<Vec<f64>> {
-    let n = run.labels.len();
-    anyhow::ensure!(n >= 10, "only {n} synthetic labels: too few to split");
+    let p = predictions(run, model, features, test_share, seed)?;
+    Ok(p.predicted
+        .iter()
+        .zip(&p.test)
+        .map(|(z_hat, &i)| (z_hat - run.labels[i].z).powi(2))
+        .collect())
+}
+
+/// The random split of `n` labels: `(test, train)` label indices, `test_share` of them (at least
+/// one, and two left to train on) held out; `seed` fixes it.
+pub fn split(n: usize, test_share: f64, seed: u64) -> (Vec<usize>, Vec<usize>) {
     let mut order: Vec<usize> = (0..n).collect();
     order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
-    let n_test = ((n as f64 * test_share).round() as usize).clamp(1, n - 2);
-    let (test, train) = order.split_at(n_test);
+    let n_test = ((n as f64 * test_share).round() as usize).clamp(1, n.saturating_sub(2).max(1));
+    let train = order.split_off(n_test.min(n));
+    (order, train)
+}
+
+/// What the estimator answered on one split's test part.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Predictions {
+    /// Indices of the held-out labels in `RunLabels::labels`.
+    pub test: Vec<usize>,
+    /// Indices of the labels fitted on.
+    pub train: Vec<usize>,
+    /// The fitted model's answer for each test label, clamped to [0, 1] as the estimator does.
+    pub predicted: Vec<f64>,
+}
+
+/// The estimator's answers on the test part of one split (see [`squared_errors`]). Only the
+/// training labels reach the regression and, with clip features, the reward ensemble.
+pub fn predictions(
+    run: &RunLabels,
+    model: EstimatorModel,
+    features: EstimatorFeatures,
+    test_share: f64,
+    seed: u64,
+) -> anyhow::Result<Predictions> {
+    let n = run.labels.len();
+    anyhow::ensure!(n >= 10, "only {n} synthetic labels: too few to split");
+    let (test, train) = split(n, test_share, seed);
+    let (test, train) = (&test[..], &train[..]);
     let (obs_dim, _, _) = run.config.env.dims();
     let ensemble = match features {
         EstimatorFeatures::Returns => None,
@@ -143,7 +179,7 @@ pub fn squared_errors(
         ))
     };
     let (x, y) = matrix(train)?;
-    let (xt, yt) = matrix(test)?;
+    let (xt, _) = matrix(test)?;
     let e = &run.config.labeler.estimator;
     let fitted = Regressor::fit(
         model,
@@ -154,12 +190,15 @@ pub fn squared_errors(
             epsilon: e.svr_epsilon,
         },
     )?;
-    Ok(fitted
-        .predict(&xt)
-        .iter()
-        .zip(yt.iter())
-        .map(|(p, z)| (p.clamp(0.0, 1.0) - z).powi(2))
-        .collect())
+    Ok(Predictions {
+        test: test.to_vec(),
+        train: train.to_vec(),
+        predicted: fitted
+            .predict(&xt)
+            .iter()
+            .map(|p| p.clamp(0.0, 1.0))
+            .collect(),
+    })
 }
 
 fn clip_ref(c: &(Vec<f32>, Vec<f32>), len: usize, ret: f64) -> ClipRef<'_> {
@@ -341,4 +380,106 @@ pub fn markdown(cells: &[MseCell]) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+
+    /// `n` synthetic Hopper labels of 5-step clips: random observations and actions, z a noisy
+    /// function of the clips (so the fits have something to learn).
+    fn run_labels(n: usize, seed: u64) -> RunLabels {
+        let config = RunConfig::default();
+        let (obs_dim, act_dim, _) = config.env.dims();
+        let len = 5;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let clip = |rng: &mut ChaCha8Rng| -> (Vec<f32>, Vec<f32>) {
+            let obs = (0..len * obs_dim)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let act = (0..len * act_dim)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            (obs, act)
+        };
+        let labels = (0..n)
+            .map(|_| {
+                let (left, right) = (clip(&mut rng), clip(&mut rng));
+                let ret = |c: &(Vec<f32>, Vec<f32>)| c.0.iter().map(|&x| f64::from(x)).sum::<f64>();
+                let returns = [ret(&left), ret(&right)];
+                let z = (0.5 + 0.1 * (returns[0] - returns[1]) + rng.random_range(-0.05..0.05))
+                    .clamp(0.0, 1.0);
+                Labelled {
+                    z,
+                    returns,
+                    left,
+                    right,
+                    len,
+                }
+            })
+            .collect();
+        RunLabels { config, labels }
+    }
+
+    #[test]
+    fn splits_are_disjoint_cover_every_label_and_hold_out_the_share() {
+        for n in [10, 11, 57, 200] {
+            for (share, seed) in [(0.5, 1), (0.3, 2), (0.3, 3)] {
+                let (test, train) = split(n, share, seed);
+                assert_eq!(
+                    test.len(),
+                    (n as f64 * share).round() as usize,
+                    "n {n} share {share}"
+                );
+                let mut all: Vec<usize> = test.iter().chain(&train).copied().collect();
+                all.sort_unstable();
+                assert_eq!(all, (0..n).collect::<Vec<_>>(), "disjoint and complete");
+                assert_eq!(split(n, share, seed), (test.clone(), train), "seeded");
+            }
+            assert_ne!(
+                split(n, 0.5, 1).0,
+                split(n, 0.5, 2).0,
+                "another seed, another split"
+            );
+        }
+        // At least one held out and two to train on, whatever the share.
+        assert_eq!(split(10, 0.0, 1).0.len(), 1);
+        assert_eq!(split(10, 1.0, 1).1.len(), 2);
+    }
+
+    #[test]
+    fn no_test_label_reaches_the_fit_or_the_clip_features_ensemble() {
+        let run = run_labels(40, 5);
+        for features in [EstimatorFeatures::Returns, EstimatorFeatures::Clip] {
+            for model in [EstimatorModel::Linear, EstimatorModel::SvrRbf] {
+                let p = predictions(&run, model, features, 0.3, 9).unwrap();
+                assert_eq!(p.test.len(), 12);
+                assert_eq!((p.test.len() + p.train.len()), 40);
+                assert!(p.test.iter().all(|i| !p.train.contains(i)));
+                // Rewriting every held-out label's z changes nothing the estimator answers:
+                // neither the regression nor the ensemble behind the clip features saw them.
+                let mut other = run.clone();
+                for &i in &p.test {
+                    other.labels[i].z = 1.0 - other.labels[i].z;
+                }
+                let q = predictions(&other, model, features, 0.3, 9).unwrap();
+                assert_eq!(p, q, "{features:?} {model:?}: a test label leaked");
+                // The squared errors are against the (rewritten) held-out labels.
+                let errs = squared_errors(&other, model, features, 0.3, 9).unwrap();
+                for ((e, z_hat), &i) in errs.iter().zip(&q.predicted).zip(&q.test) {
+                    assert_eq!(*e, (z_hat - other.labels[i].z).powi(2));
+                }
+                // And the check can fail: rewriting one training label's z changes the answers.
+                let mut third = run.clone();
+                let t = p.train[0];
+                third.labels[t].z = 1.0 - third.labels[t].z;
+                let r = predictions(&third, model, features, 0.3, 9).unwrap();
+                assert_ne!(
+                    p.predicted, r.predicted,
+                    "{features:?} {model:?}: a training label is used"
+                );
+            }
+        }
+    }
 }
