@@ -1,7 +1,11 @@
 //! A synthetic teacher that errs like a person, through the real binaries: a short RLHP run whose
 //! oracle is B-Pref's `mistake` teacher records the teacher beside every label, in the labeler's
 //! outbox, its status file and the predictor's database, and it flips exactly the answers its
-//! keyed draws say it flips.
+//! keyed draws say it flips; a run whose oracle is B-Pref's `stoc` teacher answers each pair as
+//! its keyed Boltzmann draw says. (The other teachers' draws are keyed too, but what they answer
+//! also depends on what the outbox does not record: `skip` and `equal` on the pool's mean clip
+//! return, `myopic` on the clips' per-step true rewards, `noisy-slider` on Algorithm 1's
+//! history order; their unit tests in `labeler/src/simulated.rs` check them.)
 
 use rlhps_labeler::simulated::Draws;
 use rlhps_tests::run::Run;
@@ -97,4 +101,88 @@ fn a_run_with_preset_mistake_records_the_teacher_of_every_label() {
     }
     assert_eq!(got_flips, want_flips.len());
     eprintln!("flipped labels (indices): {want_flips:?}");
+}
+
+/// A label of the outbox: creation millisecond, z, left and right true return.
+type Made = (i64, f64, f64, f64);
+
+/// Whether the labels `rows` can be given the label indices `indices`, one each, so that each
+/// label's z is `want(index, label)` (labels of one millisecond, whose order the outbox does not
+/// keep; a handful at most, so a plain search).
+fn assignable(rows: &[Made], indices: &[u64], want: &dyn Fn(u64, &Made) -> f64) -> bool {
+    let Some((first, rest)) = rows.split_first() else {
+        return true;
+    };
+    (0..indices.len()).any(|k| {
+        let mut others = indices.to_vec();
+        let i = others.remove(k);
+        want(i, first) == first.1 && assignable(rest, &others, want)
+    })
+}
+
+#[test]
+fn a_run_with_preset_stoc_answers_with_its_keyed_boltzmann_draws() {
+    let budget = 32;
+    let beta = rlhps_shared::teacher::TeacherPreset::Stoc
+        .model()
+        .beta
+        .expect("stoc is Boltzmann-rational");
+    let config =
+        Run::config("oracle", budget, 200_000, 1.0) + "[labeler.teacher]\npreset = \"stoc\"\n";
+    let run = Run::start_with("teachers-stoc", &config);
+    run.wait("the whole budget in the database", 300, |r| {
+        r.db_counts()["labels"].as_u64().unwrap_or(0) >= budget
+    });
+    let outbox = rusqlite::Connection::open(run.dir.join("labeler-outbox.sqlite")).unwrap();
+    let mut stmt = outbox
+        .prepare(
+            "SELECT created_unix_ms, z, left_return, right_return, teacher FROM made \
+             ORDER BY created_unix_ms",
+        )
+        .unwrap();
+    let rows: Vec<(Made, String)> = stmt
+        .query_map([], |r| {
+            Ok(((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?), r.get(4)?))
+        })
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(rows.len() as u64, budget);
+    assert!(rows.iter().all(|(_, t)| t == "stoc"));
+    let rows: Vec<Made> = rows.into_iter().map(|(m, _)| m).collect();
+    // B-Pref's stoc teacher: left wins when the index's keyed uniform is below
+    // sigmoid(beta (R_left - R_right)); z is 1 or 0, never 0.5.
+    let want = |i: u64, m: &Made| {
+        let p_left = rlhps_shared::reward_net::sigmoid(beta * (m.2 - m.3));
+        if Draws::keyed(SEED, i, 0).choice < p_left {
+            1.0
+        } else {
+            0.0
+        }
+    };
+    let mut start = 0usize;
+    while start < rows.len() {
+        let ms = rows[start].0;
+        let end = start + rows[start..].iter().take_while(|r| r.0 == ms).count();
+        let indices: Vec<u64> = (start as u64..end as u64).collect();
+        assert!(
+            assignable(&rows[start..end], &indices, &want),
+            "labels {start}..{end} (made at {ms} ms) are not the keyed draws' answers: {:?}",
+            &rows[start..end]
+        );
+        start = end;
+    }
+    // How often the draw went against the larger return (what a perfect teacher never does).
+    let against = rows
+        .iter()
+        .filter(|m| m.1 != rlhps_labeler::oracle::oracle_label(m.2, m.3).unwrap())
+        .count();
+    println!(
+        "stoc: {budget} labels as keyed, {against} against the larger return, {} creation-ms groups",
+        {
+            let mut ms: Vec<i64> = rows.iter().map(|m| m.0).collect();
+            ms.dedup();
+            ms.len()
+        }
+    );
 }
