@@ -7,7 +7,9 @@ use rlhps_tests::run::Run;
 use serde_json::json;
 
 /// The SVR predictions may differ from scikit-learn's (both at `tol = 1e-7`) by this much: the
-/// tolerance of `tests/tests/estimator_conformance.rs` (measured 7.5e-7 there).
+/// tolerance of `tests/tests/estimator_conformance.rs` (measured 7.5e-7 there). It also covers
+/// the wire's float32 z (the outbox stores the f32 answer: up to 3e-8 off below 1). Measured
+/// here: 5.6e-8 and 9.0e-8 in two runs (dev-2c, 2026-12-15).
 const SVR_TOL: f64 = 2e-6;
 
 fn by_kind(run: &Run, kind: &str) -> u64 {
