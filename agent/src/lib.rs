@@ -3,6 +3,7 @@
 //! # Layout
 //! - [`normalize`]: observation and reward normalisation (Gymnasium's wrappers).
 //! - [`pipeline`]: segments out to the labeler, reward weights in from the predictor.
+//! - [`pace`]: waiting for the labels a person owes the schedule.
 //! - [`policy`]: the actor-critic and its plain-Rust rollout copy.
 //! - [`rollout`]: the rollout buffer and GAE.
 //! - [`loss`]: PPO's policy and value losses as fused candle ops.
@@ -20,6 +21,7 @@ pub mod loss;
 pub mod metrics;
 pub mod normalize;
 pub mod optim;
+pub mod pace;
 pub mod pipeline;
 pub mod policy;
 pub mod ppo;

@@ -23,6 +23,7 @@ use rlhps_shared::envs::Robot;
 
 use crate::checkpoint;
 use crate::metrics::Metrics;
+use crate::pace::Pacer;
 use crate::pipeline::Pipeline;
 use crate::ppo::{IterationReport, Trainer};
 
@@ -349,6 +350,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     let first_rollout_end = config.agent.ppo.num_steps as u64;
     let mut last_republish = Instant::now();
     let pause_at: Option<u64> = std::env::var(PAUSE_ENV).ok().and_then(|v| v.parse().ok());
+    let mut pacer = learned.then(|| Pacer::new(&run, &config));
     while !trainer.done()
         && !stop.load(Ordering::Relaxed)
         && args.max_iterations.is_none_or(|m| ran < m)
@@ -362,6 +364,19 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                     // Now and then more windows of the last rollout go out (no steps spent): a
                     // labeler that subscribed late (a person's page starting its renderer, a
                     // swap) still gets segments to label.
+                    if last_republish.elapsed() >= REPUBLISH_EVERY {
+                        p.publish_segments(&trainer)?;
+                        last_republish = Instant::now();
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(100));
+                    continue;
+                }
+                if trainer.ensemble.is_some()
+                    && let Some(pacer) = pacer.as_mut()
+                    && pacer.must_wait(trainer.global_step)
+                {
+                    // Paced to a person: no steps until the labels due arrive; meanwhile new
+                    // windows of the last rollout give the page fresh pairs.
                     if last_republish.elapsed() >= REPUBLISH_EVERY {
                         p.publish_segments(&trainer)?;
                         last_republish = Instant::now();
@@ -408,6 +423,10 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
             metrics.record("reward/weights_version", trainer.ensemble_version as f64);
             metrics.record("reward/segments_published", p.published as f64);
             metrics.record("reward/rejected_weights", p.rejected_weights as f64);
+            if let Some(pacer) = &pacer {
+                metrics.record("pace/waited_secs", pacer.waited_secs());
+                metrics.record("pace/waits", pacer.waits() as f64);
+            }
             metrics.dump(trainer.global_step)?;
         }
         bar.set_position(trainer.global_step);
@@ -439,6 +458,9 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     }
     checkpoint::save(&trainer, &ckpt_path)?;
     bar.finish_and_clear();
+    if let Some(pacer) = pacer.as_mut() {
+        pacer.close();
+    }
     if trainer.done() {
         // The one statement that the run is complete, after the checkpoint that holds its last
         // update (rlhps_run::dir).

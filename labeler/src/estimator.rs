@@ -262,6 +262,11 @@ impl Teacher for Estimator {
         self.base.report(status);
     }
 
+    fn person_answers(&self, ctx: &Context<'_>) -> bool {
+        // A person base paces the agent while it answers; the regression answers at once.
+        self.base.person_answers(ctx) && self.base_answers(ctx).unwrap_or(true)
+    }
+
     fn answer(&mut self, pair: Pair<'_>, ctx: &Context<'_>) -> anyhow::Result<Verdict> {
         if self.base_answers(ctx)? {
             return self.base.answer(pair, ctx);

@@ -7,7 +7,7 @@
 //! - [`mse`]: the paper's table of the estimator's MSE, from the labels of real runs.
 //! - [`regression`]: least squares and epsilon-SVR (RBF) with linfa, scikit-learn's defaults.
 //! - [`simulated`]: synthetic teachers that err like people (B-Pref) for oracle and scaled.
-//! - [`schedule`]: how many labels are due by an agent timestep.
+//! - [`schedule`]: how many labels are due by an agent timestep (`rlhps_run::schedule`).
 //! - [`pool`]: the bounded pool of recent segments and pair selection.
 //! - [`human`]: a person in the browser: render thread, HTTP server, the page.
 //! - [`error`]: misconfigurations, which stop the labeler for good.
@@ -26,7 +26,7 @@ pub mod pool;
 pub mod ports;
 pub mod regression;
 pub mod scaled;
-pub mod schedule;
+pub use rlhps_shared::schedule;
 pub mod service;
 pub mod simulated;
 pub mod teacher;

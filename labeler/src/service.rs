@@ -25,7 +25,7 @@ use crate::teacher::{self, Answer, Context, Pair, PoolSegment, Teacher, Verdict}
 /// Outbox file in the run folder.
 pub const OUTBOX_FILE: &str = "labeler-outbox.sqlite";
 /// Status file in the run folder.
-pub const STATUS_FILE: &str = "labeler-status.json";
+pub const STATUS_FILE: &str = rlhps_shared::dir::LABELER_STATUS;
 /// Most labels made or resent per loop turn, so acks and segments keep flowing.
 const BURST: usize = 32;
 /// How often the status file is rewritten.
@@ -43,6 +43,13 @@ pub struct Status {
     pub teacher: String,
     /// Labels made in this run (all kinds, all labeler generations).
     pub labels_made: u64,
+    /// A person answers now (kind human, or the estimator while its human base answers): the
+    /// agent paces itself to the labels (`agent.pace = "auto"`).
+    #[serde(default)]
+    pub person: bool,
+    /// Labels the schedule has due at the newest agent step.
+    #[serde(default)]
+    pub due: u64,
     /// Labels sent but not yet acknowledged.
     pub pending: u64,
     /// Segments in the pool.
@@ -236,6 +243,8 @@ impl Labeler {
             outbox: &self.outbox,
             reference_return,
         };
+        self.status.person = self.teacher.person_answers(&ctx);
+        self.status.due = self.schedule.wanted_by(self.status.agent_step);
         let due = self.teacher.wanted(scheduled, &ctx) as usize;
         for _ in 0..due.min(BURST) {
             let Some((i, j)) = self.pick_pair() else {

@@ -120,6 +120,11 @@ pub trait Teacher {
     /// Adds this teacher's own figures to the status file; `agent_step` and `skipped` (segments
     /// not accepted) are what the loop knows.
     fn report(&self, _status: &mut crate::service::Status) {}
+
+    /// A person gives the answers now (the agent paces itself to them).
+    fn person_answers(&self, _ctx: &Context<'_>) -> bool {
+        false
+    }
 }
 
 /// The teacher of `kind` for a run, restored from the outbox (the scaled oracle's history).

@@ -90,6 +90,21 @@ pub enum LearnedRewardTransform {
     Standardize,
 }
 
+/// Whether the agent waits for the labels its schedule has due (`[agent] pace`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Pace {
+    /// `labels` while a person answers (kind `human`, or `estimator` while its `human` base
+    /// answers; the labeler says so in `labeler-status.json`), `free` for synthetic teachers, which
+    /// keep the schedule by themselves. Switches with the kind on a live swap. The default.
+    Auto,
+    /// The agent takes no environment step while the labels made are more than `pace_slack`
+    /// behind the schedule's due count at the end of its next rollout; it goes on when they arrive.
+    Labels,
+    /// The agent never waits for labels (what every run did before pacing existed).
+    Free,
+}
+
 /// How the labeler picks the pair to ask about.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -312,6 +327,10 @@ pub struct AgentConfig {
     pub segment_len: usize,
     /// Segments sampled from each rollout (learned reward only).
     pub segments_per_rollout: usize,
+    /// Waiting for the labels the schedule has due (learned reward only): auto, labels, free.
+    pub pace: Pace,
+    /// Labels the made count may lag the schedule's due count before a paced agent waits.
+    pub pace_slack: u64,
     /// `[agent.ppo]`.
     pub ppo: PpoConfig,
 }
@@ -384,6 +403,8 @@ impl Default for AgentConfig {
             learned_reward: LearnedRewardTransform::Sigmoid,
             segment_len: 50,
             segments_per_rollout: 8,
+            pace: Pace::Auto,
+            pace_slack: 10,
             ppo: PpoConfig::default(),
         }
     }

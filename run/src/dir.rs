@@ -19,6 +19,61 @@ pub const METRICS: &str = "metrics.csv";
 /// The agent's completion record ([`AgentDone`]).
 pub const AGENT_DONE: &str = "agent-done.json";
 
+/// The labeler's status (`rlhps-labeler` writes it every 200 ms).
+pub const LABELER_STATUS: &str = "labeler-status.json";
+/// The agent's pacing to its person ([`AgentPace`]).
+pub const AGENT_PACE: &str = "agent-pace.json";
+
+/// What the agent reads of [`LABELER_STATUS`] to pace itself (the labeler writes more).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LabelerPace {
+    /// Labels made in the run, every kind and labeler generation.
+    pub labels_made: u64,
+    /// A person answers now (kind human, or the estimator while its human base answers).
+    #[serde(default)]
+    pub person: bool,
+}
+
+/// Reads the labeler's status for pacing (None: no labeler has reported yet, or unreadable).
+pub fn read_labeler_pace(run: &Path) -> Option<LabelerPace> {
+    let text = std::fs::read_to_string(run.join(LABELER_STATUS)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// The agent's pacing, written to [`AGENT_PACE`] whenever it starts or stops waiting (and every
+/// few seconds while it waits), for `deploy/rlhps status` and the person's page.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentPace {
+    /// The agent takes no environment step until more labels arrive.
+    pub waiting: bool,
+    /// Labels made when last looked at.
+    pub labels_made: u64,
+    /// Labels the schedule has due by the end of the agent's next rollout.
+    pub due: u64,
+    /// The agent's step.
+    pub step: u64,
+    /// Seconds the agent waited for labels in this run, every attempt.
+    pub waited_secs: f64,
+    /// Times it started waiting.
+    pub waits: u64,
+}
+
+/// Writes the agent's pacing (atomically).
+pub fn write_agent_pace(run: &Path, pace: &AgentPace) -> std::io::Result<()> {
+    let tmp = run.join(format!("{AGENT_PACE}.tmp"));
+    std::fs::write(
+        &tmp,
+        serde_json::to_string_pretty(pace).map_err(std::io::Error::other)?,
+    )?;
+    std::fs::rename(&tmp, run.join(AGENT_PACE))
+}
+
+/// Reads the agent's pacing (None: never paced).
+pub fn read_agent_pace(run: &Path) -> Option<AgentPace> {
+    let text = std::fs::read_to_string(run.join(AGENT_PACE)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
 /// Why the run stopped for good: `<process>: <reason>`, written by the process that exits with
 /// [`EXIT_CONFIG`] (the supervisor reads it, `deploy/rlhps` shows it; a new run start removes it).
 pub const FATAL: &str = "fatal";

@@ -7,6 +7,8 @@
 //! - [`teacher`]: `[labeler.teacher]`, synthetic teachers that err like people (B-Pref).
 //! - [`robot`]: the five robots and their Gymnasium v5 constants.
 //! - [`kind`]: the labeler kinds.
+//! - [`schedule`]: how many labels should exist at each agent step (the labeler asks by it, the
+//!   agent paces itself to a person by it).
 //! - [`dir`]: the files a run folder holds, and the agent's completion record.
 #![deny(missing_docs)]
 
@@ -14,4 +16,5 @@ pub mod config;
 pub mod dir;
 pub mod kind;
 pub mod robot;
+pub mod schedule;
 pub mod teacher;

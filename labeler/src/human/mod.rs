@@ -331,6 +331,10 @@ impl Teacher for HumanLabeler {
         true
     }
 
+    fn person_answers(&self, _ctx: &Context<'_>) -> bool {
+        true
+    }
+
     fn report(&self, status: &mut Status) {
         self.set_loop_status(status.agent_step, status.skipped_across_reset);
         status.url = Some(self.url.clone());

@@ -1,0 +1,299 @@
+//! An agent paced to its person, on the real binaries (`deploy/rlhps run`): a scripted person
+//! answers through the labeling page's own API at about 1 label/s with a small budget; the agent
+//! waits (no environment steps) whenever the labels made fall behind the schedule, so every label
+//! of the budget is made before the agent ends, and its waits are recorded; a swap to a synthetic
+//! kind stops the waiting at once.
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use rlhps_tests::util::{bin, test_dir};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn deploy(args: &[&str]) -> std::process::Output {
+    Command::new(repo().join("deploy/rlhps"))
+        .args(args)
+        .env("RLHPS_BIN_DIR", bin("rlhps-agent").parent().unwrap())
+        .output()
+        .expect("running deploy/rlhps")
+}
+
+/// A Hopper run a person labels: 16 updates of 1024 steps, `labels` labels, 20 % up front.
+fn config(labels: u64, extra_agent: &str) -> String {
+    format!(
+        "env = \"hopper\"\nseed = 3\n[agent]\ntotal_timesteps = 16384\ncheckpoint_every = 4\nsegment_len = 25\nsegments_per_rollout = 8\npace_slack = 0\n{extra_agent}\n\
+         [agent.ppo]\nnum_steps = 1024\nnum_minibatches = 16\nupdate_epochs = 2\n\
+         [labeler]\nkind = \"human\"\ntotal_labels = {labels}\ninitial_fraction = 0.2\nresend_after_ms = 300\n\
+         [labeler.human]\nport = 0\n\
+         [predictor]\nmin_labels = 2\nepochs_per_round = 1\n"
+    )
+}
+
+struct Run {
+    dir: PathBuf,
+}
+
+impl Run {
+    fn start(name: &str, config_text: &str) -> Run {
+        let root = test_dir(name);
+        let cfg = root.join("test.toml");
+        std::fs::write(&cfg, config_text).unwrap();
+        let dir = root.join("run");
+        let out = deploy(&[
+            "run",
+            "--run",
+            dir.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--detach",
+        ]);
+        assert!(
+            out.status.success(),
+            "deploy/rlhps run failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Run { dir }
+    }
+
+    fn json(&self, file: &str) -> Value {
+        std::fs::read_to_string(self.dir.join(file))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(Value::Null)
+    }
+
+    fn url(&self) -> String {
+        self.json("labeler-status.json")["url"]
+            .as_str()
+            .unwrap_or("")
+            .to_string()
+    }
+
+    /// Steps of the agent's PPO updates (`charts/learning_rate` rows).
+    fn update_steps(&self) -> Vec<u64> {
+        std::fs::read_to_string(self.dir.join("metrics.csv"))
+            .unwrap_or_default()
+            .lines()
+            .filter(|l| l.contains(",charts/learning_rate,"))
+            .filter_map(|l| l.split(',').next()?.parse().ok())
+            .collect()
+    }
+
+    /// (creation ms, kind) of every label made, from the labeler's outbox.
+    fn made(&self) -> Vec<(i64, String)> {
+        let path = self.dir.join("labeler-outbox.sqlite");
+        let Ok(c) = rusqlite::Connection::open_with_flags(
+            &path,
+            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+        ) else {
+            return vec![];
+        };
+        let Ok(mut st) = c.prepare("SELECT created_unix_ms, kind FROM made") else {
+            return vec![];
+        };
+        st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+            .map(|rows| rows.filter_map(Result::ok).collect())
+            .unwrap_or_default()
+    }
+
+    fn log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join("logs").join(format!("{name}.log")))
+            .unwrap_or_default()
+    }
+
+    fn wait(&self, what: &str, secs: u64, mut cond: impl FnMut(&Run) -> bool) {
+        let start = Instant::now();
+        while !cond(self) {
+            assert!(
+                start.elapsed() < Duration::from_secs(secs),
+                "timed out after {secs} s waiting for {what}\nagent:\n{}\nlabeler:\n{}",
+                tail(&self.log("agent")),
+                tail(&self.log("labeler")),
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        let _ = deploy(&["stop", self.dir.to_str().unwrap_or("")]);
+    }
+}
+
+fn tail(s: &str) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(12)..].join("\n")
+}
+
+/// One HTTP/1.1 request to the page; (status, body).
+fn http(url: &str, method: &str, path: &str, body: Option<&str>) -> (u16, String) {
+    let hostport = url
+        .trim_start_matches("http://")
+        .split('/')
+        .next()
+        .unwrap()
+        .to_string();
+    let mut s = TcpStream::connect(&hostport).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let body = body.unwrap_or("");
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {hostport}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut out = String::new();
+    let _ = s.read_to_string(&mut out);
+    let status = out
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = out
+        .split_once("\r\n\r\n")
+        .map_or("", |(_, b)| b)
+        .to_string();
+    (status, body)
+}
+
+/// The scripted person: answers the open pair, one label every `every`, until `n` are saved or
+/// `stop` says so. Returns the labels it saved.
+fn person(run: &Run, n: usize, every: Duration, mut stop: impl FnMut(&Run) -> bool) -> usize {
+    let url = run.url();
+    let mut saved = 0;
+    let start = Instant::now();
+    while saved < n && !stop(run) {
+        assert!(
+            start.elapsed() < Duration::from_secs(400),
+            "the person could not answer {n} labels in time ({saved} saved)\nagent:\n{}",
+            tail(&run.log("agent"))
+        );
+        let (st, body) = http(&url, "GET", "/api/pair?session=script-person-1", None);
+        let v: Value = serde_json::from_str(&body).unwrap_or(Value::Null);
+        let Some(id) = v["pair"]["id"].as_str().filter(|_| st == 200) else {
+            std::thread::sleep(Duration::from_millis(100));
+            continue;
+        };
+        std::thread::sleep(every);
+        let z = if saved % 2 == 0 { 0.8 } else { 0.3 };
+        let (st, body) = http(
+            &url,
+            "POST",
+            "/api/answer",
+            Some(&format!(
+                "{{\"session\": \"script-person-1\", \"pair\": \"{id}\", \"z\": {z}}}"
+            )),
+        );
+        if st == 200 && body.contains("\"saved\":true") {
+            saved += 1;
+        }
+    }
+    saved
+}
+
+#[test]
+fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
+    let run = Run::start("pacing-person", &config(24, ""));
+    run.wait("the labeling page", 60, |r| !r.url().is_empty());
+    // Nobody answers yet: once it has its first weights (2 labels), the agent waits for the
+    // 20 % due up front and takes no steps meanwhile.
+    let given = person(&run, 2, Duration::from_millis(50), |_| false);
+    assert_eq!(given, 2);
+    run.wait("the agent to wait for labels", 120, |r| {
+        r.json("agent-pace.json")["waiting"] == Value::Bool(true)
+    });
+    let steps_waiting = run.update_steps();
+    std::thread::sleep(Duration::from_secs(3));
+    assert_eq!(
+        run.update_steps(),
+        steps_waiting,
+        "a waiting agent takes no environment steps"
+    );
+    let st = deploy(&["status", run.dir.to_str().unwrap()]);
+    let st = String::from_utf8_lossy(&st.stdout).to_string();
+    assert!(st.contains("agent waiting for labels:"), "{st}");
+
+    // The person answers the rest at about 1 label/s; the agent follows them to its end.
+    let rest = person(&run, 22, Duration::from_millis(900), |r| {
+        r.dir.join("agent-done.json").exists()
+    });
+    run.wait("the agent to finish its budget", 240, |r| {
+        r.dir.join("agent-done.json").exists()
+    });
+    assert_eq!(
+        rest, 22,
+        "the agent ended before its person gave the budget"
+    );
+    let made = run.made();
+    assert_eq!(made.len(), 24, "{made:?}");
+    assert!(made.iter().all(|(_, k)| k == "human"), "{made:?}");
+    // Every label was made before the agent's last update.
+    let done = run.json("agent-done.json");
+    let last_label_s = made.iter().map(|(t, _)| *t).max().unwrap() / 1000;
+    assert!(
+        last_label_s <= done["finished_unix"].as_i64().unwrap(),
+        "last label at {last_label_s}, agent done at {done}"
+    );
+    let pace = run.json("agent-pace.json");
+    assert!(pace["waits"].as_u64().unwrap() >= 1, "{pace}");
+    assert!(pace["waited_secs"].as_f64().unwrap() > 3.0, "{pace}");
+    assert_eq!(pace["waiting"], Value::Bool(false), "{pace}");
+    assert_eq!(run.update_steps().len(), 16);
+}
+
+#[test]
+fn a_swap_to_a_synthetic_kind_stops_the_waiting() {
+    let run = Run::start("pacing-swap", &config(40, ""));
+    run.wait("the labeling page", 60, |r| !r.url().is_empty());
+    assert_eq!(person(&run, 2, Duration::from_millis(50), |_| false), 2);
+    run.wait("the agent to wait for labels", 120, |r| {
+        r.json("agent-pace.json")["waiting"] == Value::Bool(true)
+    });
+    let before = run.update_steps().len();
+    let agent = std::fs::read_to_string(run.dir.join("pids/agent.pid")).unwrap();
+    let out = deploy(&[
+        "swap-labeler",
+        run.dir.to_str().unwrap(),
+        "--kind",
+        "scaled",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Synthetic labels catch the schedule up and the agent goes on: no more waiting under
+    // `auto` while no person answers, and the same agent process trains on.
+    run.wait("the agent to train on", 120, |r| {
+        r.json("agent-pace.json")["waiting"] == Value::Bool(false)
+            && r.update_steps().len() > before + 2
+    });
+    assert_eq!(
+        std::fs::read_to_string(run.dir.join("pids/agent.pid")).unwrap(),
+        agent,
+        "the agent never restarted"
+    );
+    assert!(run.made().iter().any(|(_, k)| k == "scaled"));
+}
+
+#[test]
+fn a_free_agent_never_waits_for_its_person() {
+    let run = Run::start("pacing-free", &config(40, "pace = \"free\""));
+    run.wait("the labeling page", 60, |r| !r.url().is_empty());
+    assert_eq!(person(&run, 2, Duration::from_millis(50), |_| false), 2);
+    // With two labels of 40 the free agent trains to its end (the behaviour before pacing).
+    run.wait("the agent to finish", 240, |r| {
+        r.dir.join("agent-done.json").exists()
+    });
+    assert!(run.made().len() < 40);
+    assert!(!run.dir.join("agent-pace.json").exists());
+}
