@@ -8,7 +8,8 @@
 //!   remaining update (the summary says all 8). The agent freezes itself (SIGSTOP) at the exact
 //!   update (`RLHPS_TEST_PAUSE_AFTER_ITERATION`), the test sends SIGTERM, then SIGCONT;
 //! - a SIGKILL of the runner: the next runner closes the dead attempt, and the run's wall time is
-//!   the sum of its attempts' real work;
+//!   the sum of its attempts' real work; a SIGKILL of a run's supervisor: the runner reaps the
+//!   processes that outlived it, records the attempt `stopped`, and the run resumes;
 //! - a second runner on a busy grid is refused, naming the first; a run held by another process
 //!   makes the runner exit with its own status (3), not 0;
 //! - a misspelled `[config]` key and `steps` below one rollout are refused when the grid loads,
@@ -226,6 +227,76 @@ fn a_sigterm_two_updates_before_the_end_leaves_the_run_resumable() {
 #[test]
 fn a_sigterm_one_update_before_the_end_leaves_the_run_resumable() {
     stop_after_update(7);
+}
+
+#[test]
+fn a_killed_supervisor_leaves_nothing_running_and_the_run_resumes() {
+    let root = test_dir("killed-supervisor");
+    let results = root.join("results");
+    let folder = root.join("runs");
+    let grid = grid_file(&root, "sup", 8192, "\"rlhps-24\"", "");
+    let run = folder.join("hopper__rlhps-24__s1");
+    let mut runner = experiment(&grid, &results, &[])
+        .env(PAUSE_ENV, "3")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting deploy/rlhps experiment");
+    let mut agent = 0;
+    wait_for(
+        "the agent to pause after update 3",
+        Duration::from_secs(300),
+        &mut runner,
+        || {
+            agent = pid_file(&run, "agent").unwrap_or(0);
+            agent > 0 && proc_state(agent) == Some('T')
+        },
+    );
+    let pids: Vec<i32> = ["supervisor", "labeler", "predictor"]
+        .iter()
+        .filter_map(|n| pid_file(&run, n))
+        .chain([agent])
+        .collect();
+    assert_eq!(pids.len(), 4, "{pids:?}");
+    // kill -9 of the supervisor: the agent, labeler and predictor outlive it (orphans) until the
+    // runner reaps them (deploy/rlhps run sees the supervisor gone and exits).
+    signal(pids[0], libc::SIGKILL);
+    // The runner SIGTERMs the agent before the labeler; once the labeler is gone the frozen
+    // agent has its SIGTERM pending: let it run to take it (it stops at update 3).
+    let labeler = pids[1];
+    wait_for(
+        "the runner to reap the labeler",
+        Duration::from_secs(60),
+        &mut runner,
+        || matches!(proc_state(labeler), None | Some('Z')),
+    );
+    signal(agent, libc::SIGCONT);
+    let out = runner.wait_with_output().expect("waiting for the runner");
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(130), "{log}");
+    assert!(log.contains("outlived its run"), "{log}");
+    for p in &pids {
+        let s = proc_state(*p);
+        assert!(
+            s.is_none() || s == Some('Z'),
+            "pid {p} still runs ({s:?}) after its run stopped: {log}"
+        );
+    }
+    let a = attempts(&folder, "hopper__rlhps-24__s1");
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(a[0]["outcome"], "stopped", "{a:?}");
+    assert!(!run.join("agent-done.json").exists());
+
+    let out = experiment(&grid, &results, &[]).output().unwrap();
+    let log = text(&out);
+    assert!(out.status.success(), "{log}");
+    let s: Value = serde_json::from_str(
+        &std::fs::read_to_string(results.join("sup/hopper__rlhps-24__s1.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(s["updates"], 8, "{s}");
+    assert_eq!(s["labels"]["scaled"], 24, "{s}");
+    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]

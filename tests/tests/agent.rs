@@ -219,9 +219,15 @@ fn sigterm_stops_after_a_checkpoint_and_resume_finishes() {
             .success()
     );
     let status = child.wait().unwrap();
+    // Stopped before its budget, checkpoint written: exit 75 (resumable), never 0 ("finished").
+    assert_eq!(
+        status.code(),
+        Some(75),
+        "SIGTERM should stop cleanly with the resumable status, got {status}"
+    );
     assert!(
-        status.success(),
-        "SIGTERM should stop cleanly, got {status}"
+        !run.join("agent-done.json").exists(),
+        "a stopped run has no completion record"
     );
     let iterations = read_metrics(&csv)
         .iter()
