@@ -26,12 +26,12 @@ fn deploy(args: &[&str]) -> std::process::Output {
         .expect("running deploy/rlhps")
 }
 
-/// A Hopper run a person labels: 16 updates of 1024 steps, `labels` labels, 20 % up front.
+/// A Hopper run a person labels: 16 updates of 1024 steps, `labels` labels, half up front.
 fn config(labels: u64, extra_agent: &str) -> String {
     format!(
         "env = \"hopper\"\nseed = 3\n[agent]\ntotal_timesteps = 16384\ncheckpoint_every = 4\nsegment_len = 25\nsegments_per_rollout = 8\npace_slack = 0\n{extra_agent}\n\
          [agent.ppo]\nnum_steps = 1024\nnum_minibatches = 16\nupdate_epochs = 2\n\
-         [labeler]\nkind = \"human\"\ntotal_labels = {labels}\ninitial_fraction = 0.2\nresend_after_ms = 300\n\
+         [labeler]\nkind = \"human\"\ntotal_labels = {labels}\ninitial_fraction = 0.5\nresend_after_ms = 300\n\
          [labeler.human]\nport = 0\n\
          [predictor]\nmin_labels = 2\nepochs_per_round = 1\n"
     )
@@ -200,14 +200,28 @@ fn person(run: &Run, n: usize, every: Duration, mut stop: impl FnMut(&Run) -> bo
     saved
 }
 
+/// The person's first labels: until the predictor has published its first weights (it trains
+/// only once a label falls into its training split, which label ids decide: two labels can both
+/// be held out for validation).
+fn first_labels(run: &Run) -> usize {
+    person(run, 20, Duration::from_millis(50), |r| {
+        r.json("predictor-status.json")["weights_version"]
+            .as_u64()
+            .is_some_and(|v| v >= 1)
+    })
+}
+
 #[test]
 fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
     let run = Run::start("pacing-person", &config(24, ""));
     run.wait("the labeling page", 60, |r| !r.url().is_empty());
-    // Nobody answers yet: once it has its first weights (2 labels), the agent waits for the
-    // 20 % due up front and takes no steps meanwhile.
-    let given = person(&run, 2, Duration::from_millis(50), |_| false);
-    assert_eq!(given, 2);
+    // A few labels, until the first weights; then nobody answers: the agent waits for the
+    // half due up front (12) and takes no steps meanwhile.
+    let given = first_labels(&run);
+    assert!(
+        (1..12).contains(&given),
+        "{given} labels before the first weights"
+    );
     run.wait("the agent to wait for labels", 120, |r| {
         r.json("agent-pace.json")["waiting"] == Value::Bool(true)
     });
@@ -223,14 +237,15 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
     assert!(st.contains("agent waiting for labels:"), "{st}");
 
     // The person answers the rest at about 1 label/s; the agent follows them to its end.
-    let rest = person(&run, 22, Duration::from_millis(900), |r| {
+    let rest = person(&run, 24 - given, Duration::from_millis(900), |r| {
         r.dir.join("agent-done.json").exists()
     });
     run.wait("the agent to finish its budget", 240, |r| {
         r.dir.join("agent-done.json").exists()
     });
     assert_eq!(
-        rest, 22,
+        rest,
+        24 - given,
         "the agent ended before its person gave the budget"
     );
     let made = run.made();
@@ -254,7 +269,7 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
 fn a_swap_to_a_synthetic_kind_stops_the_waiting() {
     let run = Run::start("pacing-swap", &config(40, ""));
     run.wait("the labeling page", 60, |r| !r.url().is_empty());
-    assert_eq!(person(&run, 2, Duration::from_millis(50), |_| false), 2);
+    assert!(first_labels(&run) < 10);
     run.wait("the agent to wait for labels", 120, |r| {
         r.json("agent-pace.json")["waiting"] == Value::Bool(true)
     });
@@ -289,8 +304,8 @@ fn a_swap_to_a_synthetic_kind_stops_the_waiting() {
 fn a_free_agent_never_waits_for_its_person() {
     let run = Run::start("pacing-free", &config(40, "pace = \"free\""));
     run.wait("the labeling page", 60, |r| !r.url().is_empty());
-    assert_eq!(person(&run, 2, Duration::from_millis(50), |_| false), 2);
-    // With two labels of 40 the free agent trains to its end (the behaviour before pacing).
+    assert!(first_labels(&run) < 10);
+    // With a few labels of 40 the free agent trains to its end (the behaviour before pacing).
     run.wait("the agent to finish", 240, |r| {
         r.dir.join("agent-done.json").exists()
     });
