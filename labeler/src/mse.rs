@@ -224,7 +224,7 @@ fn train_ensemble(
         hidden: p.hidden,
         members: p.members,
     };
-    let loss = LabelLoss::from(p.loss);
+    let loss = LabelLoss::from(p);
     let pairs = train
         .iter()
         .map(|&i| {

@@ -206,7 +206,7 @@ fn trainer_thread(
 ) -> anyhow::Result<()> {
     let p = &config.predictor;
     let spec = spec(&config);
-    let loss = LabelLoss::from(p.loss);
+    let loss = LabelLoss::from(p);
     let mut trainer = match start {
         Some(flat) => EnsembleTrainer::with_ensemble(
             RewardEnsemble::from_flat(spec.clone(), &flat)?,
@@ -261,6 +261,9 @@ fn trainer_thread(
             val = val.len(),
             loss = format!("{loss_value:.4}"),
             val_accuracy = format!("{acc:.3}"),
+            trusted = trainer
+                .trusted_share()
+                .map_or_else(|| "all".to_string(), |t| format!("{t:.3}")),
             secs = format!("{:.2}", started.elapsed().as_secs_f64()),
             "trained a round"
         );

@@ -88,6 +88,11 @@ pub enum LearnedRewardTransform {
     Sigmoid,
     /// `(r_hat - mean) / std`, zero mean (Christiano et al.'s normalisation).
     Standardize,
+    /// `sigmoid((r_hat - mean) / std)` with the mean and std of the current rollout's own
+    /// predictions: the agent's states always spread over the sigmoid's steep part, however far
+    /// the policy has moved beyond the early predictions that dominate the running statistics.
+    #[serde(rename = "sigmoid-rollout")]
+    SigmoidRollout,
 }
 
 /// Whether the agent waits for the labels its schedule has due (`[agent] pace`).
@@ -115,7 +120,9 @@ pub enum PairSelection {
     Disagreement,
 }
 
-/// The loss the reward ensemble is trained with.
+/// The loss the reward ensemble is trained with (`[predictor] loss`; the formulas are in
+/// `rlhps_shared::reward_net::LabelLoss`). `d = R_hat_left - R_hat_right`, the difference of the
+/// clips' predicted returns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LabelLossKind {
@@ -123,7 +130,107 @@ pub enum LabelLossKind {
     Soft,
     /// z rounded to a hard label first, as the paper's released code does.
     Rounded,
+    /// Llama 2's margin loss: hard Bradley-Terry on the side z prefers, with a margin that grows
+    /// with the strength of the answer, `-log sigmoid(d_w - margin_scale * 2 |z - 0.5|)`
+    /// (`d_w` the winner's predicted return less the loser's); a tie (z = 0.5) is the soft loss.
+    Margin,
+    /// The soft loss on the answers the ensemble trusts (in the style of RIME, Cheng et al.
+    /// 2024): each epoch, a pair whose KL(z || P_ensemble) exceeds `robust_bound` is left out.
+    Robust,
 }
+
+impl LabelLossKind {
+    /// Every loss.
+    pub const ALL: [LabelLossKind; 4] = [
+        LabelLossKind::Soft,
+        LabelLossKind::Rounded,
+        LabelLossKind::Margin,
+        LabelLossKind::Robust,
+    ];
+
+    /// The name in the config.
+    pub const fn name(self) -> &'static str {
+        match self {
+            LabelLossKind::Soft => "soft",
+            LabelLossKind::Rounded => "rounded",
+            LabelLossKind::Margin => "margin",
+            LabelLossKind::Robust => "robust",
+        }
+    }
+}
+
+/// How the synthetic `scaled` teacher turns the two clips' true returns into z (`[labeler]
+/// scaled_rule`; the formulas and edge cases are in `labeler/src/scaled.rs`). Each uses the spread
+/// `s = R_max - R_min` of Algorithm 1, the ceil(0.1 N)-th to ceil(0.9 N)-th of the N returns
+/// labelled so far, the current pair's included.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScaledRule {
+    /// The paper's Algorithm 1: the winner's return normalised on the spread, `z = 0.5 +- 0.5 n`:
+    /// how good the winner is among the returns seen. The default and the paper preset's.
+    #[default]
+    Algorithm1,
+    /// How much better the left clip is: `z = 0.5 + 0.5 clamp((R_left - R_right) / s, -1, 1)`.
+    Margin,
+    /// The probability a Bradley-Terry teacher would give: `z = sigmoid((R_left - R_right) /
+    /// (scaled_tau * s))`.
+    BradleyTerry,
+}
+
+impl ScaledRule {
+    /// Every rule.
+    pub const ALL: [ScaledRule; 3] = [
+        ScaledRule::Algorithm1,
+        ScaledRule::Margin,
+        ScaledRule::BradleyTerry,
+    ];
+
+    /// The name in the config, on the command line and in the label records.
+    pub const fn name(self) -> &'static str {
+        match self {
+            ScaledRule::Algorithm1 => "algorithm1",
+            ScaledRule::Margin => "margin",
+            ScaledRule::BradleyTerry => "bradley-terry",
+        }
+    }
+
+    /// The rule of `name`.
+    pub fn from_name(name: &str) -> Option<ScaledRule> {
+        Self::ALL.into_iter().find(|r| r.name() == name)
+    }
+
+    /// The names, for error messages: `algorithm1, margin, bradley-terry`.
+    pub fn names() -> String {
+        Self::ALL.map(ScaledRule::name).join(", ")
+    }
+
+    /// What a scaled label of `teacher` (`perfect`, `mistake`, `custom:...`) records as its
+    /// teacher under this rule: the teacher's name alone under Algorithm 1 (so every label made
+    /// before the rules existed reads as Algorithm 1's), else `<teacher>;rule=margin` or
+    /// `<teacher>;rule=bradley-terry,tau=<scaled_tau>`.
+    pub fn teacher_record(self, teacher: &str, tau: f64) -> String {
+        match self {
+            ScaledRule::Algorithm1 => teacher.to_string(),
+            ScaledRule::Margin => format!("{teacher};rule=margin"),
+            ScaledRule::BradleyTerry => format!("{teacher};rule=bradley-terry,tau={tau}"),
+        }
+    }
+}
+
+/// The default `[labeler] scaled_tau`: a Bradley-Terry teacher's temperature as a multiple of
+/// the spread. A tenth: a difference of 10 % of the spread is answered 0.73, 30 % 0.95, half the
+/// spread or more is all but hard (0.99), so z is graded over the close pairs, where a binary
+/// answer says least, and clips far apart stay clear preferences.
+pub const DEFAULT_SCALED_TAU: f64 = 0.1;
+
+/// The default `[predictor] margin_scale`: a full-strength answer (z = 0 or 1) asks the winner's
+/// predicted return to exceed the loser's by 1 before the loss flattens (P >= 0.73), the size of
+/// Llama 2's small margins (1/3 to 1 on its four-point scale).
+pub const DEFAULT_MARGIN_SCALE: f64 = 1.0;
+
+/// The default `[predictor] robust_bound`: KL(z || P) above ln 10 (for a hard answer: the
+/// ensemble gives the answered side less than 10 %) leaves the pair out of the epoch.
+pub const DEFAULT_ROBUST_BOUND: f64 = std::f64::consts::LN_10;
 
 /// `[labeler]`: pairs, label schedule and budget.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -149,6 +256,11 @@ pub struct LabelerConfig {
     pub human: HumanConfig,
     /// `[labeler.teacher]`: how the synthetic kinds err (B-Pref's simulated teachers); all off.
     pub teacher: crate::teacher::TeacherConfig,
+    /// How the synthetic `scaled` kind (and the estimator's scaled base) computes z: algorithm1
+    /// (the paper's), margin or bradley-terry; every label records it with its teacher.
+    pub scaled_rule: ScaledRule,
+    /// `scaled_rule = "bradley-terry"`: tau as a multiple of the spread of the returns seen, > 0.
+    pub scaled_tau: f64,
 }
 
 /// Who answers before the estimator takes over.
@@ -267,8 +379,14 @@ pub struct PredictorConfig {
     pub hidden: usize,
     /// Adam step size.
     pub learning_rate: f64,
-    /// Loss.
+    /// Loss: soft, rounded, margin or robust.
     pub loss: LabelLossKind,
+    /// `loss = "margin"`: the margin of a full-strength answer (z = 0 or 1), >= 0; z's margin is
+    /// margin_scale * 2 |z - 0.5|.
+    pub margin_scale: f64,
+    /// `loss = "robust"`: a pair whose KL(z || P_ensemble) exceeds this (nats, > 0) is left out of
+    /// the epoch.
+    pub robust_bound: f64,
     /// Preference pairs per minibatch.
     pub batch_size: usize,
     /// Epochs over all labels per training round.
@@ -292,6 +410,8 @@ impl Default for LabelerConfig {
             estimator: EstimatorConfig::default(),
             human: HumanConfig::default(),
             teacher: crate::teacher::TeacherConfig::default(),
+            scaled_rule: ScaledRule::Algorithm1,
+            scaled_tau: DEFAULT_SCALED_TAU,
         }
     }
 }
@@ -303,6 +423,8 @@ impl Default for PredictorConfig {
             hidden: 64,
             learning_rate: 3e-4,
             loss: LabelLossKind::Soft,
+            margin_scale: DEFAULT_MARGIN_SCALE,
+            robust_bound: DEFAULT_ROBUST_BOUND,
             batch_size: 64,
             epochs_per_round: 4,
             val_fraction: 0.2,
@@ -562,7 +684,24 @@ impl RunConfig {
                 "true returns exist only for a synthetic base: use features = \"clip\" with a person",
             );
         }
+        if !(l.scaled_tau > 0.0 && l.scaled_tau.is_finite()) {
+            return invalid(
+                "labeler.scaled_tau",
+                l.scaled_tau.to_string(),
+                "must be a positive multiple of the spread of the returns seen (default 0.1)",
+            );
+        }
         let teacher = l.teacher.resolve()?;
+        let recorded = l
+            .scaled_rule
+            .teacher_record(&teacher.name(l.teacher.preset), l.scaled_tau);
+        if recorded.len() > crate::teacher::TEACHER_LEN {
+            return Err(ConfigError::Invalid {
+                field: "labeler.scaled_rule",
+                value: recorded,
+                fix: "the teacher and rule a label records must fit 96 bytes: give scaled_tau or the teacher's options with fewer digits",
+            });
+        }
         for (kind, role) in [
             (Some(l.kind), "labeler.kind"),
             (
@@ -594,6 +733,20 @@ impl RunConfig {
                     p.members, p.hidden, p.batch_size, p.val_fraction
                 ),
                 "members, hidden and batch_size must be at least 1 and val_fraction in [0, 0.9)",
+            );
+        }
+        if !(p.margin_scale >= 0.0 && p.margin_scale.is_finite()) {
+            return invalid(
+                "predictor.margin_scale",
+                p.margin_scale.to_string(),
+                "must be a finite number >= 0 (0: hard Bradley-Terry without a margin; default 1)",
+            );
+        }
+        if !(p.robust_bound > 0.0 && p.robust_bound.is_finite()) {
+            return invalid(
+                "predictor.robust_bound",
+                p.robust_bound.to_string(),
+                "must be a positive KL divergence in nats (default ln 10 = 2.30)",
             );
         }
         if self.agent.checkpoint_every == 0 {
@@ -642,6 +795,83 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("divide"), "{e}");
+    }
+
+    #[test]
+    fn scaled_rules_and_losses_round_trip_and_bad_values_are_refused() {
+        for rule in ScaledRule::ALL {
+            for loss in LabelLossKind::ALL {
+                let text = format!(
+                    "[labeler]\nscaled_rule = \"{}\"\nscaled_tau = 0.25\n[predictor]\nloss = \"{}\"\nmargin_scale = 2.0\nrobust_bound = 1.5\n",
+                    rule.name(),
+                    loss.name()
+                );
+                let c = RunConfig::parse(&text, "x").unwrap();
+                assert_eq!((c.labeler.scaled_rule, c.predictor.loss), (rule, loss));
+                assert_eq!(c.labeler.scaled_tau, 0.25);
+                assert_eq!(
+                    (c.predictor.margin_scale, c.predictor.robust_bound),
+                    (2.0, 1.5)
+                );
+                assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+                assert_eq!(ScaledRule::from_name(rule.name()), Some(rule));
+            }
+        }
+        let d = RunConfig::default();
+        assert_eq!(d.labeler.scaled_rule, ScaledRule::Algorithm1);
+        assert_eq!((d.labeler.scaled_tau, d.predictor.margin_scale), (0.1, 1.0));
+        assert!((d.predictor.robust_bound - 10f64.ln()).abs() < 1e-15);
+        let err = |text: &str| RunConfig::parse(text, "x").unwrap_err().to_string();
+        let e = err("[labeler]\nscaled_rule = \"winner\"\n");
+        assert!(
+            e.contains("winner")
+                && e.contains("algorithm1")
+                && e.contains("margin")
+                && e.contains("bradley-terry"),
+            "{e}"
+        );
+        let e = err("[predictor]\nloss = \"hinge\"\n");
+        assert!(e.contains("hinge") && e.contains("robust"), "{e}");
+        for (text, field) in [
+            ("[labeler]\nscaled_tau = 0.0\n", "labeler.scaled_tau"),
+            ("[labeler]\nscaled_tau = -1.0\n", "labeler.scaled_tau"),
+            ("[labeler]\nscaled_tau = inf\n", "labeler.scaled_tau"),
+            (
+                "[predictor]\nmargin_scale = -0.5\n",
+                "predictor.margin_scale",
+            ),
+            (
+                "[predictor]\nmargin_scale = nan\n",
+                "predictor.margin_scale",
+            ),
+            (
+                "[predictor]\nrobust_bound = 0.0\n",
+                "predictor.robust_bound",
+            ),
+        ] {
+            let e = err(text);
+            assert!(e.contains(field), "{text}: {e}");
+        }
+        // The rule goes into the teacher's record; Algorithm 1 records the teacher alone.
+        assert_eq!(
+            ScaledRule::Algorithm1.teacher_record("perfect", 0.1),
+            "perfect"
+        );
+        assert_eq!(
+            ScaledRule::Margin.teacher_record("mistake", 0.1),
+            "mistake;rule=margin"
+        );
+        assert_eq!(
+            ScaledRule::BradleyTerry.teacher_record("perfect", 0.1),
+            "perfect;rule=bradley-terry,tau=0.1"
+        );
+        let e = err(
+            "[labeler]\nscaled_rule = \"bradley-terry\"\nscaled_tau = 0.1234567890123456\n[labeler.teacher]\nbeta = 0.1234567890123456\ngamma = 0.1234567890123456\nskip_threshold = 0.1234567890123456\n",
+        );
+        assert!(
+            e.contains("labeler.scaled_rule") && e.contains("96 bytes"),
+            "{e}"
+        );
     }
 
     #[test]

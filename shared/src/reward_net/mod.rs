@@ -15,8 +15,8 @@
 //!   per-step rewards (ensemble mean or per member).
 //! - `clip`: [`Clip`], [`LabeledPair`], the training data. A clip holds observations and
 //!   actions only, so training on environment rewards is impossible by type.
-//! - `loss`: [`LabelLoss`], soft (cross-entropy against `(z, 1 - z)`) or rounded labels, the
-//!   minibatch layout and the cross-entropy; [`sigmoid`].
+//! - `loss`: [`LabelLoss`], soft (cross-entropy against `(z, 1 - z)`), rounded, margin (Llama 2)
+//!   or robust (RIME-style), the minibatch layout and the cross-entropy; [`sigmoid`].
 //! - `trainer`: [`EnsembleTrainer`], one Adam per member, bootstrap-resampled epochs,
 //!   loss and held-out accuracy.
 //!
@@ -50,7 +50,8 @@
 //! numerically stable log-softmax over `[R_left, R_right]`. `z` is the weight
 //! on the left clip (1: left preferred, 0: right, 0.5: equal). With left target
 //! `t` (see [`LabelLoss::left_target`]) the per-pair loss is
-//! `-(t * log P[left > right] + (1 - t) * log P[right > left])`.
+//! `-(t * log P[left > right] + (1 - t) * log P[right > left])`; the margin loss shifts `R_left -
+//! R_right` by the answer's margin first and the robust loss weights the pairs (`loss.rs`).
 //!
 //! # Training
 //! Every member is trained on its own bootstrap resample (bagging, as in
@@ -73,6 +74,6 @@ mod trainer;
 
 pub use clip::{Clip, LabeledPair};
 pub use ensemble::{LEAKY_SLOPE, RewardEnsemble};
-pub use loss::{LabelLoss, sigmoid};
+pub use loss::{LabelLoss, binary_kl, sigmoid};
 pub use spec::{MEMBER_TENSORS, RewardNetError, RewardNetSpec};
 pub use trainer::EnsembleTrainer;

@@ -5,7 +5,7 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::loss::{batch_loss, build_batch, sigmoid, validate_pairs};
+use super::loss::{batch_loss, binary_kl, build_batch, sigmoid, validate_pairs};
 use super::{LabelLoss, LabeledPair, RewardEnsemble, RewardNetError, RewardNetSpec};
 
 /// Adam's `beta1` (PyTorch default).
@@ -26,6 +26,8 @@ pub struct EnsembleTrainer {
     optimizers: Vec<AdamW>,
     /// Label handling.
     loss: LabelLoss,
+    /// [`LabelLoss::Robust`]: the share of the pairs the last epoch trained on.
+    trusted_share: Option<f64>,
 }
 
 impl std::fmt::Debug for EnsembleTrainer {
@@ -78,7 +80,44 @@ impl EnsembleTrainer {
             ensemble,
             optimizers,
             loss,
+            trusted_share: None,
         })
+    }
+
+    /// Every pair's weight under [`LabelLoss::Robust`] (`None` under the other losses): 1 when
+    /// `KL((z, 1 - z) || (p, 1 - p)) <= bound` with `p` the members' mean `sigmoid(R_left -
+    /// R_right)` now, else 0. The pairs must be valid.
+    pub fn trust(&self, pairs: &[&LabeledPair]) -> Result<Option<Vec<f32>>, RewardNetError> {
+        let LabelLoss::Robust { bound } = self.loss else {
+            return Ok(None);
+        };
+        let members = self.ensemble.members.len();
+        let mut trust = Vec::with_capacity(pairs.len());
+        let all: Vec<usize> = (0..pairs.len()).collect();
+        for idx in all.chunks(EVAL_CHUNK) {
+            let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss, None)?;
+            let mut p_left = vec![0f64; batch.n_pairs];
+            for member in 0..members {
+                let returns = self
+                    .ensemble
+                    .member_returns(member, &batch, false)?
+                    .to_vec2::<f32>()?;
+                for (p, r) in p_left.iter_mut().zip(&returns) {
+                    *p += sigmoid(f64::from(r[0]) - f64::from(r[1]));
+                }
+            }
+            trust.extend(p_left.iter().zip(&batch.z).map(|(&p, &z)| {
+                let kl = binary_kl(f64::from(z), p / members as f64);
+                if kl <= bound { 1.0 } else { 0.0 }
+            }));
+        }
+        Ok(Some(trust))
+    }
+
+    /// [`LabelLoss::Robust`]: the share of the pairs that the last [`Self::train_epoch`] trained
+    /// on (`None` before one, and under the other losses).
+    pub fn trusted_share(&self) -> Option<f64> {
+        self.trusted_share
     }
 
     /// One epoch. For each member in turn: draw `pairs.len()` indices uniformly
@@ -106,12 +145,23 @@ impl EnsembleTrainer {
         }
         validate_pairs(&self.ensemble.spec, pairs)?;
         let n = pairs.len();
+        // Robust: which answers the ensemble trusts, once, before this epoch's first step.
+        let trust = self.trust(pairs)?;
+        if let Some(t) = &trust {
+            self.trusted_share = Some(t.iter().map(|&w| f64::from(w)).sum::<f64>() / n as f64);
+        }
         let mut total = 0f64;
         let mut count = 0usize;
         for member in 0..self.ensemble.members.len() {
             let order: Vec<usize> = (0..n).map(|_| rng.random_range(0..n)).collect();
             for idx in order.chunks(batch_size) {
-                let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss)?;
+                let batch =
+                    build_batch(&self.ensemble.spec, pairs, idx, self.loss, trust.as_deref())?;
+                if batch.weight_sum() == 0.0 {
+                    // Every pair of the minibatch sits the epoch out: no step (Adam would still
+                    // move on its momentum).
+                    continue;
+                }
                 let returns = self.ensemble.member_returns(member, &batch, true)?;
                 let loss = batch_loss(&returns, &batch)?;
                 let value = f64::from(loss.to_scalar::<f32>()?);
@@ -133,26 +183,41 @@ impl EnsembleTrainer {
                 count += idx.len();
             }
         }
+        if count == 0 {
+            return Ok(0.0);
+        }
         Ok(total / count as f64)
     }
 
-    /// Mean per-pair loss over all members and pairs, without updating.
+    /// Mean per-pair loss over all members and pairs, without updating (under
+    /// [`LabelLoss::Robust`], over the pairs trusted now).
     pub fn loss(&self, pairs: &[&LabeledPair]) -> Result<f64, RewardNetError> {
         if pairs.is_empty() {
             return Err(RewardNetError::NoPairs);
         }
         validate_pairs(&self.ensemble.spec, pairs)?;
+        let trust = self.trust(pairs)?;
         let all: Vec<usize> = (0..pairs.len()).collect();
         let mut total = 0f64;
+        let mut weight = 0f64;
         for idx in all.chunks(EVAL_CHUNK) {
-            let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss)?;
+            let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss, trust.as_deref())?;
+            let w = f64::from(batch.weight_sum());
+            if w == 0.0 {
+                continue;
+            }
             for member in 0..self.ensemble.members.len() {
                 let returns = self.ensemble.member_returns(member, &batch, false)?;
                 let loss = batch_loss(&returns, &batch)?.to_scalar::<f32>()?;
-                total += f64::from(loss) * idx.len() as f64;
+                total += f64::from(loss) * w;
             }
+            weight += w;
         }
-        let mean = total / (pairs.len() * self.ensemble.members.len()) as f64;
+        let mean = if weight == 0.0 {
+            0.0
+        } else {
+            total / (weight * self.ensemble.members.len() as f64)
+        };
         if !mean.is_finite() {
             return Err(RewardNetError::NonFiniteResult {
                 what: "loss",
@@ -174,7 +239,7 @@ impl EnsembleTrainer {
         let members = self.ensemble.members.len();
         let mut correct = 0usize;
         for idx in decided.chunks(EVAL_CHUNK) {
-            let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss)?;
+            let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss, None)?;
             let mut p_left = vec![0f64; batch.n_pairs];
             for member in 0..members {
                 let returns = self
@@ -352,6 +417,42 @@ mod tests {
         let accs = synthetic_run(LabelLoss::Soft, 0.0, |d| sigmoid(d / 5.0) as f32, 40);
         check_learning("soft", &accs);
         eprintln!("soft: {:.2?}", start.elapsed());
+    }
+
+    #[test]
+    fn learns_hidden_linear_reward_from_margin_labels() {
+        // The margin rule's answers, z = 0.5 + 0.5 clamp(d / 20, -1, 1), under the margin loss.
+        let accs = synthetic_run(
+            LabelLoss::Margin { scale: 1.0 },
+            0.0,
+            |d| (0.5 + 0.5 * (d / 20.0).clamp(-1.0, 1.0)) as f32,
+            40,
+        );
+        check_learning("margin", &accs);
+    }
+
+    #[test]
+    fn learns_hidden_linear_reward_from_robust_soft_labels() {
+        // Soft answers, about one in ten flipped (by a fractional digit of d), under the robust
+        // loss; the flipped held-out labels cap the accuracy near 0.9, so 8 epochs (deterministic:
+        // 0.88 after them).
+        fn flipped(d: f64) -> f32 {
+            let z = sigmoid(d / 5.0);
+            (if (d.abs() * 1000.0).fract() < 0.1 {
+                1.0 - z
+            } else {
+                z
+            }) as f32
+        }
+        let accs = synthetic_run(
+            LabelLoss::Robust {
+                bound: crate::config::DEFAULT_ROBUST_BOUND,
+            },
+            0.0,
+            flipped,
+            8,
+        );
+        check_learning("robust", &accs);
     }
 
     #[test]
