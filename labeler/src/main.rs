@@ -9,7 +9,9 @@ use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use rlhps_labeler::error::{EXIT_MISCONFIGURED, is_misconfigured, misconfigured};
 
-use rlhps_shared::config::{EstimatorBase, EstimatorFeatures, EstimatorModel, RunConfig};
+use rlhps_shared::config::{
+    EstimatorBase, EstimatorFeatures, EstimatorModel, RunConfig, ScaledRule,
+};
 use rlhps_shared::teacher::TeacherPreset;
 use rlhps_shared::wire::LabelerKind;
 
@@ -77,6 +79,14 @@ struct Args {
     /// Scaled only: z rounded to this slider resolution, dividing 1 (labeler.teacher.z_step).
     #[arg(long)]
     teacher_z_step: Option<f64>,
+    /// How kind scaled (and the estimator's scaled base) computes z: algorithm1 (the paper's),
+    /// margin or bradley-terry (labeler.scaled_rule).
+    #[arg(long, value_name = "RULE")]
+    scaled_rule: Option<String>,
+    /// bradley-terry: tau as a multiple of the spread of the returns seen, > 0
+    /// (labeler.scaled_tau).
+    #[arg(long)]
+    scaled_tau: Option<f64>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -209,6 +219,40 @@ fn apply_teacher_flags(
     Ok(())
 }
 
+/// The command line's scaled rule over the config's (`[labeler] scaled_rule`, `scaled_tau`), for
+/// the kind that answers: only a scaled answer has a rule (kind scaled, or the estimator with a
+/// scaled base).
+fn apply_rule_flags(args: &Args, config: &mut RunConfig, kind: LabelerKind) -> anyhow::Result<()> {
+    if args.scaled_rule.is_none() && args.scaled_tau.is_none() {
+        return Ok(());
+    }
+    let scaled = kind == LabelerKind::Scaled
+        || (kind == LabelerKind::Estimator
+            && config.labeler.estimator.base == EstimatorBase::Scaled);
+    anyhow::ensure!(
+        scaled,
+        "--scaled-rule and --scaled-tau choose how the synthetic scaled teacher computes z, and kind {} \
+         does not answer with it: use kind scaled (or estimator with base scaled), or drop them",
+        kind.name()
+    );
+    let l = &mut config.labeler;
+    if let Some(name) = &args.scaled_rule {
+        l.scaled_rule = ScaledRule::from_name(name).ok_or_else(|| {
+            anyhow::anyhow!(
+                "unknown scaled rule '{name}': choose {}",
+                ScaledRule::names()
+            )
+        })?;
+    }
+    if let Some(tau) = args.scaled_tau {
+        l.scaled_tau = tau;
+    }
+    config
+        .validate()
+        .context("the scaled rule options on the command line")?;
+    Ok(())
+}
+
 fn parse_kind(s: &str) -> anyhow::Result<LabelerKind> {
     LabelerKind::ALL
         .into_iter()
@@ -246,6 +290,7 @@ fn main() -> ExitCode {
         };
         apply_teacher_flags(&args, &mut config, kind)
             .map_err(|e| misconfigured(format!("{e:#}")))?;
+        apply_rule_flags(&args, &mut config, kind).map_err(|e| misconfigured(format!("{e:#}")))?;
         let stop = Arc::new(AtomicBool::new(false));
         for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
             signal_hook::flag::register(sig, Arc::clone(&stop))?;

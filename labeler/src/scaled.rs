@@ -38,24 +38,129 @@
 //!   is above the loser, hence above the minimum), so `z` is on the winner's side; the very
 //!   first pair always gets a hard label (`n = 1`).
 //! * **Non-finite returns** are rejected with [`LabelError`] and are **not** added to `R`.
+//!
+//! # Rules beside Algorithm 1 (issue 17; `[labeler] scaled_rule`)
+//!
+//! Algorithm 1's `z` says how good the winner is among the returns seen, not by how much it
+//! beats the loser. Two rules read `z` as the strength of the preference instead. Both keep
+//! everything above: the same history `R` (the pair's returns appended first), the same bounds,
+//! the same spread `s = R_max - R_min`, the same tie rule and non-finite handling; Algorithm 1
+//! itself ([`scaled_z`]) is unchanged and stays the default.
+//!
+//! * **`margin`**: `z = 0.5 + 0.5 clamp((R_left - R_right) / s, -1, 1)`: a difference of the
+//!   whole spread or more is a hard answer, half of it `0.75` / `0.25`.
+//! * **`bradley-terry`**: `z = sigmoid((R_left - R_right) / tau)` with `tau = scaled_tau * s`
+//!   (default `0.1`, `rlhps_shared::config::DEFAULT_SCALED_TAU`): the probability with which a
+//!   Bradley-Terry teacher whose temperature is a tenth of the spread would prefer the left clip.
+//!
+//! Their edge cases, decided as Algorithm 1's:
+//!
+//! * **Equal returns** (the tie rule): `z = 0.5` exactly.
+//! * **Spread zero** (`R_max` equal to `R_min` under the tie rule): the sign decides, as the
+//!   hard oracle: `1` or `0` for a strict winner, `0.5` on a tie.
+//! * **First label** (`N = 2`): `R_min` and `R_max` are the pair's own returns, so `s = |R_left -
+//!   R_right|`: `margin` answers hard (`1` or `0`), `bradley-terry` `sigmoid(+-1 / scaled_tau)`
+//!   (`0.99995` at the default); equal returns give `0.5`.
+//! * **A winner below `R_min`** (or above `R_max`): its level does not matter, only the
+//!   difference does; where Algorithm 1 answers `0.5`, these rules answer on the winner's side.
+//! * **A simulated teacher's winner** (`simulated.rs`: Boltzmann or myopic, which may pick the
+//!   clip with the smaller true return): the strength comes from the true returns'
+//!   `|R_left - R_right|`, on the drawn winner's side (`0.5 +- 0.5 min(|d| / s, 1)`,
+//!   `0.5 +- (sigmoid(|d| / tau) - 0.5)`), as Algorithm 1 scales the drawn winner's true return.
+//!
+//! Every label records the rule with its teacher ([`Rule::record`]): `perfect` under Algorithm
+//! 1 (so labels from before the rules read as Algorithm 1's), `perfect;rule=margin`,
+//! `mistake;rule=bradley-terry,tau=0.1`.
 
+use rlhps_shared::config::{LabelerConfig, ScaledRule};
+use rlhps_shared::reward_net::sigmoid;
 use rlhps_shared::wire::LabelerKind;
 
 use crate::oracle::{LabelError, Winner, is_tie, winner};
-use crate::teacher::{Answer, Context, Pair, Teacher, Verdict};
+use crate::teacher::{Answer, Context, PERFECT, Pair, Teacher, Verdict};
 
-/// Algorithm 1's scaled synthetic labeler, holding the sorted history `R` of every segment
-/// return labelled so far.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// A scaled rule with its parameter (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Rule {
+    /// The paper's Algorithm 1 ([`scaled_z`]).
+    #[default]
+    Algorithm1,
+    /// `z = 0.5 + 0.5 clamp((R_left - R_right) / s, -1, 1)`.
+    Margin,
+    /// `z = sigmoid((R_left - R_right) / (tau s))`.
+    BradleyTerry {
+        /// The temperature as a multiple of the spread `s`, > 0.
+        tau: f64,
+    },
+}
+
+impl Rule {
+    /// The config's (`[labeler] scaled_rule`, `scaled_tau`).
+    pub fn of(config: &LabelerConfig) -> Rule {
+        match config.scaled_rule {
+            ScaledRule::Algorithm1 => Rule::Algorithm1,
+            ScaledRule::Margin => Rule::Margin,
+            ScaledRule::BradleyTerry => Rule::BradleyTerry {
+                tau: config.scaled_tau,
+            },
+        }
+    }
+
+    /// What a scaled label of `teacher` records as its teacher under this rule
+    /// (`ScaledRule::teacher_record`).
+    pub fn record(self, teacher: &str) -> String {
+        match self {
+            Rule::Algorithm1 => ScaledRule::Algorithm1.teacher_record(teacher, 0.0),
+            Rule::Margin => ScaledRule::Margin.teacher_record(teacher, 0.0),
+            Rule::BradleyTerry { tau } => ScaledRule::BradleyTerry.teacher_record(teacher, tau),
+        }
+    }
+}
+
+/// The scaled synthetic labeler (Algorithm 1, or another [`Rule`]), holding the sorted history
+/// `R` of every segment return labelled so far.
+#[derive(Debug, Clone, PartialEq)]
 pub struct ScaledOracle {
     /// Every return labelled so far (both sides), sorted ascending; all finite.
     returns: Vec<f64>,
+    /// How `z` is computed from the pair and the bounds.
+    rule: Rule,
+    /// The teacher every label records (`perfect`, `perfect;rule=margin`, ...).
+    name: String,
+}
+
+impl Default for ScaledOracle {
+    fn default() -> Self {
+        Self {
+            returns: Vec::new(),
+            rule: Rule::Algorithm1,
+            name: PERFECT.to_string(),
+        }
+    }
 }
 
 impl ScaledOracle {
     /// An oracle with an empty history.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// An oracle answering with `rule` whose history is `returns` (any order; see
+    /// [`Self::with_history`]).
+    pub fn with_rule(
+        rule: Rule,
+        returns: impl IntoIterator<Item = f64>,
+    ) -> Result<Self, LabelError> {
+        Ok(Self {
+            rule,
+            name: rule.record(PERFECT),
+            ..Self::with_history(returns)?
+        })
+    }
+
+    /// The rule it answers with.
+    pub fn rule(&self) -> Rule {
+        self.rule
     }
 
     /// An oracle whose history is `returns` (any order), e.g. to restore the state after a
@@ -68,7 +173,10 @@ impl ScaledOracle {
             return Err(LabelError::NonFiniteHistory { index, value });
         }
         returns.sort_by(f64::total_cmp);
-        Ok(Self { returns })
+        Ok(Self {
+            returns,
+            ..Self::default()
+        })
     }
 
     /// The history `R`, sorted ascending.
@@ -99,14 +207,18 @@ impl ScaledOracle {
         Some((self.returns[k_min - 1], self.returns[k_max - 1]))
     }
 
-    /// Label the pair `(left, right)` with Algorithm 1: append both returns to `R`, then
-    /// compute `z` from the updated percentiles (see the module docs for the edge cases).
+    /// Label the pair `(left, right)` with Algorithm 1 (or the oracle's rule): append both
+    /// returns to `R`, then compute `z` from the updated percentiles (see the module docs for
+    /// the edge cases).
     ///
     /// Errors with [`LabelError::NonFiniteReturn`] if either return is NaN or infinite; the
     /// history is then left unchanged.
     pub fn label(&mut self, left: f64, right: f64) -> Result<f64, LabelError> {
         // Validate first so a bad pair never enters the history.
-        winner(left, right)?;
+        let win = winner(left, right)?;
+        if self.rule != Rule::Algorithm1 {
+            return self.label_winner(left, right, win);
+        }
         self.insert(left);
         self.insert(right);
         match self.bounds() {
@@ -116,9 +228,9 @@ impl ScaledOracle {
         }
     }
 
-    /// Algorithm 1 with the winner given: append both returns to `R`, then `z` for `win` from
-    /// the updated percentiles ([`scaled_z`]). `label(l, r)` is `label_winner(l, r, winner(l,
-    /// r))`.
+    /// The oracle's rule with the winner given: append both returns to `R`, then `z` for `win`
+    /// from the updated percentiles ([`scaled_z`] for Algorithm 1, else [`rule_z`]).
+    /// `label(l, r)` is `label_winner(l, r, winner(l, r))`.
     ///
     /// Errors with [`LabelError::NonFiniteReturn`] if either return is NaN or infinite; the
     /// history is then left unchanged.
@@ -127,7 +239,7 @@ impl ScaledOracle {
         self.insert(left);
         self.insert(right);
         Ok(match self.bounds() {
-            Some((r_min, r_max)) => scaled_z(win, left, right, r_min, r_max),
+            Some((r_min, r_max)) => rule_z(self.rule, win, left, right, r_min, r_max),
             None => 0.5,
         })
     }
@@ -186,10 +298,44 @@ pub fn scaled_z(win: Winner, left: f64, right: f64, r_min: f64, r_max: f64) -> f
     0.5 + sign * 0.5 * n
 }
 
-/// The RLHPS teacher: Algorithm 1 on the clips' true returns.
+/// `z` under `rule` when `win` is the winner of `(left, right)` (whoever has the larger return),
+/// given the bounds `(r_min, r_max)`: [`scaled_z`] for [`Rule::Algorithm1`], else the module
+/// docs' formulas, on the winner's side, with the strength from `|left - right|` on the spread
+/// `r_max - r_min`: `0.5` for [`Winner::Equal`], the hard answer for a degenerate spread. The
+/// returns must be finite.
+pub fn rule_z(rule: Rule, win: Winner, left: f64, right: f64, r_min: f64, r_max: f64) -> f64 {
+    let sign = match win {
+        _ if rule == Rule::Algorithm1 => return scaled_z(win, left, right, r_min, r_max),
+        Winner::Equal => return 0.5,
+        Winner::Left => 1.0,
+        Winner::Right => -1.0,
+    };
+    // Halved, as in scaled_z, so that huge finite returns cannot overflow.
+    let span = 0.5 * r_max - 0.5 * r_min;
+    let degenerate = !r_min.is_finite()
+        || !r_max.is_finite()
+        || is_tie(r_min, r_max)
+        || span.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater);
+    if degenerate {
+        return 0.5 + sign * 0.5;
+    }
+    let half_diff = (0.5 * left - 0.5 * right).abs();
+    match rule {
+        Rule::Algorithm1 | Rule::Margin => 0.5 + sign * 0.5 * (half_diff / span).min(1.0),
+        // sigmoid(+-x) rather than 0.5 +- (sigmoid(x) - 0.5): the true winner's z is exactly
+        // sigmoid((R_left - R_right) / tau).
+        Rule::BradleyTerry { tau } => sigmoid(sign * half_diff / (tau * span)),
+    }
+}
+
+/// The RLHPS teacher: Algorithm 1 (or another rule) on the clips' true returns.
 impl Teacher for ScaledOracle {
     fn kind(&self) -> LabelerKind {
         LabelerKind::Scaled
+    }
+
+    fn teacher_name(&self) -> &str {
+        &self.name
     }
 
     fn answer(&mut self, pair: Pair<'_>, _ctx: &Context<'_>) -> anyhow::Result<Verdict> {
@@ -356,6 +502,169 @@ mod tests {
         let mut a = inc.clone();
         let mut b = restored;
         assert_eq!(a.label(2.0, 8.0), b.label(2.0, 8.0));
+    }
+
+    const MARGIN: Rule = Rule::Margin;
+    const BT: Rule = Rule::BradleyTerry { tau: 0.1 };
+
+    fn rule_label(rule: Rule, left: f64, right: f64, r_min: f64, r_max: f64) -> f64 {
+        rule_z(
+            rule,
+            winner(left, right).unwrap(),
+            left,
+            right,
+            r_min,
+            r_max,
+        )
+    }
+
+    #[test]
+    fn rules_first_label() {
+        // R = [1, 3] after the pair (3, 1): R_min = 1, R_max = 3, s = 2 = |d|.
+        // margin: 0.5 + 0.5 min(2 / 2, 1) = 1. bradley-terry: sigmoid(2 / (0.1 * 2)) =
+        // sigmoid(10) = 0.9999546021312976.
+        let mut m = ScaledOracle::with_rule(MARGIN, []).unwrap();
+        assert_eq!(m.label(3.0, 1.0), Ok(1.0));
+        assert_eq!(m.returns(), &[1.0, 3.0]);
+        assert_eq!(
+            ScaledOracle::with_rule(MARGIN, [])
+                .unwrap()
+                .label(-2.0, 5.0),
+            Ok(0.0)
+        );
+        let z = ScaledOracle::with_rule(BT, []).unwrap().label(3.0, 1.0);
+        assert!(z.is_ok_and(|z| close(z, 0.999_954_602_131_297_6)), "{z:?}");
+        let z = ScaledOracle::with_rule(BT, []).unwrap().label(1.0, 3.0);
+        assert!(
+            z.is_ok_and(|z| close(z, 1.0 - 0.999_954_602_131_297_6)),
+            "{z:?}"
+        );
+        // Equal returns on the first label: spread zero and a tie, 0.5.
+        for rule in [MARGIN, BT] {
+            let mut o = ScaledOracle::with_rule(rule, []).unwrap();
+            assert_eq!(o.label(2.0, 2.0), Ok(0.5));
+            assert_eq!(o.label(2.0, 2.0 + 1e-12), Ok(0.5), "tie tolerance");
+            assert_eq!(o.len(), 4);
+        }
+    }
+
+    #[test]
+    fn rules_interior_and_clamped() {
+        // History 1..=18, pair (19, 10) then (6, 7): bounds (3, 17), s = 14 (as in
+        // percentile_ranks_trim_for_larger_n). The first pair: bounds (2, 17), s = 15, d = 9:
+        // margin 0.5 + 0.5 * 9/15 = 0.8; bradley-terry sigmoid(9 / 1.5) = sigmoid(6).
+        let history = || (1..=18).map(f64::from);
+        let mut m = ScaledOracle::with_rule(MARGIN, history()).unwrap();
+        let z = m.label(19.0, 10.0);
+        assert!(z.is_ok_and(|z| close(z, 0.8)), "{z:?}");
+        // (6, 7): d = -1, margin 0.5 - 0.5/14 = 0.4642857142857143.
+        let z = m.label(6.0, 7.0);
+        assert!(z.is_ok_and(|z| close(z, 0.5 - 0.5 / 14.0)), "{z:?}");
+        assert_eq!(m.bounds(), Some((3.0, 17.0)));
+        let mut b = ScaledOracle::with_rule(BT, history()).unwrap();
+        let z = b.label(19.0, 10.0);
+        assert!(z.is_ok_and(|z| close(z, sigmoid(6.0))), "{z:?}");
+        // (6, 7): sigmoid(-1 / 1.4) = 0.32865254651727005.
+        let z = b.label(6.0, 7.0);
+        assert!(z.is_ok_and(|z| close(z, 0.328_652_546_517_270_05)), "{z:?}");
+        // A difference beyond the spread is clamped (margin), near-hard (bradley-terry).
+        assert_eq!(rule_label(MARGIN, 15.0, 3.0, 0.0, 10.0), 1.0);
+        assert_eq!(rule_label(MARGIN, 3.0, 15.0, 0.0, 10.0), 0.0);
+        assert_eq!(rule_label(MARGIN, 1.0, 6.0, 0.0, 10.0), 0.25);
+        assert!(close(rule_label(BT, 15.0, 3.0, 0.0, 10.0), sigmoid(12.0)));
+        // Algorithm 1 through rule_z is scaled_z itself.
+        assert_eq!(rule_label(Rule::Algorithm1, 1.0, 2.5, 0.0, 10.0), 0.375);
+    }
+
+    #[test]
+    fn rules_winner_below_p10_keeps_its_side() {
+        // History 10..=27, pair (1, 0): R_min = 1, R_max = 25, s = 24. Algorithm 1 gives 0.5
+        // (the winner is at R_min); margin 0.5 + 0.5 / 24 = 0.5208333333333334; bradley-terry
+        // sigmoid(1 / 2.4) = 0.6026853379784917.
+        let history = || (10..=27).map(f64::from);
+        let mut a = ScaledOracle::with_history(history()).unwrap();
+        assert_eq!(a.label(1.0, 0.0), Ok(0.5));
+        let z = ScaledOracle::with_rule(MARGIN, history())
+            .unwrap()
+            .label(1.0, 0.0);
+        assert!(z.is_ok_and(|z| close(z, 0.5 + 0.5 / 24.0)), "{z:?}");
+        let z = ScaledOracle::with_rule(BT, history())
+            .unwrap()
+            .label(1.0, 0.0);
+        assert!(z.is_ok_and(|z| close(z, 0.602_685_337_978_491_7)), "{z:?}");
+        // Strictly below R_min (bounds (1, 25), pair (0.5, 0.25)): on the winner's side.
+        assert!(close(
+            rule_label(MARGIN, 0.5, 0.25, 1.0, 25.0),
+            0.5 + 0.5 * 0.25 / 24.0
+        ));
+        assert!(rule_label(BT, 0.25, 0.5, 1.0, 25.0) < 0.5);
+    }
+
+    #[test]
+    fn rules_spread_zero_answer_the_sign() {
+        // Twenty 5s, pair (6, 5): R_min = R_max = 5, the hard answer; ties 0.5.
+        for rule in [MARGIN, BT] {
+            let mut o = ScaledOracle::with_rule(rule, vec![5.0; 20]).unwrap();
+            assert_eq!(o.label(6.0, 5.0), Ok(1.0), "{rule:?}");
+            assert_eq!(o.label(4.0, 5.0), Ok(0.0), "{rule:?}");
+            assert_eq!(o.label(5.0, 5.0), Ok(0.5), "{rule:?}");
+            assert_eq!(rule_label(rule, 2.0, 3.0, 1.0, 1.0 + 1e-12), 0.0);
+        }
+    }
+
+    #[test]
+    fn rules_scale_a_drawn_winner_on_its_side() {
+        // A simulated teacher draws the right clip although left has the larger return: the
+        // strength is |d| / s, on the right's side. Bounds (0, 10), pair (4, 2).
+        assert!(close(
+            rule_z(MARGIN, Winner::Right, 4.0, 2.0, 0.0, 10.0),
+            0.5 - 0.5 * 0.2
+        ));
+        assert!(close(
+            rule_z(BT, Winner::Right, 4.0, 2.0, 0.0, 10.0),
+            sigmoid(-2.0)
+        ));
+        assert_eq!(rule_z(BT, Winner::Equal, 4.0, 2.0, 0.0, 10.0), 0.5);
+        // Huge returns do not overflow.
+        let big = f64::MAX;
+        assert!(close(
+            rule_z(MARGIN, Winner::Left, 0.5 * big, 0.0, -big, big),
+            0.5 + 0.5 * 0.25
+        ));
+    }
+
+    #[test]
+    fn rules_record_with_the_teacher_and_keep_the_history() {
+        assert_eq!(ScaledOracle::new().teacher_name(), PERFECT);
+        assert_eq!(
+            ScaledOracle::with_history([1.0]).unwrap().teacher_name(),
+            PERFECT
+        );
+        assert_eq!(
+            ScaledOracle::with_rule(MARGIN, []).unwrap().teacher_name(),
+            "perfect;rule=margin"
+        );
+        assert_eq!(
+            ScaledOracle::with_rule(BT, []).unwrap().teacher_name(),
+            "perfect;rule=bradley-terry,tau=0.1"
+        );
+        assert_eq!(
+            ScaledOracle::with_rule(Rule::Algorithm1, []).unwrap(),
+            ScaledOracle::new()
+        );
+        // Each rule keeps the same history as Algorithm 1.
+        let pairs = [(3.0, -1.0), (7.5, 2.0), (0.0, 0.0), (-4.0, 9.0), (1.0, 1.5)];
+        let mut a = ScaledOracle::new();
+        let mut m = ScaledOracle::with_rule(MARGIN, []).unwrap();
+        for (l, r) in pairs {
+            assert!(a.label(l, r).is_ok() && m.label(l, r).is_ok());
+        }
+        assert_eq!(a.returns(), m.returns());
+        let mut c = rlhps_shared::config::LabelerConfig::default();
+        assert_eq!(Rule::of(&c), Rule::Algorithm1);
+        c.scaled_rule = ScaledRule::BradleyTerry;
+        c.scaled_tau = 0.3;
+        assert_eq!(Rule::of(&c), Rule::BradleyTerry { tau: 0.3 });
     }
 
     #[test]

@@ -18,7 +18,8 @@
 //! 5. `oracle`: `z` = 1, 0 or 0.5 for the winner; `scaled`: Algorithm 1 scales the winner's
 //!    **true** return on the percentiles of every true return labelled so far (its history is
 //!    the outbox's, so a restarted labeler goes on with the same scale; myopia and Boltzmann only
-//!    choose the winner);
+//!    choose the winner); under the `margin` and `bradley-terry` rules (`scaled.rs`) the
+//!    strength is the true returns' `|R_left - R_right|` on the spread, on the winner's side;
 //! 6. **mistake**: with probability `mistake`, `z -> 1 - z` (B-Pref flips the label);
 //! 7. `scaled` only: **z_noise** adds `N(0, z_noise^2)` to `z`, clamped to `[0, 1]`, and
 //!    **z_step** rounds `z` to the nearest multiple of the step.
@@ -44,7 +45,7 @@ use rlhps_shared::wire::LabelerKind;
 #[cfg(doc)]
 use crate::oracle::OracleTeacher;
 use crate::oracle::{LabelError, Winner, winner};
-use crate::scaled::ScaledOracle;
+use crate::scaled::{Rule, ScaledOracle};
 use crate::teacher::{Answer, Context, Pair, Teacher, Verdict};
 
 /// Salt of the teachers' random streams (other users of the run's seed draw other streams).
@@ -129,20 +130,22 @@ pub struct SimulatedTeacher {
 
 impl SimulatedTeacher {
     /// A teacher of `kind` (oracle or scaled) erring as `model`, recording `name`, with the run's
-    /// `seed`; `history` is every true return labelled so far (the scaled oracle's `R`).
+    /// `seed`; `history` is every true return labelled so far (the scaled oracle's `R`) and
+    /// `rule` the scaled oracle's rule (unused by kind oracle).
     pub fn new(
         kind: LabelerKind,
         model: TeacherModel,
         name: String,
         seed: u64,
         history: Vec<f64>,
+        rule: Rule,
     ) -> anyhow::Result<Self> {
         model
             .check_kind(kind)
             .map_err(|fix| anyhow::anyhow!("kind {}: {fix}", kind.name()))?;
         let base = match kind {
             LabelerKind::Oracle => Base::Oracle,
-            LabelerKind::Scaled => Base::Scaled(ScaledOracle::with_history(history)?),
+            LabelerKind::Scaled => Base::Scaled(ScaledOracle::with_rule(rule, history)?),
             other => anyhow::bail!(
                 "a simulated teacher answers as oracle or scaled, not {}",
                 other.name()
@@ -315,7 +318,15 @@ mod tests {
     }
 
     fn teacher(kind: LabelerKind, model: TeacherModel) -> SimulatedTeacher {
-        SimulatedTeacher::new(kind, model, model.name(None), 7, Vec::new()).unwrap()
+        SimulatedTeacher::new(
+            kind,
+            model,
+            model.name(None),
+            7,
+            Vec::new(),
+            Rule::Algorithm1,
+        )
+        .unwrap()
     }
 
     /// Answers of `t` to every pair, the draws keyed by the pair's index.
@@ -382,6 +393,35 @@ mod tests {
                 within_binomial(flipped, shown, 0.2),
                 "{kind:?}: {flipped} of {shown}"
             );
+        }
+    }
+
+    #[test]
+    fn mistake_flips_the_new_rules_answers_too() {
+        // Under margin and bradley-terry, a mistake is z -> 1 - z of the rule's own answer, with
+        // the same draws as under Algorithm 1.
+        let pairs = clips(2000, 6);
+        let model = TeacherModel {
+            mistake: 0.2,
+            ..Default::default()
+        };
+        for rule in [Rule::Margin, Rule::BradleyTerry { tau: 0.1 }] {
+            let make = |m: TeacherModel| {
+                SimulatedTeacher::new(LabelerKind::Scaled, m, "x".into(), 7, Vec::new(), rule)
+                    .unwrap()
+            };
+            let perfect = answers(&mut make(TeacherModel::default()), &pairs);
+            let noisy = answers(&mut make(model), &pairs);
+            let mut reference = ScaledOracle::with_rule(rule, []).unwrap();
+            for (i, ((p, n), (l, r))) in perfect.iter().zip(&noisy).zip(&pairs).enumerate() {
+                let (p, n) = (p.unwrap(), n.unwrap());
+                assert_eq!(
+                    p.to_bits(),
+                    reference.label(ret(l), ret(r)).unwrap().to_bits()
+                );
+                let flipped = Draws::keyed(7, i as u64, 0).mistake < 0.2;
+                assert_eq!(n, if flipped { 1.0 - p } else { p }, "{rule:?} pair {i}");
+            }
         }
     }
 
@@ -572,9 +612,16 @@ mod tests {
         }
         .resolve()
         .unwrap();
-        let e = SimulatedTeacher::new(LabelerKind::Oracle, model, "x".into(), 0, Vec::new())
-            .unwrap_err()
-            .to_string();
+        let e = SimulatedTeacher::new(
+            LabelerKind::Oracle,
+            model,
+            "x".into(),
+            0,
+            Vec::new(),
+            Rule::Algorithm1,
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("use kind scaled"), "{e}");
     }
 

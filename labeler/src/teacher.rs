@@ -141,18 +141,27 @@ pub fn build(
             model.check_kind(kind).map_err(|fix| {
                 crate::error::misconfigured(format!("kind {}: {fix}", kind.name()))
             })?;
+            // The scaled kind's rule (`[labeler] scaled_rule`), recorded with the teacher; kind
+            // oracle answers 1, 0 or 0.5 whatever the rule.
+            let rule = crate::scaled::Rule::of(&config.labeler);
+            let name = match kind {
+                LabelerKind::Scaled => rule.record(&model.name(t.preset)),
+                _ => model.name(t.preset),
+            };
             match (kind, model.is_perfect()) {
                 // Every option off: today's teachers, untouched.
                 (LabelerKind::Oracle, true) => Box::new(crate::oracle::OracleTeacher),
-                (_, true) => Box::new(crate::scaled::ScaledOracle::with_history(
+                (_, true) => Box::new(crate::scaled::ScaledOracle::with_rule(
+                    rule,
                     outbox.returns()?,
                 )?),
                 (_, false) => Box::new(crate::simulated::SimulatedTeacher::new(
                     kind,
                     model,
-                    model.name(t.preset),
+                    name,
                     config.seed,
                     outbox.returns()?,
+                    rule,
                 )?),
             }
         }
@@ -300,6 +309,35 @@ mod tests {
         other.seed += 1;
         let (d, _) = run(LabelerKind::Scaled, &other, 300);
         assert_ne!(a, d, "another seed draws otherwise");
+    }
+
+    #[test]
+    fn the_scaled_rule_answers_and_is_recorded_with_the_teacher() {
+        let c = RunConfig::parse("[labeler]\nscaled_rule = \"margin\"\n", "test").unwrap();
+        let (got, name) = run(LabelerKind::Scaled, &c, 200);
+        assert_eq!(name, "perfect;rule=margin");
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut reference =
+            crate::scaled::ScaledOracle::with_rule(crate::scaled::Rule::Margin, []).unwrap();
+        for v in &got {
+            let (l, r) = (segment(&mut rng, 0), segment(&mut rng, 1));
+            let want = reference.label(l.true_return, r.true_return).unwrap();
+            assert!(matches!(v, Verdict::Label(a) if a.z.to_bits() == want.to_bits()));
+        }
+        let c = RunConfig::parse(
+            "[labeler]\nscaled_rule = \"bradley-terry\"\nscaled_tau = 0.2\n[labeler.teacher]\npreset = \"mistake\"\n",
+            "test",
+        )
+        .unwrap();
+        let (_, name) = run(LabelerKind::Scaled, &c, 10);
+        assert_eq!(name, "mistake;rule=bradley-terry,tau=0.2");
+        // Kind oracle answers hard whatever the rule, and records the teacher alone.
+        let (got, name) = run(LabelerKind::Oracle, &c, 50);
+        assert_eq!(name, "mistake");
+        assert!(
+            got.iter()
+                .all(|v| matches!(v, Verdict::Label(a) if [0.0, 0.5, 1.0].contains(&a.z)))
+        );
     }
 
     #[test]
