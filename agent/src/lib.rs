@@ -6,7 +6,9 @@
 //! - [`pace`]: waiting for the labels a person owes the schedule.
 //! - [`policy`]: the actor-critic and its plain-Rust rollout copy.
 //! - [`rollout`]: the rollout buffer and GAE.
-//! - [`loss`]: PPO's policy and value losses as fused candle ops.
+//! - [`loss`]: PPO's policy and value losses (plain-slice terms, and as fused candle ops).
+//! - [`kernels`]: the matrix product and elementwise loops of the update (CPU-dispatched).
+//! - [`minibatch`]: one PPO minibatch of both networks, forward and backward, in plain Rust.
 //! - [`optim`]: Adam with global gradient-norm clipping.
 //! - [`ppo`]: the PPO learner ([`ppo::Trainer`]).
 //! - [`checkpoint`]: safetensors checkpoints that resume exactly.
@@ -17,8 +19,10 @@
 
 pub mod checkpoint;
 pub mod instant;
+pub mod kernels;
 pub mod loss;
 pub mod metrics;
+pub mod minibatch;
 pub mod normalize;
 pub mod optim;
 pub mod pace;

@@ -39,6 +39,97 @@ fn slice<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
 
 const LOG_SQRT_2PI: f32 = 0.918_938_5;
 
+/// The clipped surrogate of one minibatch over borrowed slices: what the candle op and the
+/// plain-Rust update ([`crate::minibatch`]) both compute.
+pub struct PolicyTerms<'a> {
+    /// `[B * A]`, as sampled (unclipped).
+    pub actions: &'a [f32],
+    /// `[B]`, the log-probabilities at sampling time.
+    pub old_logprob: &'a [f32],
+    /// `[B]`, normalised advantages.
+    pub adv: &'a [f32],
+    /// Action length `A`.
+    pub act_dim: usize,
+    /// PPO's clip coefficient.
+    pub clip: f32,
+}
+
+impl PolicyTerms<'_> {
+    /// Per-sample `(logratio, ratio, unclipped term active)`.
+    fn ratios<'s>(
+        &'s self,
+        mean: &'s [f32],
+        logstd: &'s [f32],
+    ) -> impl Iterator<Item = (f32, f32, bool)> + 's {
+        let inv_var: Vec<f32> = logstd.iter().map(|l| (-2.0 * l).exp()).collect();
+        let logstd_sum: f32 = logstd.iter().sum();
+        let k = self.act_dim as f32;
+        (0..self.adv.len()).map(move |i| {
+            let row = i * self.act_dim..(i + 1) * self.act_dim;
+            let z2: f32 = self.actions[row.clone()]
+                .iter()
+                .zip(&mean[row])
+                .zip(&inv_var)
+                .map(|((a, m), iv)| (a - m) * (a - m) * iv)
+                .sum();
+            let newlogprob = -0.5 * z2 - logstd_sum - k * LOG_SQRT_2PI;
+            let logratio = newlogprob - self.old_logprob[i];
+            let ratio = logratio.exp();
+            let pg1 = -self.adv[i] * ratio;
+            let pg2 = -self.adv[i] * ratio.clamp(1.0 - self.clip, 1.0 + self.clip);
+            (logratio, ratio, pg1 >= pg2)
+        })
+    }
+
+    /// The loss (mean over the minibatch) and its ratio diagnostics.
+    pub fn value(&self, mean: &[f32], logstd: &[f32]) -> (f32, RatioStats) {
+        let b = self.adv.len() as f64;
+        let mut loss = 0.0f64;
+        let mut stats = RatioStats::default();
+        for (i, (logratio, ratio, _)) in self.ratios(mean, logstd).enumerate() {
+            let pg1 = -self.adv[i] * ratio;
+            let pg2 = -self.adv[i] * ratio.clamp(1.0 - self.clip, 1.0 + self.clip);
+            loss += f64::from(pg1.max(pg2));
+            stats.old_approx_kl -= f64::from(logratio);
+            stats.approx_kl += f64::from(ratio - 1.0 - logratio);
+            stats.clipped += usize::from((ratio - 1.0).abs() > self.clip);
+        }
+        stats.old_approx_kl /= b;
+        stats.approx_kl /= b;
+        ((loss / b) as f32, stats)
+    }
+
+    /// `g_out` times the loss's gradient in `mean` (`[B * A]`) and `logstd` (`[A]`), written
+    /// over `d_mean` and `d_logstd`.
+    pub fn gradient(
+        &self,
+        mean: &[f32],
+        logstd: &[f32],
+        g_out: f32,
+        d_mean: &mut [f32],
+        d_logstd: &mut [f32],
+    ) {
+        let b = self.adv.len() as f32;
+        let inv_var: Vec<f32> = logstd.iter().map(|l| (-2.0 * l).exp()).collect();
+        d_mean.fill(0.0);
+        d_logstd.fill(0.0);
+        for (i, (_, ratio, unclipped_active)) in self.ratios(mean, logstd).enumerate() {
+            // dL/dr: -A/B where the unclipped term is active (inside the clip range the two
+            // terms are equal and the clamp passes the gradient), 0 where the clamp binds.
+            if !unclipped_active {
+                continue;
+            }
+            let g = g_out * (-self.adv[i] / b) * ratio; // dL/dlogprob
+            for k in 0..self.act_dim {
+                let j = i * self.act_dim + k;
+                let diff = self.actions[j] - mean[j];
+                d_mean[j] += g * diff * inv_var[k];
+                d_logstd[k] += g * (diff * diff * inv_var[k] - 1.0);
+            }
+        }
+    }
+}
+
 struct PolicyLoss {
     actions: Vec<f32>,
     old_logprob: Vec<f32>,
@@ -49,28 +140,14 @@ struct PolicyLoss {
 }
 
 impl PolicyLoss {
-    /// Per-sample ratio and whether the unclipped term is the active one.
-    fn ratios(&self, mean: &[f32], logstd: &[f32]) -> Vec<(f32, f32, bool)> {
-        let inv_var: Vec<f32> = logstd.iter().map(|l| (-2.0 * l).exp()).collect();
-        let logstd_sum: f32 = logstd.iter().sum();
-        let k = self.act_dim as f32;
-        (0..self.adv.len())
-            .map(|i| {
-                let row = i * self.act_dim..(i + 1) * self.act_dim;
-                let z2: f32 = self.actions[row.clone()]
-                    .iter()
-                    .zip(&mean[row])
-                    .zip(&inv_var)
-                    .map(|((a, m), iv)| (a - m) * (a - m) * iv)
-                    .sum();
-                let newlogprob = -0.5 * z2 - logstd_sum - k * LOG_SQRT_2PI;
-                let logratio = newlogprob - self.old_logprob[i];
-                let ratio = logratio.exp();
-                let pg1 = -self.adv[i] * ratio;
-                let pg2 = -self.adv[i] * ratio.clamp(1.0 - self.clip, 1.0 + self.clip);
-                (logratio, ratio, pg1 >= pg2)
-            })
-            .collect()
+    fn terms(&self) -> PolicyTerms<'_> {
+        PolicyTerms {
+            actions: &self.actions,
+            old_logprob: &self.old_logprob,
+            adv: &self.adv,
+            act_dim: self.act_dim,
+            clip: self.clip,
+        }
     }
 }
 
@@ -87,24 +164,11 @@ impl CustomOp2 for PolicyLoss {
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (mean, logstd) = (slice(s1, l1, "mean")?, slice(s2, l2, "logstd")?);
-        let r = self.ratios(mean, logstd);
-        let b = r.len() as f64;
-        let mut loss = 0.0f64;
-        let mut stats = RatioStats::default();
-        for (i, &(logratio, ratio, _)) in r.iter().enumerate() {
-            let pg1 = -self.adv[i] * ratio;
-            let pg2 = -self.adv[i] * ratio.clamp(1.0 - self.clip, 1.0 + self.clip);
-            loss += f64::from(pg1.max(pg2));
-            stats.old_approx_kl -= f64::from(logratio);
-            stats.approx_kl += f64::from(ratio - 1.0 - logratio);
-            stats.clipped += usize::from((ratio - 1.0).abs() > self.clip);
-        }
-        stats.old_approx_kl /= b;
-        stats.approx_kl /= b;
+        let (loss, stats) = self.terms().value(mean, logstd);
         if let Ok(mut s) = self.stats.lock() {
             *s = stats;
         }
-        Ok((CpuStorage::F32(vec![(loss / b) as f32]), Shape::from(())))
+        Ok((CpuStorage::F32(vec![loss]), Shape::from(())))
     }
 
     fn bwd(
@@ -117,25 +181,10 @@ impl CustomOp2 for PolicyLoss {
         let g_out = grad_res.to_scalar::<f32>()?;
         let mean_v: Vec<f32> = mean.flatten_all()?.to_vec1()?;
         let logstd_v: Vec<f32> = logstd.flatten_all()?.to_vec1()?;
-        let r = self.ratios(&mean_v, &logstd_v);
-        let b = r.len() as f32;
-        let inv_var: Vec<f32> = logstd_v.iter().map(|l| (-2.0 * l).exp()).collect();
         let mut d_mean = vec![0.0f32; mean_v.len()];
         let mut d_logstd = vec![0.0f32; logstd_v.len()];
-        for (i, &(_, ratio, unclipped_active)) in r.iter().enumerate() {
-            // dL/dr: -A/B where the unclipped term is active (inside the clip range the two
-            // terms are equal and the clamp passes the gradient), 0 where the clamp binds.
-            if !unclipped_active {
-                continue;
-            }
-            let g = g_out * (-self.adv[i] / b) * ratio; // dL/dlogprob
-            for k in 0..self.act_dim {
-                let j = i * self.act_dim + k;
-                let diff = self.actions[j] - mean_v[j];
-                d_mean[j] += g * diff * inv_var[k];
-                d_logstd[k] += g * (diff * diff * inv_var[k] - 1.0);
-            }
-        }
+        self.terms()
+            .gradient(&mean_v, &logstd_v, g_out, &mut d_mean, &mut d_logstd);
         Ok((
             Some(Tensor::from_vec(d_mean, mean.shape(), mean.device())?),
             Some(Tensor::from_vec(d_logstd, logstd.shape(), logstd.device())?),
@@ -172,18 +221,22 @@ pub fn policy_loss(
     )
 }
 
-struct ValueLoss {
-    returns: Vec<f32>,
-    old_values: Vec<f32>,
-    clip: Option<f32>,
+/// The (clipped, when `clip` is `Some`) value loss of one minibatch over borrowed slices.
+pub struct ValueTerms<'a> {
+    /// `[B]`, the returns (targets).
+    pub returns: &'a [f32],
+    /// `[B]`, the values at rollout time.
+    pub old_values: &'a [f32],
+    /// The clip of the value change, or `None` for the plain squared error.
+    pub clip: Option<f32>,
 }
 
-impl ValueLoss {
+impl ValueTerms<'_> {
     /// Per-sample `(loss term, dterm/dv / 2)`.
-    fn terms<'a>(&'a self, v: &'a [f32]) -> impl Iterator<Item = (f32, f32)> + 'a {
+    fn terms<'s>(&'s self, v: &'s [f32]) -> impl Iterator<Item = (f32, f32)> + 's {
         v.iter()
-            .zip(&self.returns)
-            .zip(&self.old_values)
+            .zip(self.returns)
+            .zip(self.old_values)
             .map(move |((&v, &r), &old)| {
                 let unclipped = (v - r) * (v - r);
                 match self.clip {
@@ -203,6 +256,36 @@ impl ValueLoss {
                 }
             })
     }
+
+    /// `0.5 mean(term)`.
+    pub fn value(&self, v: &[f32]) -> f32 {
+        let sum: f64 = self.terms(v).map(|(t, _)| f64::from(t)).sum();
+        (0.5 * sum / v.len() as f64) as f32
+    }
+
+    /// `g_out` times the loss's gradient in `v`, written over `d_v`.
+    pub fn gradient(&self, v: &[f32], g_out: f32, d_v: &mut [f32]) {
+        let b = v.len() as f32;
+        for (d, (_, g)) in d_v.iter_mut().zip(self.terms(v)) {
+            *d = g_out * g / b;
+        }
+    }
+}
+
+struct ValueLoss {
+    returns: Vec<f32>,
+    old_values: Vec<f32>,
+    clip: Option<f32>,
+}
+
+impl ValueLoss {
+    fn terms(&self) -> ValueTerms<'_> {
+        ValueTerms {
+            returns: &self.returns,
+            old_values: &self.old_values,
+            clip: self.clip,
+        }
+    }
 }
 
 impl CustomOp1 for ValueLoss {
@@ -212,9 +295,8 @@ impl CustomOp1 for ValueLoss {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let v = slice(s, l, "value")?;
-        let sum: f64 = self.terms(v).map(|(t, _)| f64::from(t)).sum();
         Ok((
-            CpuStorage::F32(vec![(0.5 * sum / v.len() as f64) as f32]),
+            CpuStorage::F32(vec![self.terms().value(v)]),
             Shape::from(()),
         ))
     }
@@ -222,8 +304,8 @@ impl CustomOp1 for ValueLoss {
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
         let g_out = grad_res.to_scalar::<f32>()?;
         let v: Vec<f32> = arg.flatten_all()?.to_vec1()?;
-        let b = v.len() as f32;
-        let grad: Vec<f32> = self.terms(&v).map(|(_, d)| g_out * d / b).collect();
+        let mut grad = vec![0.0f32; v.len()];
+        self.terms().gradient(&v, g_out, &mut grad);
         Ok(Some(Tensor::from_vec(grad, arg.shape(), arg.device())?))
     }
 }

@@ -55,7 +55,7 @@ impl Adam {
     }
 
     /// Clips the gradients of `vars` to a global norm of `max_norm` (as `clip_grad_norm_`, with
-    /// its 1e-6) and takes one Adam step of size `lr`.
+    /// its 1e-6) and takes one Adam step of size `lr`; the `Var`s get the new values.
     pub fn step(
         &mut self,
         vars: &[&Var],
@@ -71,7 +71,32 @@ impl Adam {
             };
             flat.push(g);
         }
-        let grad_norm = flat
+        let stats = self.step_flat(&flat, lr, max_norm);
+        self.write_back(vars)?;
+        Ok(stats)
+    }
+
+    /// The parameters as the optimiser holds them (flattened, in the order of `new`'s `vars`):
+    /// what [`Adam::step_flat`] updates.
+    pub fn params(&self) -> &[Vec<f32>] {
+        &self.params
+    }
+
+    /// [`Adam::step`] on gradients given flat, one per parameter in `new`'s order, without
+    /// touching the `Var`s (call [`Adam::write_back`] when they are needed).
+    ///
+    /// # Panics
+    /// If `grads` does not have the parameters' shapes (a caller's bug).
+    pub fn step_flat(&mut self, grads: &[Vec<f32>], lr: f64, max_norm: f64) -> StepStats {
+        assert!(
+            grads.len() == self.params.len()
+                && grads
+                    .iter()
+                    .zip(&self.params)
+                    .all(|(g, p)| g.len() == p.len()),
+            "Adam::step_flat: gradients do not match the parameters"
+        );
+        let grad_norm = grads
             .iter()
             .flat_map(|g| g.iter())
             .map(|&x| f64::from(x) * f64::from(x))
@@ -84,23 +109,25 @@ impl Adam {
         let bc2_sqrt = (1.0 - b2.powi(self.t as i32)).sqrt();
         let step_size = (lr / bc1) as f32;
         let (b1, b2, eps, bc2_sqrt) = (b1 as f32, b2 as f32, self.eps as f32, bc2_sqrt as f32);
-        for (i, v) in vars.iter().enumerate() {
+        for (i, g) in grads.iter().enumerate() {
             let p = &mut self.params[i];
             let (m, s) = (&mut self.m[i], &mut self.v[i]);
-            for (((p, g), m), s) in p
-                .iter_mut()
-                .zip(&flat[i])
-                .zip(m.iter_mut())
-                .zip(s.iter_mut())
-            {
+            for (((p, g), m), s) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(s.iter_mut()) {
                 let g = g * clip;
                 *m = b1 * *m + (1.0 - b1) * g;
                 *s = b2 * *s + (1.0 - b2) * g * g;
                 *p -= step_size * *m / (s.sqrt() / bc2_sqrt + eps);
             }
+        }
+        StepStats { grad_norm }
+    }
+
+    /// Writes the optimiser's parameters into `vars` (the same list, in the same order, as `new`).
+    pub fn write_back(&self, vars: &[&Var]) -> candle_core::Result<()> {
+        for (v, p) in vars.iter().zip(&self.params) {
             v.set(&Tensor::from_slice(p, v.shape(), v.device())?)?;
         }
-        Ok(StepStats { grad_norm })
+        Ok(())
     }
 }
 

@@ -224,13 +224,9 @@ impl ActorSnapshot {
         a.extend_from_slice(obs);
         let last = self.layers.len() - 1;
         for (i, (w, bias, inp, out)) in self.layers.iter().enumerate() {
-            b.clear();
-            b.extend_from_slice(bias);
-            for (o, acc) in b.iter_mut().enumerate() {
-                let row = &w[o * inp..(o + 1) * inp];
-                *acc += row.iter().zip(a.iter()).map(|(x, y)| x * y).sum::<f32>();
-            }
-            debug_assert_eq!(b.len(), *out);
+            debug_assert_eq!(a.len(), *inp);
+            b.resize(*out, 0.0);
+            crate::kernels::matvec(w, a, bias, b);
             if i < last {
                 for x in b.iter_mut() {
                     *x = fast_tanh::tanh_f32(*x);

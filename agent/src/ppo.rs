@@ -3,11 +3,10 @@
 //! the clipped surrogate and the clipped value loss.
 
 use std::collections::VecDeque;
-use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use anyhow::Context;
-use candle_core::{Device, Tensor, Var};
+use candle_core::Var;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -17,7 +16,7 @@ use rlhps_shared::config::{LearnedRewardTransform, RewardSource, RunConfig};
 use rlhps_shared::envs::{Env, EnvState};
 use rlhps_shared::reward_net::RewardEnsemble;
 
-use crate::loss::{self, RatioStats};
+use crate::minibatch::{Coefficients, Minibatch, Workspace};
 use crate::normalize::{ObsNormalizer, RewardNormalizer, RunningMeanStd};
 use crate::optim::Adam;
 use crate::policy::ActorCritic;
@@ -399,20 +398,7 @@ impl Trainer {
                 // r_hat(o_t, a_t) of the ensemble mean, normalised to zero mean and unit variance
                 // with running statistics (Christiano et al. normalise the predictor's output).
                 let r = ensemble.step_rewards(&self.raw.obs, &self.raw.act, n)?;
-                for &x in &r {
-                    self.learned_rms.update(&[f64::from(x)]);
-                }
-                let (m, sd) = (
-                    self.learned_rms.mean[0],
-                    (self.learned_rms.var[0] + 1e-8).sqrt(),
-                );
-                let sigmoid = self.config.agent.learned_reward == LearnedRewardTransform::Sigmoid;
-                r.iter()
-                    .map(|&x| {
-                        let z = (f64::from(x) - m) / sd;
-                        if sigmoid { 1.0 / (1.0 + (-z).exp()) } else { z }
-                    })
-                    .collect()
+                learned_rewards(&r, &mut self.learned_rms, self.config.agent.learned_reward)
             }
         };
         self.buffer.rewards.clear();
@@ -434,11 +420,8 @@ impl Trainer {
         for (_, o) in final_obs {
             all.extend_from_slice(o);
         }
-        let rows = n + 1 + final_obs.len();
-        let values: Vec<f32> = self
-            .policy
-            .value(&Tensor::from_vec(all, (rows, obs_dim), &Device::Cpu)?)?
-            .to_vec1()?;
+        let mut critic = Workspace::new(obs_dim, self.env.act_dim(), ppo.hidden);
+        let values = critic.values(self.adam.params(), &all);
         self.buffer.values.extend_from_slice(&values[..n]);
         let gamma = ppo.gamma as f32;
         for (i, (step, _)) in final_obs.iter().enumerate() {
@@ -469,9 +452,13 @@ impl Trainer {
         let mut b_inds: Vec<usize> = (0..n).collect();
         let mut stats = UpdateStats::default();
         let (mut clipped, mut counted) = (0usize, 0usize);
-        let ratio_stats = Arc::new(Mutex::new(RatioStats::default()));
-        let clip = ppo.clip_coef as f32;
-        let dev = Device::Cpu;
+        let mut workspace = Workspace::new(obs_dim, act_dim, ppo.hidden);
+        let coefficients = Coefficients {
+            clip: ppo.clip_coef as f32,
+            clip_vloss: ppo.clip_vloss,
+            vf_coef: ppo.vf_coef as f32,
+            ent_coef: ppo.ent_coef as f32,
+        };
         let (mut mb_obs, mut mb_actions) = (
             Vec::with_capacity(mb_size * obs_dim),
             Vec::with_capacity(mb_size * act_dim),
@@ -508,47 +495,32 @@ impl Trainer {
                     }
                 }
                 let b = mb_inds.len();
-                let obs = Tensor::from_slice(&mb_obs, (b, obs_dim), &dev)?;
 
-                // ALGO LOGIC: the clipped surrogate and the (clipped) value loss, each one fused
-                // op (`loss.rs`; checked against the op-by-op form in the tests below).
-                let mean = self.policy.actor_mean(&obs)?;
-                let logstd = self.policy.logstd.as_tensor();
-                let pg_loss = loss::policy_loss(
-                    &mean,
-                    logstd,
-                    &mb_actions,
-                    &mb_logprobs,
-                    &mb_adv,
-                    clip,
-                    &ratio_stats,
-                )?;
-                let newvalue = self.policy.value(&obs)?;
-                let v_loss = loss::value_loss(
-                    &newvalue,
-                    &mb_returns,
-                    &mb_values,
-                    ppo.clip_vloss.then_some(clip),
-                )?;
-                let mut loss = (&pg_loss + (&v_loss * ppo.vf_coef)?)?;
-                if ppo.ent_coef != 0.0 {
-                    let ent = (logstd.sum_all()? + entropy_const(act_dim))?;
-                    loss = (loss - (ent * ppo.ent_coef)?)?;
-                }
-                let grads = loss.backward()?;
-                let step = self.adam.step(&var_refs, &grads, lr, ppo.max_grad_norm)?;
+                // ALGO LOGIC: the clipped surrogate and the (clipped) value loss, forward and
+                // backward through both networks in plain Rust (`minibatch.rs`; equal to the
+                // candle graph's losses and gradients in its tests), then Adam.
+                let mb = Minibatch {
+                    obs: &mb_obs,
+                    actions: &mb_actions,
+                    logprobs: &mb_logprobs,
+                    advantages: &mb_adv,
+                    returns: &mb_returns,
+                    values: &mb_values,
+                };
+                let losses = workspace.step(self.adam.params(), &mb, coefficients);
+                let step = self.adam.step_flat(&workspace.grads, lr, ppo.max_grad_norm);
 
                 // Diagnostics, as CleanRL logs them.
-                let r = ratio_stats.lock().map(|g| *g).unwrap_or_default();
-                clipped += r.clipped;
+                clipped += losses.ratio.clipped;
                 counted += b;
-                stats.old_approx_kl = r.old_approx_kl;
-                stats.approx_kl = r.approx_kl;
-                stats.policy_loss = f64::from(pg_loss.to_scalar::<f32>()?);
-                stats.value_loss = f64::from(v_loss.to_scalar::<f32>()?);
+                stats.old_approx_kl = losses.ratio.old_approx_kl;
+                stats.approx_kl = losses.ratio.approx_kl;
+                stats.policy_loss = f64::from(losses.policy);
+                stats.value_loss = f64::from(losses.value);
                 stats.grad_norm = step.grad_norm;
             }
         }
+        self.adam.write_back(&var_refs)?;
         stats.entropy = self.entropy()?;
         stats.clipfrac = clipped as f64 / counted.max(1) as f64;
         stats.explained_variance = explained_variance(&self.buffer.values, &self.buffer.returns);
@@ -614,6 +586,34 @@ impl Trainer {
     }
 }
 
+/// The learner's rewards from the ensemble's predictions `r` of one rollout: standardised with
+/// the running statistics of every prediction so far (updated here) or, for `sigmoid-rollout`,
+/// with this rollout's own, then through the sigmoid unless `standardize`.
+fn learned_rewards(
+    r: &[f32],
+    rms: &mut RunningMeanStd,
+    transform: LearnedRewardTransform,
+) -> Vec<f64> {
+    for &x in r {
+        rms.update(&[f64::from(x)]);
+    }
+    let (m, sd) = if transform == LearnedRewardTransform::SigmoidRollout {
+        let k = r.len().max(1) as f64;
+        let m = r.iter().map(|&x| f64::from(x)).sum::<f64>() / k;
+        let var = r.iter().map(|&x| (f64::from(x) - m).powi(2)).sum::<f64>() / k;
+        (m, (var + 1e-8).sqrt())
+    } else {
+        (rms.mean[0], (rms.var[0] + 1e-8).sqrt())
+    };
+    let sigmoid = transform != LearnedRewardTransform::Standardize;
+    r.iter()
+        .map(|&x| {
+            let z = (f64::from(x) - m) / sd;
+            if sigmoid { 1.0 / (1.0 + (-z).exp()) } else { z }
+        })
+        .collect()
+}
+
 /// `0.5 + 0.5 ln(2 pi)` per action dimension: the Gaussian entropy without the log-stds.
 fn entropy_const(act_dim: usize) -> f64 {
     act_dim as f64 * (0.5 + 0.5 * (2.0 * std::f64::consts::PI).ln())
@@ -648,6 +648,53 @@ impl TapStream for ChaCha8Rng {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn learned_reward_transforms_use_running_or_rollout_statistics() {
+        let early: Vec<f32> = (0..100).map(|i| (i as f32 * 0.37).sin()).collect();
+        // A later rollout whose predictions all lie far above the early ones.
+        let late: Vec<f32> = early.iter().map(|x| x + 5.0).collect();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let spread = |v: &[f64]| {
+            v.iter().copied().fold(f64::MIN, f64::max) - v.iter().copied().fold(f64::MAX, f64::min)
+        };
+        let mut running = RunningMeanStd::new(1);
+        // A long history of early predictions (as a run's first rollouts), then the late ones.
+        for _ in 0..30 {
+            learned_rewards(&early, &mut running, LearnedRewardTransform::Sigmoid);
+        }
+        let squashed = learned_rewards(&late, &mut running, LearnedRewardTransform::Sigmoid);
+        // Against the running statistics the late states all sit on the sigmoid's flat top.
+        assert!(
+            mean(&squashed) > 0.95 && spread(&squashed) < 0.1,
+            "{squashed:?}"
+        );
+        let mut rollout = RunningMeanStd::new(1);
+        for _ in 0..30 {
+            learned_rewards(&early, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+        }
+        let spread_out =
+            learned_rewards(&late, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+        // Against their own rollout they spread over the steep part, around 0.5, in (0, 1).
+        assert!((mean(&spread_out) - 0.5).abs() < 0.05, "{spread_out:?}");
+        assert!(spread(&spread_out) > 0.5);
+        assert!(spread_out.iter().all(|&x| x > 0.0 && x < 1.0));
+        // ... and a constant shift of every prediction changes nothing.
+        let again = learned_rewards(&early, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+        for (a, b) in again.iter().zip(&spread_out) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+        // Both kept the running statistics up to date.
+        assert!((rollout.count - running.count - 100.0).abs() < 1e-6);
+        let z = learned_rewards(&late, &mut running, LearnedRewardTransform::Standardize);
+        assert!(z.iter().any(|&x| x > 1.0), "standardize is not squashed");
+        let cfg = RunConfig::parse("[agent]\nlearned_reward = \"sigmoid-rollout\"\n", "test")
+            .expect("sigmoid-rollout parses");
+        assert_eq!(
+            cfg.agent.learned_reward,
+            LearnedRewardTransform::SigmoidRollout
+        );
+    }
 
     #[test]
     fn explained_variance_of_perfect_and_useless_critics() {
