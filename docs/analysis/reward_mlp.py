@@ -1,6 +1,7 @@
 """The predictor's reward MLP in numpy, for offline analyses of a finished run's labels.
 
-2 x 64 hidden units, LeakyReLU 0.01, the soft Bradley-Terry loss on z, Adam 3e-4, batches of 64,
+2 x 64 hidden units, LeakyReLU 0.01, the soft Bradley-Terry loss on z (or another of the predictor's
+losses, `train(loss=...)`), Adam 3e-4, batches of 64,
 one member: the predictor's defaults (shared/src/reward_net/), without its ensemble and its
 validation split. Used by reward_input_ablation.py, teacher_answers.py and reward_terms.py
 (which evaluates a run's saved ensemble, read by `load_ensemble`, with `forward`).
@@ -114,21 +115,62 @@ def backward(p, cache, g):
     return [gw1, gb1, gw2, gb2, gw3, gb3]
 
 
-def train(rng, xl, xr, z, train_idx, epochs):
-    """Fits the MLP on the pairs train_idx of (xl, xr, z); returns its parameters."""
+def sigmoid(x):
+    with np.errstate(over='ignore'):
+        return 1 / (1 + np.exp(-x))
+
+
+def kl(t, p):
+    """KL((t, 1 - t) || (p, 1 - p)), 0 log 0 = 0."""
+    p = np.clip(p, 1e-12, 1 - 1e-12)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        a = np.where(t > 0, t * np.log(t / p), 0.0)
+        b = np.where(t < 1, (1 - t) * np.log((1 - t) / (1 - p)), 0.0)
+    return a + b
+
+
+def loss_grad(loss, z, d, weight=None, margin_scale=1.0):
+    """dLoss/dd of each pair's loss (d = R_left - R_right), divided by the batch's count, for the
+    predictor's losses (shared/src/reward_net/loss.rs): soft, rounded, margin (-log sigmoid(s d -
+    margin_scale 2|z - 0.5|) on the winning side s, soft on ties), robust (soft, weighted 0/1)."""
+    if loss == 'soft':
+        return (sigmoid(d) - z) / len(z)
+    if loss == 'rounded':
+        return (sigmoid(d) - (z >= 0.5)) / len(z)
+    if loss == 'margin':
+        s = np.sign(z - 0.5)
+        m = margin_scale * 2 * np.abs(z - 0.5)
+        g = np.where(s == 0, sigmoid(d) - 0.5, -s * sigmoid(m - s * d))
+        return g / len(z)
+    if loss == 'robust':
+        return weight * (sigmoid(d) - z) / max(weight.sum(), 1.0)
+    raise ValueError(loss)
+
+
+def train(rng, xl, xr, z, train_idx, epochs, loss='soft', margin_scale=1.0, robust_bound=2.3):
+    """Fits the MLP on the pairs train_idx of (xl, xr, z) with `loss` (default: the soft
+    cross-entropy); returns its parameters. `robust` keeps, each epoch, the pairs whose KL(z ||
+    sigmoid(d)) under the parameters at the epoch's start is at most robust_bound."""
     steps = xl.shape[1]
     p = init(rng, xl.shape[-1])
     m = [np.zeros_like(q) for q in p]
     v = [np.zeros_like(q) for q in p]
     t = 0
+    trust = np.ones(len(z))
     for _ in range(epochs):
+        if loss == 'robust':
+            d_all = forward(p, xl[train_idx])[0].sum(1) - forward(p, xr[train_idx])[0].sum(1)
+            trust = np.zeros(len(z))
+            trust[train_idx] = (kl(z[train_idx], sigmoid(d_all)) <= robust_bound).astype(float)
         idx = rng.permutation(train_idx)
         for b in range(0, len(idx), 64):
             bi = idx[b:b + 64]
+            if loss == 'robust' and trust[bi].sum() == 0:
+                continue
             rl, cl = forward(p, xl[bi])
             rr, cr = forward(p, xr[bi])
             d = rl.sum(1) - rr.sum(1)
-            gd = (1 / (1 + np.exp(-d)) - z[bi]) / len(bi)
+            gd = loss_grad(loss, z[bi], d, trust[bi], margin_scale)
             gl = backward(p, cl, np.repeat(gd[:, None], steps, 1))
             gr = backward(p, cr, np.repeat(-gd[:, None], steps, 1))
             t += 1
