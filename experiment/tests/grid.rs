@@ -4,86 +4,18 @@
 //! recorded with its reason and the grid goes on; `--status` and the report read the results.
 //! And the report rebuilt from committed summaries alone (tests/fixtures/results).
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// The release binaries beside rlhps-experiment (`deploy/rlhps test` builds them all first).
-fn bin_dir() -> PathBuf {
-    let dir = Path::new(env!("CARGO_BIN_EXE_rlhps-experiment"))
-        .parent()
-        .expect("the binary's folder")
-        .to_path_buf();
-    for b in ["rlhps-agent", "rlhps-labeler", "rlhps-predictor"] {
-        assert!(
-            dir.join(b).is_file(),
-            "{} is missing: build the binaries first (`cargo build --release --workspace --bins`, as `deploy/rlhps test` does)",
-            dir.join(b).display()
-        );
-    }
-    dir
-}
-
-fn test_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rlhps-exp-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("creating the test folder");
-    d
-}
-
-fn deploy(args: &[&str]) -> Command {
-    let mut c = Command::new(repo().join("deploy/rlhps"));
-    c.args(args).env("RLHPS_BIN_DIR", bin_dir());
-    c
-}
-
-fn output(mut c: Command) -> Output {
-    c.output().expect("running deploy/rlhps")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn attempts(grid: &Path, run: &str) -> Vec<Value> {
-    let p = grid.join(".experiment").join(format!("{run}.json"));
-    let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    let v: Value = serde_json::from_str(&t).expect("attempts json");
-    v["attempts"].as_array().cloned().unwrap_or_default()
-}
-
-/// Steps of the agent's per-iteration rows (`charts/learning_rate`).
-fn iteration_steps(run: &Path) -> Vec<u64> {
-    let t = std::fs::read_to_string(run.join("metrics.csv")).unwrap_or_default();
-    t.lines()
-        .filter(|l| l.contains(",charts/learning_rate,"))
-        .filter_map(|l| l.split(',').next()?.parse().ok())
-        .collect()
-}
+use common::{attempts, deploy, output, repo, test_dir, text, update_steps, wait_for};
 
 fn last_step(run: &Path) -> u64 {
-    iteration_steps(run).last().copied().unwrap_or(0)
-}
-
-fn wait_for(what: &str, timeout: Duration, child: &mut Child, mut ok: impl FnMut() -> bool) {
-    let t = Instant::now();
-    while !ok() {
-        if let Ok(Some(st)) = child.try_wait() {
-            panic!("the runner exited ({st}) before {what}");
-        }
-        assert!(t.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    update_steps(run).last().copied().unwrap_or(0)
 }
 
 #[test]
@@ -165,7 +97,7 @@ fn smoke_grid_stops_resumes_and_runs_nothing_twice() {
     assert_eq!(a2.len(), 2, "{a2:?}");
     assert_eq!(a2[0]["outcome"], "stopped");
     assert_eq!(a2[1]["outcome"], "done");
-    let steps = iteration_steps(&second);
+    let steps = update_steps(&second);
     assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
     assert!(*steps.last().unwrap() >= 32 * 1024);
     let runner_log =
@@ -246,20 +178,8 @@ fn smoke_grid_stops_resumes_and_runs_nothing_twice() {
 fn a_failing_run_is_recorded_and_the_grid_goes_on() {
     let root = test_dir("failing");
     let folder = root.join("runs");
-    let grid = root.join("bad.toml");
-    std::fs::write(
-        &grid,
-        format!(
-            "name = \"bad\"\nfolder = \"{}\"\nsteps = 2048\nrobots = [\"hopper\"]\nconditions = [\"rlhp-16\", \"ppo\"]\nseeds = [1]\n\
-             [config]\nagent.ppo.num_steps = 1024\nagent.ppo.num_minibatches = 16\nagent.ppo.update_epochs = 1\npredictor.min_labels = 4\n",
-            folder.display()
-        ),
-    )
-    .unwrap();
-    // A run folder whose config is broken: `deploy/rlhps run` refuses it.
-    let broken = folder.join("hopper__rlhp-16__s1");
-    std::fs::create_dir_all(&broken).unwrap();
-    std::fs::write(broken.join("config.toml"), "this is = not [valid").unwrap();
+    // A run folder whose config is broken (`deploy/rlhps run` refuses it), and PPO.
+    let grid = common::broken_and_ppo_grid(&root, 2048);
     let results = root.join("results");
     let g = grid.to_str().unwrap();
     let out = output(deploy(&[

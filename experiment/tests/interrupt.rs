@@ -15,99 +15,24 @@
 //! - a misspelled `[config]` key and `steps` below one rollout are refused when the grid loads,
 //!   before anything is written.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+use common::{attempts, bin_dir, grid_file, proc_state, test_dir, text, update_steps, wait_for};
+
 /// The agent's test pause (`rlhps_agent::train::PAUSE_ENV`).
 const PAUSE_ENV: &str = "RLHPS_TEST_PAUSE_AFTER_ITERATION";
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn bin_dir() -> PathBuf {
-    let dir = Path::new(env!("CARGO_BIN_EXE_rlhps-experiment"))
-        .parent()
-        .expect("the binary's folder")
-        .to_path_buf();
-    for b in ["rlhps-agent", "rlhps-labeler", "rlhps-predictor"] {
-        assert!(
-            dir.join(b).is_file(),
-            "{} is missing: build the binaries first (`cargo build --release --workspace --bins`, as `deploy/rlhps test` does)",
-            dir.join(b).display()
-        );
-    }
-    dir
-}
-
-fn test_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rlhps-int-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("creating the test folder");
-    d
-}
-
-/// A grid file in `root` with the smoke grid's small rollouts (1024 steps an update).
-fn grid_file(root: &Path, name: &str, steps: u64, conditions: &str, extra: &str) -> PathBuf {
-    let p = root.join(format!("{name}.toml"));
-    std::fs::write(
-        &p,
-        format!(
-            "name = \"{name}\"\nfolder = \"{}\"\nsteps = {steps}\nrobots = [\"hopper\"]\nconditions = [{conditions}]\nseeds = [1]\nstall_minutes = 5\n\
-             [config]\nagent.checkpoint_every = 1\nagent.segment_len = 25\nagent.segments_per_rollout = 6\n\
-             agent.ppo.num_steps = 1024\nagent.ppo.num_minibatches = 16\nagent.ppo.update_epochs = 2\n\
-             labeler.initial_fraction = 0.25\nlabeler.resend_after_ms = 300\npredictor.min_labels = 8\npredictor.epochs_per_round = 2\n{extra}",
-            root.join("runs").display()
-        ),
-    )
-    .expect("writing the grid file");
-    p
-}
-
 fn experiment(grid: &Path, results: &Path, extra: &[&str]) -> Command {
-    let mut c = Command::new(repo().join("deploy/rlhps"));
-    c.arg("experiment")
-        .arg(grid)
-        .arg("--results")
-        .arg(results)
-        .args(extra)
-        .env("RLHPS_BIN_DIR", bin_dir())
-        .env_remove(PAUSE_ENV)
-        .stdin(Stdio::null());
+    let results = results.to_str().expect("a UTF-8 path");
+    let mut c = common::experiment(grid, &[&["--results", results][..], extra].concat());
+    c.env_remove(PAUSE_ENV);
     c
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn attempts(folder: &Path, run: &str) -> Vec<Value> {
-    let p = folder.join(".experiment").join(format!("{run}.json"));
-    let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    let v: Value = serde_json::from_str(&t).expect("attempts json");
-    v["attempts"].as_array().cloned().unwrap_or_default()
-}
-
-/// The PPO updates in `metrics.csv` (one `charts/learning_rate` row each) and their steps.
-fn update_steps(run: &Path) -> Vec<u64> {
-    let t = std::fs::read_to_string(run.join("metrics.csv")).unwrap_or_default();
-    t.lines()
-        .filter(|l| l.contains(",charts/learning_rate,"))
-        .filter_map(|l| l.split(',').next()?.parse().ok())
-        .collect()
-}
-
-/// The process state letter of `pid` (`T` stopped, `Z` zombie), None when it is gone.
-fn proc_state(pid: i32) -> Option<char> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    stat.rsplit_once(") ")?.1.chars().next()
 }
 
 fn pid_file(run: &Path, name: &str) -> Option<i32> {
@@ -116,17 +41,6 @@ fn pid_file(run: &Path, name: &str) -> Option<i32> {
         .trim()
         .parse()
         .ok()
-}
-
-fn wait_for(what: &str, timeout: Duration, child: &mut Child, mut ok: impl FnMut() -> bool) {
-    let t = Instant::now();
-    while !ok() {
-        if let Ok(Some(st)) = child.try_wait() {
-            panic!("the runner exited ({st}) before {what}");
-        }
-        assert!(t.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 fn signal(pid: i32, sig: i32) {
@@ -335,13 +249,7 @@ fn a_killed_runner_is_closed_by_the_next_and_a_second_runner_is_refused() {
         log.contains(&format!("runner pid {pid} already runs this grid")),
         "{log}"
     );
-    let st = Command::new(repo().join("deploy/rlhps"))
-        .arg("experiment")
-        .arg(&grid)
-        .arg("--status")
-        .env("RLHPS_BIN_DIR", bin_dir())
-        .output()
-        .unwrap();
+    let st = common::output(common::experiment(&grid, &["--status"]));
     assert!(
         text(&st).contains(&format!("runner: pid {pid} holds the grid")),
         "{}",

@@ -6,6 +6,8 @@
 //! `--status` shows the array's tasks. A run that fails in its task, and a task killed under its
 //! run, are recorded as failed with their reasons.
 
+mod common;
+
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -13,25 +15,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-/// The release binaries beside rlhps-experiment (`deploy/rlhps test` builds them all first).
-fn bin_dir() -> PathBuf {
-    let dir = Path::new(env!("CARGO_BIN_EXE_rlhps-experiment"))
-        .parent()
-        .expect("the binary's folder")
-        .to_path_buf();
-    for b in ["rlhps-agent", "rlhps-labeler", "rlhps-predictor"] {
-        assert!(
-            dir.join(b).is_file(),
-            "{} is missing: build the binaries first (`cargo build --release --workspace --bins`, as `deploy/rlhps test` does)",
-            dir.join(b).display()
-        );
-    }
-    dir
-}
+use common::{attempts, output, proc_state, repo, test_dir, text};
 
 /// The Slurm and munge programs, found on PATH or in the sbin folders Debian puts them in.
 fn program(name: &str) -> PathBuf {
@@ -56,14 +40,6 @@ fn free_ports() -> (u16, u16) {
     (port(&a), port(&b))
 }
 
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
 /// A throwaway single-node Slurm cluster. Dropping it cancels its jobs, waits for them to leave
 /// the queue, then stops slurmd, slurmctld and munged (by their pids) and removes its folder.
 struct Cluster {
@@ -75,7 +51,14 @@ struct Cluster {
 }
 
 impl Cluster {
+    /// A cluster whose slurmctld keeps the job-completion log (`jobcomp/filetxt`).
     fn start(dir: &Path) -> Cluster {
+        Self::start_with(dir, true)
+    }
+
+    /// A cluster with (`jobcomp`) or without the job-completion log; never with accounting
+    /// storage (no slurmdbd), so `sacct` answers only that accounting is disabled.
+    fn start_with(dir: &Path, jobcomp: bool) -> Cluster {
         // SAFETY: geteuid(2) has no preconditions.
         let root = unsafe { libc::geteuid() } == 0;
         assert!(
@@ -127,7 +110,7 @@ impl Cluster {
         cluster.munged_pid = std::fs::read_to_string(m.join("munged.pid"))
             .ok()
             .and_then(|t| t.trim().parse().ok());
-        std::fs::write(&cluster.conf, slurm_conf(dir)).expect("writing slurm.conf");
+        std::fs::write(&cluster.conf, slurm_conf(dir, jobcomp)).expect("writing slurm.conf");
         cluster.slurmctld = Some(cluster.daemon(&slurmctld, &[], "slurmctld.out"));
         cluster.slurmd = Some(cluster.daemon(&slurmd, &["-N", "n1"], "slurmd.out"));
         cluster.await_ready();
@@ -218,8 +201,9 @@ impl Cluster {
 }
 
 /// The configuration `reference/slurm-local.md` verified, with free ports, this folder, and this
-/// machine's CPUs and memory (as `slurmd -C` reports them).
-fn slurm_conf(dir: &Path) -> String {
+/// machine's CPUs and memory (as `slurmd -C` reports them); without `jobcomp`, no job-completion
+/// log.
+fn slurm_conf(dir: &Path, jobcomp: bool) -> String {
     let hw = Command::new(program("slurmd"))
         .arg("-C")
         .output()
@@ -240,6 +224,11 @@ fn slurm_conf(dir: &Path) -> String {
         .max(512);
     let d = dir.display();
     let (ctld, slurmd) = free_ports();
+    let jobcomp = if jobcomp {
+        format!("JobCompType=jobcomp/filetxt\nJobCompLoc={d}/jobcomp.txt")
+    } else {
+        "JobCompType=jobcomp/none".to_string()
+    };
     format!(
         "ClusterName=rlhpstest
 SlurmctldHost=localhost
@@ -253,8 +242,7 @@ MpiDefault=none
 ProctrackType=proctrack/linuxproc
 TaskPlugin=task/none
 JobAcctGatherType=jobacct_gather/none
-JobCompType=jobcomp/filetxt
-JobCompLoc={d}/jobcomp.txt
+{jobcomp}
 SelectType=select/cons_tres
 SelectTypeParameters=CR_Core
 StateSaveLocation={d}/state
@@ -272,13 +260,7 @@ PartitionName=debug Nodes=n1 Default=YES MaxTime=INFINITE State=UP
 }
 
 fn alive(pid: i32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .ok()
-        .and_then(|s| {
-            s.rsplit_once(") ")
-                .and_then(|(_, r)| r.split(' ').next().map(str::to_string))
-        })
-        .is_some_and(|st| st != "Z" && st != "X")
+    proc_state(pid).is_some_and(|st| st != 'Z' && st != 'X')
 }
 
 fn stop_pid(pid: i32, what: &str) {
@@ -351,13 +333,8 @@ fn small_smoke_grid(dir: &Path) -> PathBuf {
 }
 
 fn deploy_in(cluster: &Cluster, grid: &Path, extra: &[&str]) -> Command {
-    let mut c = Command::new(repo().join("deploy/rlhps"));
-    c.arg("experiment")
-        .arg(grid)
-        .args(extra)
-        .env("RLHPS_BIN_DIR", bin_dir())
-        .env("SLURM_CONF", &cluster.conf)
-        .stdin(Stdio::null());
+    let mut c = common::experiment(grid, extra);
+    c.env("SLURM_CONF", &cluster.conf);
     c
 }
 
@@ -395,33 +372,16 @@ fn any_process_names(path: &Path) -> bool {
     })
 }
 
-fn attempts(grid: &Path, run: &str) -> Vec<Value> {
-    let p = grid.join(".experiment").join(format!("{run}.json"));
-    let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    let v: Value = serde_json::from_str(&t).expect("attempts json");
-    v["attempts"].as_array().cloned().unwrap_or_default()
-}
-
 #[test]
 fn smoke_grid_runs_as_one_slurm_job_array() {
-    let root = std::env::temp_dir().join(format!("rlhps-slurm-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
-    std::fs::create_dir_all(&root).unwrap();
+    let root = test_dir("slurm");
     let cluster = Cluster::start(&root.join("cluster"));
     let grid = small_smoke_grid(&root);
     let folder = root.join("runs");
     let results = root.join("results");
     let deploy = |extra: &[&str]| -> Output {
-        let mut c = Command::new(repo().join("deploy/rlhps"));
-        c.arg("experiment")
-            .arg(&grid)
-            .arg("--folder")
-            .arg(&folder)
-            .args(extra)
-            .env("RLHPS_BIN_DIR", bin_dir())
-            .env("SLURM_CONF", &cluster.conf)
-            .stdin(Stdio::null());
-        c.output().expect("running deploy/rlhps experiment")
+        let f = ["--folder", folder.to_str().unwrap()];
+        output(deploy_in(&cluster, &grid, &[&f[..], extra].concat()))
     };
     let res = ["--results", results.to_str().unwrap()];
 
@@ -513,26 +473,12 @@ fn smoke_grid_runs_as_one_slurm_job_array() {
 
 #[test]
 fn a_failed_run_and_a_killed_task_are_recorded_as_failed() {
-    let root = std::env::temp_dir().join(format!("rlhps-slurm-fail-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
-    std::fs::create_dir_all(&root).unwrap();
+    let root = test_dir("slurm-fail");
     let cluster = Cluster::start(&root.join("cluster"));
     let folder = root.join("runs");
-    let grid = root.join("bad.toml");
     // Task 0: a run folder whose config is broken (`deploy/rlhps run` refuses it); task 1: PPO
     // with a budget it will not reach before the test kills its task.
-    std::fs::write(
-        &grid,
-        format!(
-            "name = \"bad\"\nfolder = \"{}\"\nsteps = 10000000\nrobots = [\"hopper\"]\nconditions = [\"rlhp-16\", \"ppo\"]\nseeds = [1]\n\
-             [config]\nagent.ppo.num_steps = 1024\nagent.checkpoint_every = 1\n",
-            folder.display()
-        ),
-    )
-    .unwrap();
-    let broken = folder.join("hopper__rlhp-16__s1");
-    std::fs::create_dir_all(&broken).unwrap();
-    std::fs::write(broken.join("config.toml"), "this is = not [valid").unwrap();
+    let grid = common::broken_and_ppo_grid(&root, 10_000_000);
     let results = root.join("results");
     let mut submitter = deploy_in(
         &cluster,
