@@ -4,7 +4,11 @@
 //! fails ([`Cluster`]'s `Drop`). The smoke grid (fewer steps, one seed) runs as one job array to
 //! the end; every run is complete with its summaries; a second submission submits nothing;
 //! `--status` shows the array's tasks. A run that fails in its task, and a task killed under its
-//! run, are recorded as failed with their reasons.
+//! run, are recorded as failed with their reasons. `--no-wait` returns while the array is queued,
+//! and a later `--status` and submission see how its tasks ended. On a cluster with neither the
+//! job-completion log nor accounting storage (`sacct` then knows nothing), a task that ended
+//! without a word is recorded as failed, naming where the runner looked, and its state is
+//! `unknown`.
 
 mod common;
 
@@ -554,6 +558,214 @@ fn a_failed_run_and_a_killed_task_are_recorded_as_failed() {
     let s = text(&st);
     assert!(s.contains("0 done, 0 running, 2 failed, 0 left"), "{s}");
     assert!(s.contains(&format!("(Slurm {id}_0 FAILED)")), "{s}");
+    drop(cluster);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The job arrays submitted for the grid in `folder` (`.experiment/slurm.json`).
+fn slurm_jobs(folder: &Path) -> Vec<Value> {
+    let p = folder.join(".experiment/slurm.json");
+    let t = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let v: Value = serde_json::from_str(&t).expect("slurm.json");
+    v["jobs"].as_array().cloned().unwrap_or_default()
+}
+
+/// `<job>_<task>|<state>` of each task of job `id` that `squeue` still lists.
+fn queued(cluster: &Cluster, id: &str) -> Vec<String> {
+    let o = cluster
+        .cmd("squeue")
+        .args(["-h", "-r", "-o", "%i|%T", "-j", id])
+        .output()
+        .expect("running squeue");
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+/// Waits until `squeue` lists no task of job `id`.
+fn await_gone(cluster: &Cluster, id: &str, secs: u64) {
+    let t = Instant::now();
+    while !queued(cluster, id).is_empty() {
+        assert!(
+            t.elapsed() < Duration::from_secs(secs),
+            "job {id} still queued after {secs} s: {:?}\n{}",
+            queued(cluster, id),
+            cluster.logs()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[test]
+fn no_wait_returns_at_once_and_later_invocations_see_the_outcomes() {
+    let root = test_dir("slurm-no-wait");
+    let cluster = Cluster::start(&root.join("cluster"));
+    let folder = root.join("runs");
+    // Task 0 fails in its task (a broken config), task 1 trains PPO for two updates.
+    let grid = common::broken_and_ppo_grid(&root, 2048);
+    let results = root.join("results");
+    let res = ["--results", results.to_str().unwrap()];
+    let ppo = folder.join("hopper__ppo__s1");
+
+    let out = output(deploy_in(
+        &cluster,
+        &grid,
+        &[&["--slurm", "--no-wait"][..], &res[..]].concat(),
+    ));
+    let log = text(&out);
+    // Back before the array ended: the PPO task still queued or running, its run not complete.
+    let jobs = slurm_jobs(&folder);
+    assert_eq!(jobs.len(), 1, "{jobs:?}");
+    let id = jobs[0]["id"].as_str().unwrap().to_string();
+    let live = queued(&cluster, &id);
+    assert!(out.status.success(), "{log}\n{}", cluster.logs());
+    assert!(
+        live.iter().any(|l| l.starts_with(&format!("{id}_1|"))),
+        "--no-wait waited: {live:?}\n{log}"
+    );
+    assert!(!ppo.join("agent-done.json").exists(), "{log}");
+    assert!(
+        log.contains(&format!("submitted Slurm job array {id}; see it with")),
+        "{log}"
+    );
+
+    // Nobody waits; the tasks end on their own, and `--status` reads how from Slurm and the runs.
+    await_gone(&cluster, &id, 240);
+    let st = output(deploy_in(&cluster, &grid, &["--status"]));
+    let s = text(&st);
+    assert!(st.status.success(), "{s}");
+    assert!(s.contains("1 done, 0 running, 1 failed, 0 left"), "{s}");
+    assert!(
+        s.contains("failed   hopper__rlhp-16__s1") && s.contains(&format!("(Slurm {id}_0 FAILED)")),
+        "{s}"
+    );
+    assert!(
+        s.contains(&format!("Slurm job {id}: 1 COMPLETED, 1 FAILED")),
+        "{s}"
+    );
+    let a = attempts(&folder, "hopper__ppo__s1");
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(a[0]["outcome"], "done", "{a:?}");
+    assert_eq!(a[0]["slurm"], format!("{id}_1"), "{a:?}");
+    assert!(results.join("bad/hopper__ppo__s1.json").is_file());
+    let a = attempts(&folder, "hopper__rlhp-16__s1");
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(a[0]["outcome"], "failed", "{a:?}");
+    assert!(a[0]["reason"].as_str().unwrap().contains("config"), "{a:?}");
+
+    // A later submission sees them too: the complete run stays, only the failed one goes again.
+    let out = output(deploy_in(
+        &cluster,
+        &grid,
+        &[&["--slurm"][..], &res[..]].concat(),
+    ));
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("1 run(s) failed: hopper__rlhp-16__s1"),
+        "{log}"
+    );
+    let jobs = slurm_jobs(&folder);
+    assert_eq!(jobs.len(), 2, "{jobs:?}");
+    let tasks = jobs[1]["tasks"].as_object().unwrap();
+    assert_eq!(tasks.len(), 1, "{jobs:?}");
+    assert_eq!(tasks["0"], "hopper__rlhp-16__s1", "{jobs:?}");
+    assert_eq!(attempts(&folder, "hopper__ppo__s1").len(), 1);
+    assert_eq!(attempts(&folder, "hopper__rlhp-16__s1").len(), 2);
+    drop(cluster);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn without_accounting_a_task_that_ended_unseen_is_failed_and_its_state_unknown() {
+    let root = test_dir("slurm-no-accounting");
+    let cluster = Cluster::start_with(&root.join("cluster"), false);
+    // No job-completion log and no accounting storage: once a task leaves squeue, the runner
+    // asks sacct, which knows nothing.
+    let o = cluster
+        .cmd("sacct")
+        .args(["-n", "-P", "-X", "-j", "1"])
+        .output()
+        .expect("running sacct");
+    assert!(
+        !o.status.success() && text(&o).contains("disabled"),
+        "sacct answers here: {}",
+        text(&o)
+    );
+    let folder = root.join("runs");
+    // Task 0: PPO for two updates; task 1 (one task at a time) waits in the queue until the
+    // test cancels it, so it ends without its run ever starting or saying a word.
+    let grid = common::grid_file(&root, "quiet", 2048, "\"ppo\", \"rlhp-16\"", "");
+    let results = root.join("results");
+    let args = [
+        "--slurm",
+        "--jobs",
+        "1",
+        "--results",
+        results.to_str().unwrap(),
+    ];
+    let mut submitter = deploy_in(&cluster, &grid, &args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting deploy/rlhps experiment --slurm");
+    let t = Instant::now();
+    let id = loop {
+        if let Some(j) = std::fs::read_to_string(folder.join(".experiment/slurm.json"))
+            .ok()
+            .and_then(|_| slurm_jobs(&folder).first().cloned())
+        {
+            break j["id"].as_str().unwrap().to_string();
+        }
+        if let Ok(Some(st)) = submitter.try_wait() {
+            let out = submitter.wait_with_output().unwrap();
+            panic!("the submitter exited ({st}) first: {}", text(&out));
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "no submission");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let tasks = slurm_jobs(&folder)[0]["tasks"].clone();
+    assert_eq!(tasks.as_object().map(|t| t.len()), Some(2), "{tasks}");
+    let live = queued(&cluster, &id);
+    assert!(live.contains(&format!("{id}_1|PENDING")), "{live:?}");
+    let o = cluster
+        .cmd("scancel")
+        .arg(format!("{id}_1"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let out = submitter.wait_with_output().expect("the submitter");
+    let log = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{log}");
+    assert!(
+        log.contains("1 run(s) failed: hopper__rlhp-16__s1"),
+        "{log}"
+    );
+
+    // Slurm's word on task 1 is lost, so the runner cannot tell a cancel from a crash: failed
+    // (the same command submits it again), saying where it looked.
+    let a = attempts(&folder, "hopper__rlhp-16__s1");
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(a[0]["outcome"], "failed", "{a:?}");
+    assert_eq!(a[0]["slurm"], format!("{id}_1"), "{a:?}");
+    let reason = a[0]["reason"].as_str().unwrap();
+    assert!(
+        reason.starts_with(&format!(
+            "Slurm task {id}_1 ended with no record in squeue, the job-completion log or sacct before its run started"
+        )),
+        "{reason}"
+    );
+    // The run that ended by itself says so; no record is needed.
+    let a = attempts(&folder, "hopper__ppo__s1");
+    assert_eq!(a.len(), 1, "{a:?}");
+    assert_eq!(a[0]["outcome"], "done", "{a:?}");
+    let st = output(deploy_in(&cluster, &grid, &["--status"]));
+    let s = text(&st);
+    assert!(st.status.success(), "{s}");
+    assert!(s.contains("1 done, 0 running, 1 failed, 0 left"), "{s}");
+    assert!(s.contains(&format!("(Slurm {id}_1 unknown)")), "{s}");
+    assert!(s.contains(&format!("Slurm job {id}: 2 unknown")), "{s}");
     drop(cluster);
     let _ = std::fs::remove_dir_all(&root);
 }
