@@ -73,6 +73,16 @@ impl Run {
             .expect("running deploy/rlhps")
     }
 
+    /// `deploy/rlhps swap-labeler` of this run to `kind`; panics with its error if it fails.
+    pub fn swap_labeler(&self, kind: &str) {
+        let out = self.deploy(&["swap-labeler", self.dir.to_str().unwrap(), "--kind", kind]);
+        assert!(
+            out.status.success(),
+            "swap-labeler --kind {kind}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+
     /// The pid file of process `name`.
     pub fn pid(&self, name: &str) -> Option<u32> {
         std::fs::read_to_string(self.dir.join("pids").join(format!("{name}.pid")))
@@ -131,15 +141,29 @@ impl Run {
             .fold(f64::NAN, f64::max)
     }
 
+    /// The steps of the agent's PPO updates (one `charts/learning_rate` row each in
+    /// `metrics.csv`; none before the first).
+    pub fn update_steps(&self) -> Vec<u64> {
+        std::fs::read_to_string(self.dir.join("metrics.csv"))
+            .unwrap_or_default()
+            .lines()
+            .filter(|l| l.contains(",charts/learning_rate,"))
+            .filter_map(|l| l.split(',').next()?.parse().ok())
+            .collect()
+    }
+
+    /// The log of process `name` (`logs/<name>.log`; empty before it exists).
+    pub fn log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join("logs").join(format!("{name}.log")))
+            .unwrap_or_default()
+    }
+
     /// Waits until `cond` holds, at most `secs`; panics with the logs' tails.
     pub fn wait(&self, what: &str, secs: u64, mut cond: impl FnMut(&Run) -> bool) {
         let start = Instant::now();
         while !cond(self) {
             if start.elapsed() > Duration::from_secs(secs) {
-                let log = |n: &str| {
-                    std::fs::read_to_string(self.dir.join("logs").join(format!("{n}.log")))
-                        .unwrap_or_default()
-                };
+                let log = |n: &str| self.log(n);
                 let tail = |s: String| {
                     s.lines()
                         .rev()

@@ -6,25 +6,11 @@
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
-use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use rlhps_tests::util::{bin, test_dir};
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn deploy(args: &[&str]) -> std::process::Output {
-    Command::new(repo().join("deploy/rlhps"))
-        .args(args)
-        .env("RLHPS_BIN_DIR", bin("rlhps-agent").parent().unwrap())
-        .output()
-        .expect("running deploy/rlhps")
-}
+use rlhps_tests::run::Run;
 
 /// A Hopper run a person labels: 16 updates of 1024 steps, `labels` labels, half up front.
 fn config(labels: u64, extra_agent: &str) -> String {
@@ -37,96 +23,28 @@ fn config(labels: u64, extra_agent: &str) -> String {
     )
 }
 
-struct Run {
-    dir: PathBuf,
+/// The labeling page's address (labeler-status.json), empty before the page is up.
+fn url(run: &Run) -> String {
+    run.status("labeler-status.json")["url"]
+        .as_str()
+        .unwrap_or("")
+        .to_string()
 }
 
-impl Run {
-    fn start(name: &str, config_text: &str) -> Run {
-        let root = test_dir(name);
-        let cfg = root.join("test.toml");
-        std::fs::write(&cfg, config_text).unwrap();
-        let dir = root.join("run");
-        let out = deploy(&[
-            "run",
-            "--run",
-            dir.to_str().unwrap(),
-            "--config",
-            cfg.to_str().unwrap(),
-            "--detach",
-        ]);
-        assert!(
-            out.status.success(),
-            "deploy/rlhps run failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        Run { dir }
-    }
-
-    fn json(&self, file: &str) -> Value {
-        std::fs::read_to_string(self.dir.join(file))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or(Value::Null)
-    }
-
-    fn url(&self) -> String {
-        self.json("labeler-status.json")["url"]
-            .as_str()
-            .unwrap_or("")
-            .to_string()
-    }
-
-    /// Steps of the agent's PPO updates (`charts/learning_rate` rows).
-    fn update_steps(&self) -> Vec<u64> {
-        std::fs::read_to_string(self.dir.join("metrics.csv"))
-            .unwrap_or_default()
-            .lines()
-            .filter(|l| l.contains(",charts/learning_rate,"))
-            .filter_map(|l| l.split(',').next()?.parse().ok())
-            .collect()
-    }
-
-    /// (creation ms, kind) of every label made, from the labeler's outbox.
-    fn made(&self) -> Vec<(i64, String)> {
-        let path = self.dir.join("labeler-outbox.sqlite");
-        let Ok(c) = rusqlite::Connection::open_with_flags(
-            &path,
-            rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
-        ) else {
-            return vec![];
-        };
-        let Ok(mut st) = c.prepare("SELECT created_unix_ms, kind FROM made") else {
-            return vec![];
-        };
-        st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
-            .map(|rows| rows.filter_map(Result::ok).collect())
-            .unwrap_or_default()
-    }
-
-    fn log(&self, name: &str) -> String {
-        std::fs::read_to_string(self.dir.join("logs").join(format!("{name}.log")))
-            .unwrap_or_default()
-    }
-
-    fn wait(&self, what: &str, secs: u64, mut cond: impl FnMut(&Run) -> bool) {
-        let start = Instant::now();
-        while !cond(self) {
-            assert!(
-                start.elapsed() < Duration::from_secs(secs),
-                "timed out after {secs} s waiting for {what}\nagent:\n{}\nlabeler:\n{}",
-                tail(&self.log("agent")),
-                tail(&self.log("labeler")),
-            );
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-}
-
-impl Drop for Run {
-    fn drop(&mut self) {
-        let _ = deploy(&["stop", self.dir.to_str().unwrap_or("")]);
-    }
+/// (creation ms, kind) of every label made, from the labeler's outbox.
+fn made(run: &Run) -> Vec<(i64, String)> {
+    let path = run.dir.join("labeler-outbox.sqlite");
+    let Ok(c) =
+        rusqlite::Connection::open_with_flags(&path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+    else {
+        return vec![];
+    };
+    let Ok(mut st) = c.prepare("SELECT created_unix_ms, kind FROM made") else {
+        return vec![];
+    };
+    st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+        .map(|rows| rows.filter_map(Result::ok).collect())
+        .unwrap_or_default()
 }
 
 fn tail(s: &str) -> String {
@@ -168,7 +86,7 @@ fn http(url: &str, method: &str, path: &str, body: Option<&str>) -> (u16, String
 /// The scripted person: answers the open pair, one label every `every`, until `n` are saved or
 /// `stop` says so. Returns the labels it saved.
 fn person(run: &Run, n: usize, every: Duration, mut stop: impl FnMut(&Run) -> bool) -> usize {
-    let url = run.url();
+    let url = url(run);
     let mut saved = 0;
     let start = Instant::now();
     while saved < n && !stop(run) {
@@ -205,7 +123,7 @@ fn person(run: &Run, n: usize, every: Duration, mut stop: impl FnMut(&Run) -> bo
 /// be held out for validation).
 fn first_labels(run: &Run) -> usize {
     person(run, 20, Duration::from_millis(50), |r| {
-        r.json("predictor-status.json")["weights_version"]
+        r.status("predictor-status.json")["weights_version"]
             .as_u64()
             .is_some_and(|v| v >= 1)
     })
@@ -213,8 +131,8 @@ fn first_labels(run: &Run) -> usize {
 
 #[test]
 fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
-    let run = Run::start("pacing-person", &config(24, ""));
-    run.wait("the labeling page", 60, |r| !r.url().is_empty());
+    let run = Run::start_with("pacing-person", &config(24, ""));
+    run.wait("the labeling page", 60, |r| !url(r).is_empty());
     // A few labels, until the first weights; then nobody answers: the agent waits for the
     // half due up front (12) and takes no steps meanwhile.
     let given = first_labels(&run);
@@ -223,7 +141,7 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
         "{given} labels before the first weights"
     );
     run.wait("the agent to wait for labels", 120, |r| {
-        r.json("agent-pace.json")["waiting"] == Value::Bool(true)
+        r.status("agent-pace.json")["waiting"] == Value::Bool(true)
     });
     let steps_waiting = run.update_steps();
     std::thread::sleep(Duration::from_secs(3));
@@ -232,7 +150,7 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
         steps_waiting,
         "a waiting agent takes no environment steps"
     );
-    let st = deploy(&["status", run.dir.to_str().unwrap()]);
+    let st = run.deploy(&["status", run.dir.to_str().unwrap()]);
     let st = String::from_utf8_lossy(&st.stdout).to_string();
     assert!(st.contains("agent waiting for labels:"), "{st}");
 
@@ -248,17 +166,17 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
         24 - given,
         "the agent ended before its person gave the budget"
     );
-    let made = run.made();
+    let made = made(&run);
     assert_eq!(made.len(), 24, "{made:?}");
     assert!(made.iter().all(|(_, k)| k == "human"), "{made:?}");
     // Every label was made before the agent's last update.
-    let done = run.json("agent-done.json");
+    let done = run.status("agent-done.json");
     let last_label_s = made.iter().map(|(t, _)| *t).max().unwrap() / 1000;
     assert!(
         last_label_s <= done["finished_unix"].as_i64().unwrap(),
         "last label at {last_label_s}, agent done at {done}"
     );
-    let pace = run.json("agent-pace.json");
+    let pace = run.status("agent-pace.json");
     assert!(pace["waits"].as_u64().unwrap() >= 1, "{pace}");
     assert!(pace["waited_secs"].as_f64().unwrap() > 3.0, "{pace}");
     assert_eq!(pace["waiting"], Value::Bool(false), "{pace}");
@@ -267,29 +185,19 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
 
 #[test]
 fn a_swap_to_a_synthetic_kind_stops_the_waiting() {
-    let run = Run::start("pacing-swap", &config(40, ""));
-    run.wait("the labeling page", 60, |r| !r.url().is_empty());
+    let run = Run::start_with("pacing-swap", &config(40, ""));
+    run.wait("the labeling page", 60, |r| !url(r).is_empty());
     assert!(first_labels(&run) < 10);
     run.wait("the agent to wait for labels", 120, |r| {
-        r.json("agent-pace.json")["waiting"] == Value::Bool(true)
+        r.status("agent-pace.json")["waiting"] == Value::Bool(true)
     });
     let before = run.update_steps().len();
     let agent = std::fs::read_to_string(run.dir.join("pids/agent.pid")).unwrap();
-    let out = deploy(&[
-        "swap-labeler",
-        run.dir.to_str().unwrap(),
-        "--kind",
-        "scaled",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run.swap_labeler("scaled");
     // Synthetic labels catch the schedule up and the agent goes on: no more waiting under
     // `auto` while no person answers, and the same agent process trains on.
     run.wait("the agent to train on", 120, |r| {
-        r.json("agent-pace.json")["waiting"] == Value::Bool(false)
+        r.status("agent-pace.json")["waiting"] == Value::Bool(false)
             && r.update_steps().len() > before + 2
     });
     assert_eq!(
@@ -297,18 +205,18 @@ fn a_swap_to_a_synthetic_kind_stops_the_waiting() {
         agent,
         "the agent never restarted"
     );
-    assert!(run.made().iter().any(|(_, k)| k == "scaled"));
+    assert!(made(&run).iter().any(|(_, k)| k == "scaled"));
 }
 
 #[test]
 fn a_free_agent_never_waits_for_its_person() {
-    let run = Run::start("pacing-free", &config(40, "pace = \"free\""));
-    run.wait("the labeling page", 60, |r| !r.url().is_empty());
+    let run = Run::start_with("pacing-free", &config(40, "pace = \"free\""));
+    run.wait("the labeling page", 60, |r| !url(r).is_empty());
     assert!(first_labels(&run) < 10);
     // With a few labels of 40 the free agent trains to its end (the behaviour before pacing).
     run.wait("the agent to finish", 240, |r| {
         r.dir.join("agent-done.json").exists()
     });
-    assert!(run.made().len() < 40);
+    assert!(made(&run).len() < 40);
     assert!(!run.dir.join("agent-pace.json").exists());
 }

@@ -56,17 +56,7 @@ fn pipeline_moves_labels_and_weights_and_survives_kills_and_a_swap() {
 
     // swap-labeler oracle -> scaled: the agent keeps its PID, both kinds end up in the database.
     let agent_pid = run.pid("agent").unwrap();
-    let out = run.deploy(&[
-        "swap-labeler",
-        run.dir.to_str().unwrap(),
-        "--kind",
-        "scaled",
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run.swap_labeler("scaled");
     run.wait("scaled labels", 120, |r| {
         r.db_counts()["by_kind"]["scaled"].as_u64().unwrap_or(0) >= 3
     });
