@@ -1,7 +1,8 @@
 //! The three real binaries under `deploy/rlhps run`, each test on its own run folder and so its
 //! own iceoryx2 domain: labels reach the database and weights reach the agent; kill -9 of the
 //! predictor, the labeler or the agent loses nothing and the run goes on; swap-labeler keeps the
-//! agent's PID; malformed messages are rejected and counted while everything keeps running.
+//! agent's PID; malformed messages are rejected and counted while everything keeps running; an
+//! agent with no weights yet keeps publishing new windows of its last rollout, taking no steps.
 
 use std::time::Duration;
 
@@ -341,4 +342,66 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
     assert_eq!(run.labeler("rejected_segments"), 2, "rejected segments");
     let weights = run.agent_metric("reward/rejected_weights");
     assert!((1.0..=2.0).contains(&weights), "rejected weights {weights}");
+}
+
+#[test]
+fn before_its_first_weights_the_agent_keeps_publishing_new_windows_without_steps() {
+    // A predictor that never trains (it waits for more labels than the run will make): no
+    // weights ever. A pool large enough to keep every segment the labeler receives.
+    let config = Run::config("scaled", 5000, 2_000_000, 0.02)
+        .replace("min_labels = 8", "min_labels = 1000000")
+        .replace("[labeler]\n", "[labeler]\npool_size = 1000\n");
+    assert!(config.contains("min_labels = 1000000") && config.contains("pool_size = 1000"));
+    let run = Run::start_with("first-weights", &config);
+    // The agent takes 4 rollouts of 1024 steps without weights (rlhps_agent::train's
+    // PRETRAIN_ROLLOUTS), publishing their segments, then waits for the first weights.
+    let last_rollout = 3 * 1024 + 1..=4 * 1024;
+    run.wait("the fourth rollout's segments at the labeler", 180, |r| {
+        r.labeler("agent_step") >= *last_rollout.start()
+    });
+    let node = services::node(&run.dir, "test-listener").unwrap();
+    let segments = services::segments(&node, &run.dir)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let (pool_before, step_before) = (run.labeler("pool"), run.labeler("agent_step"));
+
+    // 8 s of what the agent publishes meanwhile (it republishes about every 2 s).
+    let start = std::time::Instant::now();
+    let mut got: Vec<(Duration, u64, u64)> = Vec::new();
+    while start.elapsed() < Duration::from_secs(8) {
+        while let Some(s) = segments.receive().unwrap() {
+            let h = *s.user_header();
+            got.push((start.elapsed(), h.segment_id, h.agent_step));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let ids: std::collections::BTreeSet<u64> = got.iter().map(|g| g.1).collect();
+    let ends: std::collections::BTreeSet<u64> = got.iter().map(|g| g.2).collect();
+    let halves = [
+        got.iter().filter(|g| g.0 < Duration::from_secs(4)).count(),
+        got.iter().filter(|g| g.0 >= Duration::from_secs(4)).count(),
+    ];
+    // New segments keep coming, in both halves of the window, each once (new ids)...
+    assert!(got.len() >= 12, "{} segments in 8 s: {got:?}", got.len());
+    assert!(halves.iter().all(|&n| n >= 6), "{halves:?}: {got:?}");
+    assert_eq!(ids.len(), got.len(), "a segment id twice: {got:?}");
+    // ... all windows of the last rollout, no step taken since (a new rollout's segments end
+    // past 4096), at new places in it: fresh draws, not the same windows again.
+    assert!(
+        got.iter().all(|g| last_rollout.contains(&g.2)),
+        "a segment from outside the last rollout: {got:?}"
+    );
+    assert!(ends.len() * 2 >= got.len(), "few distinct windows: {got:?}");
+    // The labeler received them too; the agent's step it saw did not move.
+    run.wait("the labeler's pool to grow", 30, |r| {
+        r.labeler("pool") >= pool_before + 12
+    });
+    assert_eq!(run.labeler("agent_step"), step_before);
+    assert!(last_rollout.contains(&step_before), "{step_before}");
+    // No weights and no PPO update.
+    assert_eq!(run.predictor("weights_version"), 0);
+    assert!(run.agent_metric("charts/learning_rate").is_nan());
+    assert!(run.pid("agent").is_some_and(alive), "the agent died");
 }
