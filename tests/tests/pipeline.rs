@@ -394,12 +394,16 @@ fn before_its_first_weights_the_agent_keeps_publishing_new_windows_without_steps
         "a segment from outside the last rollout: {got:?}"
     );
     assert!(ends.len() * 2 >= got.len(), "few distinct windows: {got:?}");
-    // The labeler received them too; the agent's step it saw did not move.
+    // The labeler received them too; the newest agent step it saw (the latest end of a window
+    // so far, so it may still grow) stays inside the last rollout.
     run.wait("the labeler's pool to grow", 30, |r| {
         r.labeler("pool") >= pool_before + 12
     });
-    assert_eq!(run.labeler("agent_step"), step_before);
-    assert!(last_rollout.contains(&step_before), "{step_before}");
+    let step_after = run.labeler("agent_step");
+    assert!(
+        last_rollout.contains(&step_before) && last_rollout.contains(&step_after),
+        "agent step at the labeler {step_before}, then {step_after}"
+    );
     // No weights and no PPO update.
     assert_eq!(run.predictor("weights_version"), 0);
     assert!(run.agent_metric("charts/learning_rate").is_nan());
