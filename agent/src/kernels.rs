@@ -125,7 +125,7 @@ impl Gemm {
             Isa::Avx512 => unsafe { gemm_avx512(self, c, a, b) },
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => unsafe { gemm_avx2(self, c, a, b) },
-            _ => gemm_body::<false>(self, c, a, b),
+            _ => gemm_body::<false, 1>(self, c, a, b),
         }
     }
 }
@@ -133,13 +133,16 @@ impl Gemm {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 unsafe fn gemm_avx512(g: Gemm, c: &mut [f32], a: &[f32], b: &[f32]) {
-    gemm_body::<true>(g, c, a, b);
+    // 32 vector registers: four rows of 64 columns (16 accumulators) at a time, enough
+    // independent chains to hide the FMA latency.
+    gemm_body::<true, 4>(g, c, a, b);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn gemm_avx2(g: Gemm, c: &mut [f32], a: &[f32], b: &[f32]) {
-    gemm_body::<true>(g, c, a, b);
+    // 16 registers: one row of 64 columns is eight accumulators already.
+    gemm_body::<true, 1>(g, c, a, b);
 }
 
 #[inline(always)]
@@ -147,8 +150,9 @@ fn madd<const FMA: bool>(a: f32, b: f32, acc: f32) -> f32 {
     if FMA { a.mul_add(b, acc) } else { acc + a * b }
 }
 
+/// `C (+)= A B`, `R` rows of `C` at a time over 64-column tiles, then the rows and columns left.
 #[inline(always)]
-fn gemm_body<const FMA: bool>(g: Gemm, c: &mut [f32], a: &[f32], b: &[f32]) {
+fn gemm_body<const FMA: bool, const R: usize>(g: Gemm, c: &mut [f32], a: &[f32], b: &[f32]) {
     let Gemm {
         m,
         k,
@@ -158,9 +162,35 @@ fn gemm_body<const FMA: bool>(g: Gemm, c: &mut [f32], a: &[f32], b: &[f32]) {
         accumulate,
     } = g;
     let full = n / TILE * TILE;
-    for i in 0..m {
+    let blocked = m / R * R;
+    let mut i = 0;
+    while i < blocked {
+        let mut j0 = 0;
+        while j0 < full {
+            let mut acc = [[0.0f32; TILE]; R];
+            if accumulate {
+                for (r, row) in acc.iter_mut().enumerate() {
+                    row.copy_from_slice(&c[(i + r) * n + j0..(i + r) * n + j0 + TILE]);
+                }
+            }
+            for p in 0..k {
+                let brow = &b[p * n + j0..p * n + j0 + TILE];
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let av = a[(i + r) * a_rs + p * a_cs];
+                    for (x, &y) in row.iter_mut().zip(brow) {
+                        *x = madd::<FMA>(av, y, *x);
+                    }
+                }
+            }
+            for (r, row) in acc.iter().enumerate() {
+                c[(i + r) * n + j0..(i + r) * n + j0 + TILE].copy_from_slice(row);
+            }
+            j0 += TILE;
+        }
+        i += R;
+    }
+    for i in blocked..m {
         let crow = &mut c[i * n..(i + 1) * n];
-        let arow = |p: usize| a[i * a_rs + p * a_cs];
         let mut j0 = 0;
         while j0 < full {
             let mut acc = [0.0f32; TILE];
@@ -168,22 +198,23 @@ fn gemm_body<const FMA: bool>(g: Gemm, c: &mut [f32], a: &[f32], b: &[f32]) {
                 acc.copy_from_slice(&crow[j0..j0 + TILE]);
             }
             for p in 0..k {
-                let av = arow(p);
-                let brow = &b[p * n + j0..p * n + j0 + TILE];
-                for (x, &y) in acc.iter_mut().zip(brow) {
+                let av = a[i * a_rs + p * a_cs];
+                for (x, &y) in acc.iter_mut().zip(&b[p * n + j0..p * n + j0 + TILE]) {
                     *x = madd::<FMA>(av, y, *x);
                 }
             }
             crow[j0..j0 + TILE].copy_from_slice(&acc);
             j0 += TILE;
         }
-        if full < n {
-            let tail = &mut crow[full..];
+    }
+    if full < n {
+        for i in 0..m {
+            let tail = &mut c[i * n + full..(i + 1) * n];
             if !accumulate {
                 tail.fill(0.0);
             }
             for p in 0..k {
-                let av = arow(p);
+                let av = a[i * a_rs + p * a_cs];
                 for (x, &y) in tail.iter_mut().zip(&b[p * n + full..(p + 1) * n]) {
                     *x = madd::<FMA>(av, y, *x);
                 }
@@ -253,6 +284,78 @@ fn matvec_body(w: &[f32], x: &[f32], bias: &[f32], y: &mut [f32]) {
     for (o, out) in y.iter_mut().enumerate() {
         *out = bias[o] + dot(&w[o * len..(o + 1) * len], x);
     }
+}
+
+/// Adam's constants for one step (PyTorch's formulas, see `optim`).
+#[derive(Clone, Copy, Debug)]
+pub struct AdamStep {
+    /// Gradient scale of the norm clipping.
+    pub clip: f32,
+    /// beta1, beta2.
+    pub b1: f32,
+    pub b2: f32,
+    /// `lr / (1 - beta1^t)`.
+    pub step_size: f32,
+    /// `sqrt(1 - beta2^t)`.
+    pub bc2_sqrt: f32,
+    /// Denominator epsilon.
+    pub eps: f32,
+}
+
+/// One Adam step over a parameter's elements, on the best instruction set (the same arithmetic,
+/// element by element, on every path: no sum is reordered and nothing is fused).
+pub fn adam_update(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
+    assert!(
+        g.len() == p.len() && m.len() == p.len() && v.len() == p.len(),
+        "adam: lengths"
+    );
+    match isa() {
+        // SAFETY: as in `Gemm::run`.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { adam_avx512(p, g, m, v, c) },
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { adam_avx2(p, g, m, v, c) },
+        _ => adam_body(p, g, m, v, c),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn adam_avx512(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
+    adam_body(p, g, m, v, c);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn adam_avx2(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
+    adam_body(p, g, m, v, c);
+}
+
+#[inline(always)]
+fn adam_body(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], c: AdamStep) {
+    for (((p, &g), m), s) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        let g = g * c.clip;
+        *m = c.b1 * *m + (1.0 - c.b1) * g;
+        *s = c.b2 * *s + (1.0 - c.b2) * g * g;
+        *p -= c.step_size * *m / (s.sqrt() / c.bc2_sqrt + c.eps);
+    }
+}
+
+/// `sum x^2` in f64, in four lanes.
+pub fn sum_squares(x: &[f32]) -> f64 {
+    let mut lanes = [0.0f64; 4];
+    let chunks = x.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for l in 0..4 {
+            lanes[l] += f64::from(c[l]) * f64::from(c[l]);
+        }
+    }
+    lanes.iter().sum::<f64>()
+        + rest
+            .iter()
+            .map(|&r| f64::from(r) * f64::from(r))
+            .sum::<f64>()
 }
 
 /// `x . y` summed in eight lanes (then across them), deterministic for a given length.

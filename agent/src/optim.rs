@@ -98,8 +98,7 @@ impl Adam {
         );
         let grad_norm = grads
             .iter()
-            .flat_map(|g| g.iter())
-            .map(|&x| f64::from(x) * f64::from(x))
+            .map(|g| crate::kernels::sum_squares(g))
             .sum::<f64>()
             .sqrt();
         let clip = (max_norm / (grad_norm + 1e-6)).min(1.0) as f32;
@@ -107,17 +106,16 @@ impl Adam {
         let (b1, b2) = self.betas;
         let bc1 = 1.0 - b1.powi(self.t as i32);
         let bc2_sqrt = (1.0 - b2.powi(self.t as i32)).sqrt();
-        let step_size = (lr / bc1) as f32;
-        let (b1, b2, eps, bc2_sqrt) = (b1 as f32, b2 as f32, self.eps as f32, bc2_sqrt as f32);
+        let c = crate::kernels::AdamStep {
+            clip,
+            b1: b1 as f32,
+            b2: b2 as f32,
+            step_size: (lr / bc1) as f32,
+            bc2_sqrt: bc2_sqrt as f32,
+            eps: self.eps as f32,
+        };
         for (i, g) in grads.iter().enumerate() {
-            let p = &mut self.params[i];
-            let (m, s) = (&mut self.m[i], &mut self.v[i]);
-            for (((p, g), m), s) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(s.iter_mut()) {
-                let g = g * clip;
-                *m = b1 * *m + (1.0 - b1) * g;
-                *s = b2 * *s + (1.0 - b2) * g * g;
-                *p -= step_size * *m / (s.sqrt() / bc2_sqrt + eps);
-            }
+            crate::kernels::adam_update(&mut self.params[i], g, &mut self.m[i], &mut self.v[i], c);
         }
         StepStats { grad_norm }
     }

@@ -16,9 +16,11 @@ use rlhps_shared::config::{LearnedRewardTransform, RewardSource, RunConfig};
 use rlhps_shared::envs::{Env, EnvState};
 use rlhps_shared::reward_net::RewardEnsemble;
 
-use crate::minibatch::{Coefficients, Minibatch, Workspace};
+use crate::loss::{self, RatioStats};
+use crate::minibatch::{Coefficients, Losses, Minibatch, Workspace};
 use crate::normalize::{ObsNormalizer, RewardNormalizer, RunningMeanStd};
 use crate::optim::Adam;
+use crate::optim::StepStats;
 use crate::policy::ActorCritic;
 use crate::rollout::RolloutBuffer;
 
@@ -182,6 +184,20 @@ pub struct Trainer {
     pub ensemble_version: u64,
     /// Running statistics of the ensemble's predicted rewards.
     pub learned_rms: RunningMeanStd,
+    /// How each minibatch's gradients are computed (plain Rust; candle for the benchmark).
+    pub engine: UpdateEngine,
+}
+
+/// How [`Trainer`] computes a minibatch's losses and gradients. The two agree to ~1e-7
+/// (`minibatch`'s tests); `bench ppo` times them side by side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum UpdateEngine {
+    /// Both MLPs forward and backward in plain Rust ([`crate::minibatch`]).
+    #[default]
+    Plain,
+    /// candle's autograd over the graph of `ActorCritic` and `loss`'s fused ops (the update
+    /// before issue 18).
+    Candle,
 }
 
 fn rng_state(r: &ChaCha8Rng) -> ([u8; 32], u64, u128) {
@@ -239,6 +255,7 @@ impl Trainer {
             ensemble: None,
             ensemble_version: 0,
             learned_rms: RunningMeanStd::new(1),
+            engine: UpdateEngine::default(),
         })
     }
 
@@ -507,8 +524,16 @@ impl Trainer {
                     returns: &mb_returns,
                     values: &mb_values,
                 };
-                let losses = workspace.step(self.adam.params(), &mb, coefficients);
-                let step = self.adam.step_flat(&workspace.grads, lr, ppo.max_grad_norm);
+                let (losses, step) = match self.engine {
+                    UpdateEngine::Plain => {
+                        let losses = workspace.step(self.adam.params(), &mb, coefficients);
+                        let step = self.adam.step_flat(&workspace.grads, lr, ppo.max_grad_norm);
+                        (losses, step)
+                    }
+                    UpdateEngine::Candle => {
+                        self.candle_minibatch(&mb, coefficients, lr, &var_refs)?
+                    }
+                };
 
                 // Diagnostics, as CleanRL logs them.
                 clipped += losses.ratio.clipped;
@@ -525,6 +550,56 @@ impl Trainer {
         stats.clipfrac = clipped as f64 / counted.max(1) as f64;
         stats.explained_variance = explained_variance(&self.buffer.values, &self.buffer.returns);
         Ok(stats)
+    }
+
+    /// One minibatch through candle's autograd, then [`Adam::step`] (which writes the `Var`s).
+    fn candle_minibatch(
+        &mut self,
+        mb: &Minibatch<'_>,
+        c: Coefficients,
+        lr: f64,
+        vars: &[&Var],
+    ) -> anyhow::Result<(Losses, StepStats)> {
+        use candle_core::{Device, Tensor};
+        let (obs_dim, act_dim) = (self.env.obs_dim(), self.env.act_dim());
+        let rows = mb.advantages.len();
+        let obs = Tensor::from_slice(mb.obs, (rows, obs_dim), &Device::Cpu)?;
+        let ratio = std::sync::Arc::new(std::sync::Mutex::new(RatioStats::default()));
+        let mean = self.policy.actor_mean(&obs)?;
+        let logstd = self.policy.logstd.as_tensor();
+        let pg = loss::policy_loss(
+            &mean,
+            logstd,
+            mb.actions,
+            mb.logprobs,
+            mb.advantages,
+            c.clip,
+            &ratio,
+        )?;
+        let v = loss::value_loss(
+            &self.policy.value(&obs)?,
+            mb.returns,
+            mb.values,
+            c.clip_vloss.then_some(c.clip),
+        )?;
+        let mut total = (&pg + (&v * f64::from(c.vf_coef))?)?;
+        if c.ent_coef != 0.0 {
+            let ent = (logstd.sum_all()? + entropy_const(act_dim))?;
+            total = (total - (ent * f64::from(c.ent_coef))?)?;
+        }
+        let grads = total.backward()?;
+        let step = self
+            .adam
+            .step(vars, &grads, lr, self.config.agent.ppo.max_grad_norm)?;
+        let ratio = ratio.lock().map(|g| *g).unwrap_or_default();
+        Ok((
+            Losses {
+                policy: pg.to_scalar()?,
+                value: v.to_scalar()?,
+                ratio,
+            },
+            step,
+        ))
     }
 
     /// Entropy of the Gaussian policy (the same at every state).

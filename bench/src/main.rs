@@ -8,10 +8,11 @@
 //!   (c) `gymnasium`: Gymnasium 1.4.0's `env.step` with `action_space.sample()` in the oracle venv,
 //!   and the ratios `ours_over_bare` = (b)/(a) and `ours_over_gymnasium` = (b)/(c).
 //!
-//! `rlhps-bench ppo [--json]`: PPO training steps per second on a robot (default Hopper) with the
-//! true reward (rollouts and updates, the whole `rlhps-agent train` loop without file output),
-//! beside the bare physics ceiling of the same robot measured as (a) above, before and after the
-//! training; `ppo_over_bare` is their ratio.
+//! `rlhps-bench ppo [--json] [--robots ...]`: per robot (default all five), PPO training steps per
+//! second with the true reward (rollouts and updates, the whole `rlhps-agent train` loop without
+//! file output) for the agent's plain-Rust update and for the candle update it replaced, their
+//! iterations interleaved, beside the bare physics ceiling of the same robot measured as (a)
+//! above, before and after the training; `ppo_over_bare` is their ratio.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -75,10 +76,10 @@ enum What {
         /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
-        /// Robot.
-        #[arg(long, default_value = "hopper")]
-        robot: Robot,
-        /// PPO iterations of 2048 steps to time (after one warm-up iteration).
+        /// Only these robots (default: all five).
+        #[arg(long, value_delimiter = ',')]
+        robots: Vec<Robot>,
+        /// PPO iterations of 2048 steps to time per engine (after one warm-up iteration).
         #[arg(long, default_value_t = 10)]
         iterations: u64,
     },
@@ -187,11 +188,7 @@ fn bench_envs(
     repeats: usize,
     robots: Vec<Robot>,
 ) -> anyhow::Result<()> {
-    let robots = if robots.is_empty() {
-        Robot::ALL.to_vec()
-    } else {
-        robots
-    };
+    let robots = or_all(robots);
     let mut rows = Vec::new();
     for robot in robots {
         let model = Arc::new(envs::load_model(robot)?);
@@ -267,18 +264,26 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// `bench ppo` figures (the JSON field names).
+/// `bench ppo` figures (the JSON field names), one row per robot and update engine.
 #[derive(Serialize)]
 struct PpoRow {
     robot: String,
+    /// `plain` (the agent's update) or `candle` (the update before issue 18, for comparison).
+    engine: String,
     /// PPO training, environment steps per second (rollout + update).
     ppo_steps_per_sec: f64,
     /// Bare mj_step x frame_skip with random actions, as `bench envs` (a); mean of before/after.
     bare_steps_per_sec: f64,
-    /// ppo / bare; target >= 0.45.
+    /// The bare ceiling measured before and after the training.
+    bare_before: f64,
+    bare_after: f64,
+    /// ppo / bare; target >= 0.75.
     ppo_over_bare: f64,
     /// Share of PPO time spent in rollouts (the rest is the update).
     rollout_share: f64,
+    /// Rollout and update time per environment step, microseconds.
+    rollout_us_per_step: f64,
+    update_us_per_step: f64,
     /// Mean return of the last 100 episodes at the end (sanity: it learns).
     recent_return: f64,
     /// Environment steps timed.
@@ -296,58 +301,109 @@ fn bare_ceiling(robot: Robot, model: &Arc<MjModel>) -> anyhow::Result<f64> {
     Ok(median(&mut rates))
 }
 
-fn bench_ppo(json: bool, robot: Robot, iterations: u64) -> anyhow::Result<()> {
-    rlhps_agent::pin_candle_threads();
-    let model = Arc::new(envs::load_model(robot)?);
-    let before = bare_ceiling(robot, &model)?;
-    let mut config = rlhps_shared::config::RunConfig {
-        env: robot,
-        ..Default::default()
-    };
-    config.agent.total_timesteps = (iterations + 1) * config.agent.ppo.num_steps as u64;
-    let mut trainer = rlhps_agent::ppo::Trainer::new(config)?;
-    trainer.iterate()?; // warm-up: allocations, first-touch
-    let (mut rollout, mut update) = (0.0, 0.0);
-    let start = Instant::now();
-    let first_step = trainer.global_step;
-    for _ in 0..iterations {
-        let r = trainer.iterate()?;
-        rollout += r.rollout_secs;
-        update += r.update_secs;
+/// The robots asked for, or all five.
+fn or_all(robots: Vec<Robot>) -> Vec<Robot> {
+    if robots.is_empty() {
+        Robot::ALL.to_vec()
+    } else {
+        robots
     }
-    let ppo = (trainer.global_step - first_step) as f64 / start.elapsed().as_secs_f64();
-    let after = bare_ceiling(robot, &model)?;
-    let bare = (before + after) / 2.0;
-    let row = PpoRow {
-        robot: robot.to_string(),
-        ppo_steps_per_sec: ppo,
-        bare_steps_per_sec: bare,
-        ppo_over_bare: ppo / bare,
-        rollout_share: rollout / (rollout + update),
-        recent_return: trainer.recent_return(),
-        steps: trainer.global_step - first_step,
-    };
+}
+
+fn bench_ppo(json: bool, robots: &[Robot], iterations: u64) -> anyhow::Result<()> {
+    use rlhps_agent::ppo::{Trainer, UpdateEngine};
+    rlhps_agent::pin_candle_threads();
+    let mut rows = Vec::new();
+    for &robot in robots {
+        let model = Arc::new(envs::load_model(robot)?);
+        let before = bare_ceiling(robot, &model)?;
+        let mut config = rlhps_shared::config::RunConfig {
+            env: robot,
+            ..Default::default()
+        };
+        config.agent.total_timesteps = (iterations + 1) * config.agent.ppo.num_steps as u64;
+        // The two engines from the same seed, their iterations interleaved so that whatever
+        // else the machine does weighs on both alike.
+        let engines = [UpdateEngine::Plain, UpdateEngine::Candle];
+        let mut trainers = Vec::new();
+        for engine in engines {
+            let mut t = Trainer::new(config.clone())?;
+            t.engine = engine;
+            t.iterate()?; // warm-up: allocations, first-touch
+            trainers.push(t);
+        }
+        let mut times = [(0.0f64, 0.0f64, 0.0f64, 0u64); 2];
+        for _ in 0..iterations {
+            for (t, acc) in trainers.iter_mut().zip(times.iter_mut()) {
+                let (first, start) = (t.global_step, Instant::now());
+                let r = t.iterate()?;
+                acc.0 += start.elapsed().as_secs_f64();
+                acc.1 += r.rollout_secs;
+                acc.2 += r.update_secs;
+                acc.3 += t.global_step - first;
+            }
+        }
+        let after = bare_ceiling(robot, &model)?;
+        let bare = (before + after) / 2.0;
+        for ((engine, t), (wall, rollout, update, steps)) in
+            ["plain", "candle"].iter().zip(&trainers).zip(times)
+        {
+            let ppo = steps as f64 / wall;
+            rows.push(PpoRow {
+                robot: robot.to_string(),
+                engine: engine.to_string(),
+                ppo_steps_per_sec: ppo,
+                bare_steps_per_sec: bare,
+                bare_before: before,
+                bare_after: after,
+                ppo_over_bare: ppo / bare,
+                rollout_share: rollout / (rollout + update),
+                rollout_us_per_step: rollout / steps as f64 * 1e6,
+                update_us_per_step: update / steps as f64 * 1e6,
+                recent_return: t.recent_return(),
+                steps,
+            });
+        }
+    }
     if json {
         println!(
             "{}",
-            serde_json::to_string_pretty(
-                &json!({"benchmark": "ppo", "bare_before": before, "bare_after": after, "row": row})
-            )?
+            serde_json::to_string_pretty(&json!({
+                "benchmark": "ppo",
+                "kernels": rlhps_agent::kernels::isa_name(),
+                "iterations": iterations,
+                "rows": rows,
+            }))?
         );
     } else {
         println!(
-            "{:<10} {:>12} {:>12} {:>10} {:>14}",
-            "robot", "PPO SPS", "bare SPS", "ratio", "rollout share"
+            "{:<12} {:<7} {:>9} {:>9} {:>7} {:>9} {:>12} {:>11}",
+            "robot",
+            "engine",
+            "PPO SPS",
+            "bare SPS",
+            "ratio",
+            "rollout",
+            "us/step roll",
+            "us/step upd"
         );
+        for r in &rows {
+            println!(
+                "{:<12} {:<7} {:>9.0} {:>9.0} {:>7.3} {:>9.2} {:>12.1} {:>11.1}",
+                r.robot,
+                r.engine,
+                r.ppo_steps_per_sec,
+                r.bare_steps_per_sec,
+                r.ppo_over_bare,
+                r.rollout_share,
+                r.rollout_us_per_step,
+                r.update_us_per_step
+            );
+        }
         println!(
-            "{:<10} {:>12.0} {:>12.0} {:>10.3} {:>14.2}",
-            row.robot,
-            row.ppo_steps_per_sec,
-            row.bare_steps_per_sec,
-            row.ppo_over_bare,
-            row.rollout_share
+            "kernels: {}; target ratio >= 0.75 (plain); candle is the update before issue 18",
+            rlhps_agent::kernels::isa_name()
         );
-        println!("bare ceiling before {before:.0}, after {after:.0} steps/s; target ratio >= 0.45");
     }
     Ok(())
 }
@@ -390,11 +446,7 @@ fn bench_render(
     answer_every: f64,
     robots: Vec<Robot>,
 ) -> anyhow::Result<()> {
-    let robots = if robots.is_empty() {
-        Robot::ALL.to_vec()
-    } else {
-        robots
-    };
+    let robots = or_all(robots);
     let size = rlhps_render::RenderSize { width, height };
     let rows = render::frames(&robots, frames, size)?;
     let pairs = if minutes > 0.0 {
@@ -458,9 +510,9 @@ fn main() -> anyhow::Result<()> {
         What::Pipeline { json, iterations } => bench_pipeline(json, iterations),
         What::Ppo {
             json,
-            robot,
+            robots,
             iterations,
-        } => bench_ppo(json, robot, iterations),
+        } => bench_ppo(json, &or_all(robots), iterations),
         What::Envs {
             json,
             steps,
