@@ -194,18 +194,28 @@ impl Pipeline {
                 .loan_slice_uninit(header.payload_len())
                 .map_err(|e| services::send_err("segments", e))?;
             *sample.user_header_mut() = header;
-            let obs = &raw.obs[s * obs_dim..(s + len) * obs_dim];
-            let act = &raw.act[s * act_dim..(s + len) * act_dim];
-            let rew = raw.true_rewards[range].iter().map(|&r| r as f32);
-            let qpos = &raw.qpos[s * nq..(s + len) * nq];
-            let payload: Vec<f32> = obs
-                .iter()
-                .chain(act)
-                .copied()
-                .chain(rew)
-                .chain(qpos.iter().copied())
-                .collect();
-            match sample.write_from_slice(&payload).send() {
+            // Written in place into the loaned shared memory: observations, actions, true
+            // rewards, qpos (the wire's payload order), no intermediate buffer.
+            let parts = (
+                &raw.obs[s * obs_dim..(s + len) * obs_dim],
+                &raw.act[s * act_dim..(s + len) * act_dim],
+                &raw.true_rewards[range],
+                &raw.qpos[s * nq..(s + len) * nq],
+            );
+            let out = sample.payload_mut();
+            let (o, rest) = out.split_at_mut(parts.0.len());
+            let (a, rest) = rest.split_at_mut(parts.1.len());
+            let (r, q) = rest.split_at_mut(parts.2.len());
+            o.write_copy_of_slice(parts.0);
+            a.write_copy_of_slice(parts.1);
+            for (dst, &x) in r.iter_mut().zip(parts.2) {
+                dst.write(x as f32);
+            }
+            q.write_copy_of_slice(parts.3);
+            // SAFETY: the four parts are `payload_len()` elements together (the header's
+            // lengths), so every element of the payload was written just above.
+            let sample = unsafe { sample.assume_init() };
+            match sample.send() {
                 Ok(delivered) => {
                     tracing::debug!(delivered, "segment sent");
                     self.published += 1;
