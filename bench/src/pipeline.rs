@@ -8,7 +8,8 @@
 //!
 //! Latency: a publisher and a subscriber on two threads, each with its own node, on the real
 //! service builders (`services::segments`, `services::reward_weights`) with their event wake-ups,
-//! Hopper-sized payloads (50-step segments, the 3-member ensemble); the time from before the loan
+//! Hopper-sized payloads (50-step segments written in place into the loan as the agent does, the
+//! 3-member ensemble copied in from one buffer as the predictor does); the time from before the loan
 //! to after the receive.
 
 use std::path::{Path, PathBuf};
@@ -137,7 +138,7 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
         .notifier_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let payload: Vec<f32> = vec![0.25; len];
+    let mut payload: Vec<f32> = vec![0.25; len];
     while ready.load(Ordering::SeqCst) == 0 {
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -162,9 +163,9 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
                 param_count: len as u32,
                 ..Default::default()
             };
-            let mut p = payload.clone();
-            p[0] = i as f32;
-            s.write_from_slice(&p)
+            // As the predictor: one copy from its flat parameter buffer into the loan.
+            payload[0] = i as f32;
+            s.write_from_slice(&payload)
                 .send()
                 .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             let _ = notifier.notify();
@@ -191,9 +192,11 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
                 nq: nq as u32,
                 ..Default::default()
             };
-            let mut p = payload.clone();
-            p[0] = i as f32;
-            s.write_from_slice(&p)
+            // As the agent: written in place into the loaned payload.
+            payload[0] = i as f32;
+            s.payload_mut().write_copy_of_slice(&payload);
+            // SAFETY: the loan is `len` elements and all of them were just written.
+            unsafe { s.assume_init() }
                 .send()
                 .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             let _ = notifier.notify();
