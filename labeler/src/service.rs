@@ -342,7 +342,7 @@ impl Labeler {
         self.status.pending = self.outbox.pending_count()?;
         self.status.pool = self.pool.len();
         self.teacher.report(&mut self.status);
-        if let Err(e) = rlhps_shared::files::write_json_atomic(&self.status_path, &self.status) {
+        if let Err(e) = rlhps_shared::files::write_json_private(&self.status_path, &self.status) {
             warn!("writing {}: {e}", self.status_path.display());
         }
         self.last_status = Instant::now();

@@ -338,16 +338,28 @@ impl Default for EstimatorConfig {
     }
 }
 
+/// The labeling page's port when `[labeler.human] port` is unset (the next free ones above it
+/// are tried in turn when it is taken).
+pub const DEFAULT_HUMAN_PORT: u16 = 8750;
+
 /// `[labeler.human]`: the page a person labels on (served by the labeler).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HumanConfig {
-    /// Address to listen on; anything but loopback needs `token`.
+    /// Address to listen on.
     pub bind: String,
-    /// TCP port (0: any free port; the URL is in labeler-status.json).
-    pub port: u16,
-    /// Token every request must carry (required off loopback; `rlhps-labeler --token` overrides).
+    /// TCP port. Unset: [`DEFAULT_HUMAN_PORT`], or the next free one above it when taken (the
+    /// URL in labeler-status.json says which); set: exactly that port, else the labeler stops
+    /// (0: any free port).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub port: Option<u16>,
+    /// Token every request must carry (`rlhps-labeler --token` overrides). Empty: a random
+    /// one for the run (kept in the run directory, carried in the printed URL); `"none"`: no
+    /// token, allowed only on loopback.
     pub token: String,
+    /// Further names the page is reached by (`host` or `host:port`, e.g. behind a proxy);
+    /// requests naming any other host are refused.
+    pub public_names: Vec<String>,
     /// Pixels across one clip (rendered at the size shown).
     pub width: usize,
     /// Pixels down one clip.
@@ -360,8 +372,9 @@ impl Default for HumanConfig {
     fn default() -> Self {
         Self {
             bind: "127.0.0.1".into(),
-            port: 8750,
+            port: None,
             token: String::new(),
+            public_names: Vec::new(),
             width: 320,
             height: 240,
             ready_ahead: 3,

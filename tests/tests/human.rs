@@ -7,9 +7,12 @@
 //! answers by label id, z and kind, in the outbox and the database);
 //! human -> scaled -> human keeps every answer, and a swap to the
 //! estimator fits it on the person's labels (clip features); a token-protected
-//! labeler answers 401 without its token and serves the page with it; misconfigurations (port in
-//! use, off-loopback without a token, unknown kind) stop `deploy/rlhps run` at once with the
-//! reason.
+//! labeler answers 401 without its token and serves the page with it; misconfigurations (an
+//! explicit port in use, `token = "none"` off loopback, unknown kind) stop `deploy/rlhps run` at
+//! once with the reason. Safe by default (issue 21): the run's random token is in the printed
+//! URL (which Chromium labels through) and in no log; requests naming a foreign Host, changes
+//! from a foreign Origin and requests without the token are refused; two labelers on the
+//! default port both start, the second on the next free one.
 //!
 //! `RLHPS_SCREENSHOTS=DIR` saves the page's screenshots there (docs/ has the committed ones).
 
@@ -311,6 +314,21 @@ async fn a_person_labels_in_chromium_while_training_runs() {
     let run = Run::start("human", "human", "");
     let url = run.url();
     assert!(url.starts_with("http://127.0.0.1:"), "url {url:?}");
+    // Safe by default: a random token for the run, in the URL, never in a log; the status
+    // file and the token's own file are the user's alone.
+    let token = url.split("/?token=").nth(1).unwrap_or("").to_string();
+    assert!(
+        token.len() == 32 && token.bytes().all(|b| b.is_ascii_hexdigit()),
+        "a random 128-bit token in the printed URL: {url:?}"
+    );
+    for f in ["labeler-status.json", "human-token"] {
+        use std::os::unix::fs::PermissionsExt as _;
+        let mode = std::fs::metadata(run.dir.join(f))
+            .unwrap()
+            .permissions()
+            .mode();
+        assert_eq!(mode & 0o077, 0, "{f} is private: {mode:o}");
+    }
     assert!(
         run.stderr
             .contains(&format!("label in your browser: {url}")),
@@ -736,7 +754,7 @@ async fn a_person_labels_in_chromium_while_training_runs() {
         ("/app.js", "Authorization: Bearer wrong-token-00\r\n"),
         (
             "/api/pair?session=abcdefgh",
-            "Cookie: rlhps_token=s3cret-token-41\r\n",
+            "Cookie: rlhps_token=s3cret-token-42\r\n",
         ),
     ] {
         let (status, text) = http_get(&base, path, header);
@@ -768,6 +786,16 @@ async fn a_person_labels_in_chromium_while_training_runs() {
     let _ = labeler.kill();
     let _ = labeler.wait();
     c.close().await.unwrap();
+    for name in ["labeler", "supervisor", "agent", "predictor"] {
+        assert!(
+            !run.log(name).contains(&token),
+            "the token is in logs/{name}.log"
+        );
+    }
+    assert!(
+        run.log("labeler").contains("labeling page ready"),
+        "the labeler logs the page (without its token)"
+    );
 }
 
 /// Misconfigurations stop the run at once, with the reason, and are never restarted.
@@ -792,22 +820,23 @@ fn misconfigured_human_labeler_stops_the_run_with_the_reason() {
     assert!(!out.status.success(), "{err}");
     assert!(
         err.contains("misconfigured")
-            && err.contains(&format!("cannot listen on 127.0.0.1:{port}")),
-        "{err}"
+            && err.contains(&format!("cannot listen on 127.0.0.1:{port}"))
+            && err.contains(&format!("labeler.human.port = {port} is set")),
+        "an explicit port stays strict: {err}"
     );
     assert!(start.elapsed() < Duration::from_secs(60), "stopped at once");
     let sup = std::fs::read_to_string(dir.join("logs/supervisor.log")).unwrap();
     assert!(!sup.contains("restarting in"), "never restarted:\n{sup}");
     drop(taken);
 
-    // Off loopback without a token; an unknown kind: exit 78 with the fix.
+    // Off loopback with token = "none"; an unknown kind: exit 78 with the fix.
     let dir2 = root.join("run2");
     std::fs::create_dir_all(&dir2).unwrap();
     for (toml, args, want) in [
         (
-            config("human", 0, "bind = \"0.0.0.0\""),
+            config("human", 0, "bind = \"0.0.0.0\"\ntoken = \"none\""),
             vec![],
-            "set labeler.human.token",
+            "token = \"none\" is allowed only on loopback",
         ),
         (
             config("human", 0, ""),
@@ -825,5 +854,191 @@ fn misconfigured_human_labeler_stops_the_run_with_the_reason() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(78), "{err}");
         assert!(err.contains(want), "{err}");
+    }
+}
+
+/// A raw HTTP/1.1 request to `addr` (`127.0.0.1:PORT`) with its own request line and headers
+/// (`Host` included): (status, whole response).
+fn http_raw(addr: &str, head: &str, body: &str) -> (u16, String) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(
+        s,
+        "{head}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut out = String::new();
+    let _ = s.read_to_string(&mut out);
+    let status = out
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    (status, out)
+}
+
+/// A labeler of kind human alone on a run directory with `toml`: (process, URL, stderr file).
+fn lone_labeler(name: &str, toml: &str) -> (Child, String, PathBuf) {
+    let dir = test_dir(name).join("run");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("config.toml"), toml).unwrap();
+    let log = dir.join("labeler.stderr");
+    let child = Command::new(bin("rlhps-labeler"))
+        .args(["--run", dir.to_str().unwrap()])
+        .env("RAYON_NUM_THREADS", "1")
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    loop {
+        let s: Value = std::fs::read_to_string(dir.join("labeler-status.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(Value::Null);
+        if let Some(u) = s["url"].as_str() {
+            return (child, u.to_string(), log);
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "labeler {name} never reported its page:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Safe by default (issue 21): with nothing configured, the page takes a random token (in the
+/// URL only) and the default port, or the next free one above it; it answers only requests
+/// that name its own host, changes nothing for a foreign Origin, and needs its token.
+#[test]
+fn the_page_is_safe_by_default() {
+    let defaults = config("human", 0, "").replace("port = 0\n", "");
+    let (mut a, url_a, log_a) = lone_labeler("human-safe-a", &defaults);
+    let (mut b, url_b, log_b) = lone_labeler("human-safe-b", &defaults);
+    let port_of = |u: &str| -> u16 {
+        u.trim_start_matches("http://127.0.0.1:")
+            .split('/')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let (pa, pb) = (port_of(&url_a), port_of(&url_b));
+    assert!(
+        (8750..8770).contains(&pa) && (8750..8770).contains(&pb) && pb > pa,
+        "two labelers on the default port both start, the second above the first: {url_a} {url_b}"
+    );
+    let token = url_a.split("/?token=").nth(1).unwrap().to_string();
+    assert_eq!(token.len(), 32, "{url_a}");
+    assert_ne!(
+        Some(token.as_str()),
+        url_b.split("/?token=").nth(1),
+        "a token per run"
+    );
+    let addr = format!("127.0.0.1:{pa}");
+    let bearer = format!("Authorization: Bearer {token}\r\n");
+    let get = |path: &str, host: &str, extra: &str| {
+        http_raw(
+            &addr,
+            &format!("GET {path} HTTP/1.1\r\nHost: {host}\r\n{extra}"),
+            "",
+        )
+    };
+    let own = addr.clone();
+
+    // The token: none or a wrong one is refused, the right one (header, cookie) accepted.
+    for (what, extra) in [
+        ("no token", String::new()),
+        (
+            "a wrong token",
+            "Authorization: Bearer 0123456789abcdef0123456789abcdef\r\n".into(),
+        ),
+        (
+            "the other run's cookie",
+            format!(
+                "Cookie: rlhps_token_{pa}={}\r\n",
+                url_b.split("/?token=").nth(1).unwrap()
+            ),
+        ),
+    ] {
+        let (status, text) = get("/api/progress", &own, &extra);
+        assert_eq!(status, 401, "{what}: {text}");
+        assert!(text.contains("needs its token"), "{what}: {text}");
+    }
+    let (status, text) = get(&format!("/?token={token}"), &own, "");
+    assert_eq!(status, 200, "{text}");
+    assert!(
+        text.contains(&format!(
+            "rlhps_token_{pa}={token}; HttpOnly; SameSite=Strict"
+        )),
+        "the tokened GET sets the page's cookie: {text}"
+    );
+    let cookie = format!("Cookie: rlhps_token_{pa}={token}\r\n");
+    for (host, extra) in [
+        (own.as_str(), bearer.as_str()),
+        (&format!("localhost:{pa}"), cookie.as_str()),
+    ] {
+        let (status, text) = get("/api/progress?session=abcdefgh", host, extra);
+        assert_eq!(status, 200, "{host}: {text}");
+    }
+
+    // Host: only the run's own names, even with the token.
+    for host in [
+        "evil.example".to_string(),
+        format!("evil.example:{pa}"),
+        format!("127.0.0.1:{}", pa + 1000),
+    ] {
+        let (status, text) = get("/api/progress", &host, &bearer);
+        assert_eq!(status, 403, "Host {host}: {text}");
+        assert!(text.contains("answers only to its own names"), "{text}");
+    }
+
+    // Origin: a foreign one changes nothing, even with the token; the page's own passes.
+    let answer = r#"{"session": "abcdefgh", "pair": "12345", "z": 0.8}"#;
+    let post = |extra: &str| {
+        http_raw(
+            &addr,
+            &format!(
+                "POST /api/answer HTTP/1.1\r\nHost: {own}\r\nContent-Type: application/json\r\n{cookie}{extra}"
+            ),
+            answer,
+        )
+    };
+    for extra in [
+        "Origin: http://evil.example\r\n",
+        "Origin: null\r\n",
+        "Sec-Fetch-Site: cross-site\r\n",
+    ] {
+        let (status, text) = post(extra);
+        assert_eq!(status, 403, "{extra}: {text}");
+        assert!(text.contains("another site"), "{text}");
+    }
+    let (status, text) = post(&format!("Origin: http://127.0.0.1:{pa}\r\n"));
+    assert_eq!(
+        status, 404,
+        "the page's own origin reaches the answer path: {text}"
+    );
+
+    for c in [&mut a, &mut b] {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    let (la, lb) = (
+        std::fs::read_to_string(&log_a).unwrap(),
+        std::fs::read_to_string(&log_b).unwrap(),
+    );
+    assert!(
+        lb.contains(&format!(
+            "port 8750 is taken: the labeling page listens on {pb}"
+        )),
+        "{lb}"
+    );
+    for (log, url) in [(&la, &url_a), (&lb, &url_b)] {
+        let t = url.split("/?token=").nth(1).unwrap();
+        assert!(
+            log.contains("labeling page ready") && !log.contains(t),
+            "the log names the page, never its token:\n{log}"
+        );
     }
 }

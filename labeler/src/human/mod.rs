@@ -22,11 +22,11 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use anyhow::Context as _;
-use rand::Rng;
+use rand::{Rng, TryRngCore as _};
 use tracing::{info, warn};
 
 use rlhps_render::RenderSize;
-use rlhps_shared::config::RunConfig;
+use rlhps_shared::config::{DEFAULT_HUMAN_PORT, RunConfig};
 
 use crate::error::misconfigured;
 use crate::outbox::Outbox;
@@ -81,39 +81,46 @@ impl HumanLabeler {
         limit: u64,
     ) -> anyhow::Result<Self> {
         let h = &config.labeler.human;
-        let token = (!h.token.is_empty()).then(|| h.token.clone());
         let ip: IpAddr = h.bind.parse().map_err(|_| {
             misconfigured(format!(
                 "labeler.human.bind = '{}' is not an IP address: use 127.0.0.1 (this machine only) or an address of this machine",
                 h.bind
             ))
         })?;
-        if !ip.is_loopback() && token.is_none() {
-            return Err(misconfigured(format!(
-                "labeler.human.bind = {ip} is reachable from other machines: set labeler.human.token (or rlhps-labeler --token) to a secret, or bind 127.0.0.1"
-            )));
-        }
-        if let Some(t) = &token
-            && (t.len() < 8
+        let token = match h.token.as_str() {
+            NO_TOKEN if !ip.is_loopback() => {
+                return Err(misconfigured(format!(
+                    "labeler.human.token = \"none\" is allowed only on loopback, and bind = {ip} is reachable from other machines: drop token = \"none\" (the run gets a random token, in the printed URL), or bind 127.0.0.1"
+                )));
+            }
+            NO_TOKEN => None,
+            "" => Some(run_token(run_dir)?),
+            t if t.len() < 8
                 || !t
                     .bytes()
-                    .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'))
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_') =>
+            {
+                return Err(misconfigured(
+                    "labeler.human.token must be at least 8 letters, digits, '-' or '_' (or \"\" for a random one, \"none\" for none on loopback)",
+                ));
+            }
+            t => Some(t.to_string()),
+        };
+        if let Some(bad) = h
+            .public_names
+            .iter()
+            .find(|n| server::split_authority(n).is_none())
         {
-            return Err(misconfigured(
-                "labeler.human.token must be at least 8 letters, digits, '-' or '_'",
-            ));
+            return Err(misconfigured(format!(
+                "labeler.human.public_names: '{bad}' is not a host name or host:port"
+            )));
         }
         if h.ready_ahead == 0 {
             return Err(misconfigured(
                 "labeler.human.ready_ahead must be at least 1",
             ));
         }
-        let listener = TcpListener::bind(SocketAddr::new(ip, h.port)).map_err(|e| {
-            misconfigured(format!(
-                "cannot listen on {ip}:{}: {e} (another labeler or program has the port? set labeler.human.port to a free port, or 0 for any)",
-                h.port
-            ))
-        })?;
+        let listener = listen(ip, h.port)?;
         listener
             .set_nonblocking(true)
             .context("making the listener non-blocking")?;
@@ -131,6 +138,7 @@ impl HumanLabeler {
             queue,
             outbox: Mutex::new(Outbox::open(outbox_path)?),
             token: token.clone(),
+            names: server::HostNames::new(ip, addr.port(), &h.public_names),
             robot: config.env,
             total_labels: limit,
             total_timesteps: config.agent.total_timesteps,
@@ -148,9 +156,10 @@ impl HumanLabeler {
                 IpAddr::V4(v4) => v4.to_string(),
             }
         };
+        let page = format!("http://{host}:{}/", addr.port());
         let url = match &token {
-            Some(t) => format!("http://{host}:{}/?token={t}", addr.port()),
-            None => format!("http://{host}:{}/", addr.port()),
+            Some(t) => format!("{page}?token={t}"),
+            None => page.clone(),
         };
 
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -186,7 +195,12 @@ impl HumanLabeler {
                     }
                 });
             })?;
-        info!(%url, "labeling page ready");
+        // The token stays out of the log: the URL with it is in labeler-status.json (private).
+        info!(
+            %page,
+            token = if token.is_some() { "required (the URL deploy/rlhps run and status print carry it)" } else { "none" },
+            "labeling page ready"
+        );
         Ok(Self {
             shared,
             render,
@@ -198,7 +212,7 @@ impl HumanLabeler {
         })
     }
 
-    /// The page's address (with the token, if any).
+    /// The page's address (with the token, if any: for the status file, never for the log).
     pub fn url(&self) -> &str {
         &self.url
     }
@@ -276,6 +290,80 @@ impl HumanLabeler {
             }
         }
     }
+}
+
+/// `[labeler.human] token` that turns the token off (loopback only).
+const NO_TOKEN: &str = "none";
+/// The run's random token, kept here (mode 0600) so a restarted or swapped-in labeler keeps
+/// the person's page working.
+const TOKEN_FILE: &str = "human-token";
+/// Ports tried upward from the default when `[labeler.human] port` is unset.
+const PORT_TRIES: u16 = 20;
+
+/// The run's random token: the one in `RUN/human-token`, else 128 bits from the OS RNG as hex,
+/// written there first.
+fn run_token(run_dir: &Path) -> anyhow::Result<String> {
+    let path = run_dir.join(TOKEN_FILE);
+    if let Ok(t) = std::fs::read_to_string(&path) {
+        let t = t.trim();
+        if t.len() == 32 && t.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Ok(t.to_string());
+        }
+    }
+    let mut bytes = [0u8; 16];
+    rand::rngs::OsRng
+        .try_fill_bytes(&mut bytes)
+        .context("reading the OS random number generator")?;
+    let token: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+    let tmp = path.with_extension("tmp");
+    let _ = std::fs::remove_file(&tmp);
+    {
+        use std::io::Write as _;
+        use std::os::unix::fs::OpenOptionsExt as _;
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&tmp)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        f.write_all(token.as_bytes())?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(token)
+}
+
+/// The page's listener: exactly `port` when set (0: any free one), else the default port or
+/// the next free one above it.
+fn listen(ip: IpAddr, port: Option<u16>) -> anyhow::Result<TcpListener> {
+    let Some(port) = port else {
+        let first = DEFAULT_HUMAN_PORT;
+        let last = first + (PORT_TRIES - 1);
+        for p in first..=last {
+            match TcpListener::bind(SocketAddr::new(ip, p)) {
+                Ok(l) => {
+                    if p != first {
+                        info!("port {first} is taken: the labeling page listens on {p}");
+                    }
+                    return Ok(l);
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AddrInUse => continue,
+                Err(e) => {
+                    return Err(misconfigured(format!(
+                        "cannot listen on {ip}:{p}: {e} (set labeler.human.port to a free port, or 0 for any)"
+                    )));
+                }
+            }
+        }
+        return Err(misconfigured(format!(
+            "cannot listen on {ip}: ports {first} to {last} are all in use (set labeler.human.port to a free port, or 0 for any)"
+        )));
+    };
+    TcpListener::bind(SocketAddr::new(ip, port)).map_err(|e| {
+        misconfigured(format!(
+            "cannot listen on {ip}:{port}: {e} (labeler.human.port = {port} is set: free it, set another port, 0 for any, or leave it unset to take the next free one above {DEFAULT_HUMAN_PORT})"
+        ))
+    })
 }
 
 fn human_segment(s: &PoolSegment) -> HumanSegment {

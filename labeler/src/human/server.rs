@@ -13,8 +13,17 @@
 //! | `POST /api/skip` | `{"session", "pair"}`: "can't tell", the pair goes back |
 //!
 //! Every refusal is a 4xx with `{"error": "..."}` that the page shows; a refused request
-//! changes nothing. With a token, every request needs it (header `Authorization: Bearer T`,
-//! cookie `rlhps_token=T` or query `token=T`), compared in constant time, else 401.
+//! changes nothing. In order, every request must:
+//! 1. name one of the run's own hosts in `Host` ([`HostNames`]: localhost, 127.0.0.1, [::1]
+//!    and the bind address, each with the page's port, and `public_names`), else 403: a
+//!    DNS-rebinding page cannot reach the API under its own name;
+//! 2. if it changes state (any method but GET, HEAD, OPTIONS), come from no foreign `Origin`
+//!    (and not `Sec-Fetch-Site: cross-site`), else 403;
+//! 3. with a token (the default: a random one per run), carry it (header
+//!    `Authorization: Bearer T`, cookie `rlhps_token_PORT=T` or query `token=T`), compared in
+//!    constant time, else 401. `GET /?token=T` sets the cookie (HttpOnly, SameSite=Strict, named
+//!    by the port so two labelers on one machine keep theirs), which the page's own requests
+//!    then carry.
 
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -39,7 +48,7 @@ use crate::outbox::{Outbox, Pending};
 
 /// Largest request body accepted (an answer is ~100 bytes).
 pub const BODY_LIMIT: usize = 1024;
-/// Token cookie name.
+/// Token cookie name (then `_PORT`).
 const COOKIE: &str = "rlhps_token";
 
 const PAGE: &str = include_str!("assets/page.html");
@@ -55,6 +64,8 @@ pub struct Shared {
     pub outbox: Mutex<Outbox>,
     /// Required token, if any.
     pub token: Option<String>,
+    /// The hosts requests may name.
+    pub names: HostNames,
     /// The run's robot.
     pub robot: rlhps_shared::envs::Robot,
     /// Label budget of the run.
@@ -115,6 +126,124 @@ pub fn app(state: Arc<Shared>) -> Router {
         .with_state(state)
 }
 
+/// The names a request's `Host` (and a state-changing request's `Origin`) may give: the run's
+/// own (loopback names and the bind address, with the page's port; with an unspecified bind
+/// address also any IP literal and the machine's host name, with the port) and the configured
+/// public names (`host`: any port; `host:port`: that one).
+#[derive(Debug, Clone)]
+pub struct HostNames {
+    port: u16,
+    own: Vec<String>,
+    any_ip: bool,
+    public: Vec<(String, Option<u16>)>,
+}
+
+/// `host[:port]` split, the host lower-cased (IPv6 in brackets); `None` if malformed.
+pub fn split_authority(a: &str) -> Option<(String, Option<u16>)> {
+    let a = a.trim();
+    let (host, port) = if a.starts_with('[') {
+        let end = a.find(']')?;
+        let rest = &a[end + 1..];
+        let port = match rest {
+            "" => None,
+            r => Some(r.strip_prefix(':')?),
+        };
+        (&a[..=end], port)
+    } else {
+        match a.rsplit_once(':') {
+            Some((h, p)) => (h, Some(p)),
+            None => (a, None),
+        }
+    };
+    if host.is_empty()
+        || (host.contains(':') && !host.starts_with('['))
+        || !host
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"-._[]:".contains(&b))
+    {
+        return None;
+    }
+    let port = match port {
+        Some(p) => Some(p.parse::<u16>().ok()?),
+        None => None,
+    };
+    Some((host.to_ascii_lowercase(), port))
+}
+
+impl HostNames {
+    /// The names of a page bound to `bind:port`, plus `public` (each checked by the caller
+    /// with [`split_authority`]).
+    pub fn new(bind: std::net::IpAddr, port: u16, public: &[String]) -> Self {
+        let mut own: Vec<String> = ["localhost", "127.0.0.1", "[::1]"].map(String::from).into();
+        if bind.is_unspecified() {
+            if let Ok(h) = std::fs::read_to_string("/proc/sys/kernel/hostname") {
+                let h = h.trim().to_ascii_lowercase();
+                if !h.is_empty() {
+                    own.push(h);
+                }
+            }
+        } else {
+            own.push(match bind {
+                std::net::IpAddr::V6(v6) => format!("[{v6}]"),
+                std::net::IpAddr::V4(v4) => v4.to_string(),
+            });
+        }
+        Self {
+            port,
+            own,
+            any_ip: bind.is_unspecified(),
+            public: public.iter().filter_map(|p| split_authority(p)).collect(),
+        }
+    }
+
+    /// The page's port.
+    pub fn port(&self) -> u16 {
+        self.port
+    }
+
+    /// Whether `authority` (a Host header) names this page.
+    pub fn allows(&self, authority: &str) -> bool {
+        let Some((host, port)) = split_authority(authority) else {
+            return false;
+        };
+        let ours = port == Some(self.port);
+        (ours && self.own.contains(&host))
+            || (ours
+                && self.any_ip
+                && host
+                    .trim_start_matches('[')
+                    .trim_end_matches(']')
+                    .parse::<std::net::IpAddr>()
+                    .is_ok())
+            || self
+                .public
+                .iter()
+                .any(|(h, p)| *h == host && (p.is_none() || *p == port))
+    }
+
+    /// Whether `origin` (an Origin header: `scheme://host[:port]`) is this page's.
+    pub fn allows_origin(&self, origin: &str) -> bool {
+        origin
+            .strip_prefix("http://")
+            .or_else(|| origin.strip_prefix("https://"))
+            .is_some_and(|a| self.allows(a))
+    }
+
+    /// The names for a refusal's message.
+    fn describe(&self) -> String {
+        let mut v: Vec<String> = self
+            .own
+            .iter()
+            .map(|h| format!("{h}:{}", self.port))
+            .collect();
+        v.extend(self.public.iter().map(|(h, p)| match p {
+            Some(p) => format!("{h}:{p}"),
+            None => h.clone(),
+        }));
+        v.join(", ")
+    }
+}
+
 /// Constant-time comparison of a presented token with the required one.
 pub fn token_matches(presented: &str, required: &str) -> bool {
     // Equal lengths are compared in constant time; a length mismatch answers at once, which
@@ -122,7 +251,7 @@ pub fn token_matches(presented: &str, required: &str) -> bool {
     presented.len() == required.len() && bool::from(presented.as_bytes().ct_eq(required.as_bytes()))
 }
 
-fn presented_token(req: &Request) -> Option<String> {
+fn presented_token(req: &Request, cookie: &str) -> Option<String> {
     let h = req.headers();
     if let Some(v) = h.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok())
         && let Some(t) = v.strip_prefix("Bearer ")
@@ -135,7 +264,9 @@ fn presented_token(req: &Request) -> Option<String> {
         .filter_map(|v| v.to_str().ok())
     {
         for part in c.split(';') {
-            if let Some(t) = part.trim().strip_prefix(&format!("{COOKIE}=")) {
+            if let Some(t) = part.trim().strip_prefix(cookie)
+                && let Some(t) = t.strip_prefix('=')
+            {
                 return Some(t.to_string());
             }
         }
@@ -147,11 +278,55 @@ fn presented_token(req: &Request) -> Option<String> {
     })
 }
 
+fn clip_text(s: &str) -> String {
+    s.chars().take(60).collect()
+}
+
+/// Host, then Origin, then token (see the module's notes).
 async fn auth(State(s): State<Arc<Shared>>, req: Request, next: Next) -> Response {
+    let host = req
+        .headers()
+        .get(header::HOST)
+        .and_then(|v| v.to_str().ok())
+        .map(str::to_string)
+        .or_else(|| req.uri().authority().map(|a| a.to_string()));
+    if !host.as_deref().is_some_and(|h| s.names.allows(h)) {
+        return Refusal(
+            StatusCode::FORBIDDEN,
+            format!(
+                "this page answers only to its own names ({}), not to host '{}': open the URL that deploy/rlhps run prints, or add the name to labeler.human.public_names",
+                s.names.describe(),
+                clip_text(host.as_deref().unwrap_or(""))
+            ),
+        )
+        .into_response();
+    }
+    let safe = matches!(
+        *req.method(),
+        axum::http::Method::GET | axum::http::Method::HEAD | axum::http::Method::OPTIONS
+    );
+    if !safe {
+        let h = req.headers();
+        let origin = h.get(header::ORIGIN).map(|v| v.to_str().unwrap_or("?"));
+        let cross_site = h
+            .get("sec-fetch-site")
+            .is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"cross-site"));
+        if cross_site || origin.is_some_and(|o| !s.names.allows_origin(o)) {
+            return Refusal(
+                StatusCode::FORBIDDEN,
+                format!(
+                    "a request from another site (origin '{}') may not change anything here: answer on the labeling page itself",
+                    clip_text(origin.unwrap_or("cross-site"))
+                ),
+            )
+            .into_response();
+        }
+    }
     let Some(required) = &s.token else {
         return next.run(req).await;
     };
-    match presented_token(&req) {
+    let cookie = format!("{COOKIE}_{}", s.names.port());
+    match presented_token(&req, &cookie) {
         Some(t) if token_matches(&t, required) => {
             let from_query = req.uri().path() == "/"
                 && req
@@ -161,7 +336,7 @@ async fn auth(State(s): State<Arc<Shared>>, req: Request, next: Next) -> Respons
             let mut resp = next.run(req).await;
             if from_query
                 && let Ok(v) =
-                    HeaderValue::from_str(&format!("{COOKIE}={t}; HttpOnly; SameSite=Strict; Path=/"))
+                    HeaderValue::from_str(&format!("{cookie}={t}; HttpOnly; SameSite=Strict; Path=/"))
             {
                 resp.headers_mut().insert(header::SET_COOKIE, v);
             }
@@ -479,4 +654,54 @@ async fn skip(
     let (_, session, id) = session_and_pair(&headers, body).await?;
     s.queue.lock().map_err(internal)?.skip(id, &session)?;
     Ok(axum::Json(json!({ "skipped": true })).into_response())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn host_names_are_the_runs_own() {
+        let n = HostNames::new(
+            "127.0.0.1".parse().unwrap(),
+            8751,
+            &["Labels.Lab.org".into()],
+        );
+        for ok in [
+            "127.0.0.1:8751",
+            "localhost:8751",
+            "LOCALHOST:8751",
+            "[::1]:8751",
+            "labels.lab.org",
+            "labels.lab.org:443",
+        ] {
+            assert!(n.allows(ok), "{ok}");
+        }
+        for bad in [
+            "evil.example",
+            "evil.example:8751",
+            "127.0.0.1",
+            "127.0.0.1:8750",
+            "10.0.0.1:8751",
+            "127.0.0.1:8751.evil",
+            "[::1]8751",
+            "::1:8751",
+            "",
+        ] {
+            assert!(!n.allows(bad), "{bad}");
+        }
+        assert!(n.allows_origin("http://127.0.0.1:8751"));
+        assert!(n.allows_origin("https://labels.lab.org"));
+        for bad in [
+            "http://evil.example",
+            "null",
+            "http://127.0.0.1:8750",
+            "file://",
+        ] {
+            assert!(!n.allows_origin(bad), "{bad}");
+        }
+        let any = HostNames::new("0.0.0.0".parse().unwrap(), 8750, &[]);
+        assert!(any.allows("192.168.1.7:8750") && any.allows("[fe80::1]:8750"));
+        assert!(!any.allows("evil.example:8750") && !any.allows("192.168.1.7:80"));
+    }
 }
