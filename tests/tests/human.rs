@@ -879,12 +879,14 @@ fn http_raw(addr: &str, head: &str, body: &str) -> (u16, String) {
 }
 
 /// A labeler of kind human alone on a run directory with `toml`: (process, URL, stderr file).
+/// The caller kills and waits for it.
+#[allow(clippy::zombie_processes)]
 fn lone_labeler(name: &str, toml: &str) -> (Child, String, PathBuf) {
     let dir = test_dir(name).join("run");
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("config.toml"), toml).unwrap();
     let log = dir.join("labeler.stderr");
-    let child = Command::new(bin("rlhps-labeler"))
+    let mut child = Command::new(bin("rlhps-labeler"))
         .args(["--run", dir.to_str().unwrap()])
         .env("RAYON_NUM_THREADS", "1")
         .stderr(std::fs::File::create(&log).unwrap())
@@ -899,11 +901,14 @@ fn lone_labeler(name: &str, toml: &str) -> (Child, String, PathBuf) {
         if let Some(u) = s["url"].as_str() {
             return (child, u.to_string(), log);
         }
-        assert!(
-            start.elapsed() < Duration::from_secs(30),
-            "labeler {name} never reported its page:\n{}",
-            std::fs::read_to_string(&log).unwrap_or_default()
-        );
+        if start.elapsed() > Duration::from_secs(30) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "labeler {name} never reported its page:\n{}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            );
+        }
         std::thread::sleep(Duration::from_millis(100));
     }
 }
