@@ -107,13 +107,35 @@ pub struct PairsReport {
     pub rendered_pairs: Value,
 }
 
-fn http(base: &str, method: &str, path: &str, body: Option<&str>) -> anyhow::Result<Value> {
+/// The page's `host:port` and its token, from the URL the labeler prints
+/// (`http://HOST:PORT/?token=T`, or without the query when the run has no token).
+fn page(url: &str) -> (String, Option<String>) {
+    let rest = url.trim_start_matches("http://");
+    let (hostport, query) = rest.split_once('/').unwrap_or((rest, ""));
+    let token = query
+        .trim_start_matches('?')
+        .split('&')
+        .find_map(|kv| kv.strip_prefix("token="))
+        .map(str::to_string);
+    (hostport.to_string(), token)
+}
+
+fn http(
+    (base, token): &(String, Option<String>),
+    method: &str,
+    path: &str,
+    body: Option<&str>,
+) -> anyhow::Result<Value> {
     let mut s = TcpStream::connect(base).with_context(|| format!("connecting to {base}"))?;
     s.set_read_timeout(Some(Duration::from_secs(30)))?;
     let body = body.unwrap_or("");
+    let auth = token
+        .as_ref()
+        .map(|t| format!("Authorization: Bearer {t}\r\n"))
+        .unwrap_or_default();
     write!(
         s,
-        "{method} {path} HTTP/1.1\r\nHost: {base}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        "{method} {path} HTTP/1.1\r\nHost: {base}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
         body.len()
     )?;
     let mut out = String::new();
@@ -152,10 +174,7 @@ pub fn pairs(repo: &Path, bin_dir: &Path, minutes: f64, every: f64) -> anyhow::R
                 .unwrap_or(Value::Null)
         };
         let url = status()["url"].as_str().unwrap_or("").to_string();
-        let base = url
-            .trim_start_matches("http://")
-            .trim_end_matches('/')
-            .to_string();
+        let base = page(&url);
         let session = "benchscriptedperson";
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let start = Instant::now();

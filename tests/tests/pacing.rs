@@ -52,7 +52,8 @@ fn tail(s: &str) -> String {
     lines[lines.len().saturating_sub(12)..].join("\n")
 }
 
-/// One HTTP/1.1 request to the page; (status, body).
+/// One HTTP/1.1 request to the page, with the run's token from its URL (`...?token=T`, the
+/// default since the page is safe by default); (status, body).
 fn http(url: &str, method: &str, path: &str, body: Option<&str>) -> (u16, String) {
     let hostport = url
         .trim_start_matches("http://")
@@ -60,12 +61,16 @@ fn http(url: &str, method: &str, path: &str, body: Option<&str>) -> (u16, String
         .next()
         .unwrap()
         .to_string();
+    let auth = url
+        .split_once("token=")
+        .map(|(_, t)| format!("Authorization: Bearer {t}\r\n"))
+        .unwrap_or_default();
     let mut s = TcpStream::connect(&hostport).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     let body = body.unwrap_or("");
     write!(
         s,
-        "{method} {path} HTTP/1.1\r\nHost: {hostport}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        "{method} {path} HTTP/1.1\r\nHost: {hostport}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
         body.len()
     )
     .unwrap();
