@@ -174,10 +174,12 @@ fn gemm_body<const FMA: bool, const R: usize>(g: Gemm, c: &mut [f32], a: &[f32],
                 }
             }
             for p in 0..k {
-                let brow = &b[p * n + j0..p * n + j0 + TILE];
+                // The B row once into registers, shared by the R rows.
+                let mut bv = [0.0f32; TILE];
+                bv.copy_from_slice(&b[p * n + j0..p * n + j0 + TILE]);
                 for (r, row) in acc.iter_mut().enumerate() {
                     let av = a[(i + r) * a_rs + p * a_cs];
-                    for (x, &y) in row.iter_mut().zip(brow) {
+                    for (x, &y) in row.iter_mut().zip(&bv) {
                         *x = madd::<FMA>(av, y, *x);
                     }
                 }
