@@ -36,12 +36,7 @@ impl Pacer {
     /// The pacer of the run folder `run`; what earlier attempts waited is kept.
     pub fn new(run: &Path, config: &RunConfig) -> Pacer {
         let l = &config.labeler;
-        let schedule = LabelSchedule::new(
-            l.total_labels,
-            l.initial_fraction,
-            config.agent.total_timesteps,
-        )
-        .ok();
+        let schedule = l.schedule(config.agent.total_timesteps).ok();
         let earlier = dir::read_agent_pace(run);
         Pacer {
             run: run.to_path_buf(),

@@ -132,12 +132,9 @@ impl Labeler {
         let lc = &config.labeler;
         let outbox = Outbox::open(&run_dir.join(OUTBOX_FILE))?;
         let teacher = teacher::build(kind, &config, run_dir, &outbox)?;
-        let schedule = LabelSchedule::new(
-            lc.total_labels,
-            lc.initial_fraction,
-            config.agent.total_timesteps,
-        )
-        .map_err(|e| anyhow::anyhow!("labeler schedule: {e}"))?;
+        let schedule = lc
+            .schedule(config.agent.total_timesteps)
+            .map_err(|e| anyhow::anyhow!("labeler schedule: {e}"))?;
         let mut pool = SegmentPool::new(lc.pool_size).map_err(|e| anyhow::anyhow!("{e}"))?;
         for (a, b) in outbox.asked_pairs()? {
             pool.mark_asked_ids(a, b);

@@ -242,6 +242,12 @@ pub struct LabelerConfig {
     pub total_labels: u64,
     /// Share of the budget asked for at the start, before training (Christiano: 0.25).
     pub initial_fraction: f64,
+    /// How the rest of the budget is spread over the steps: exponential (rl-teacher's, the
+    /// paper's runs) or hyperbolic (Christiano et al.'s stated rate, `schedule_scale / (t +
+    /// schedule_scale)`); `crate::schedule` has the formulas.
+    pub schedule: crate::schedule::ScheduleCurve,
+    /// `schedule = "hyperbolic"`: the scale in steps (> 0; Christiano: 2e6).
+    pub schedule_scale: f64,
     /// Most recent segments kept to pair from.
     pub pool_size: usize,
     /// Pair selection.
@@ -408,6 +414,24 @@ pub struct PredictorConfig {
     pub val_fraction: f64,
     /// Labels needed before the first weights are published.
     pub min_labels: u64,
+    /// Decoupled weight decay of every member's Adam (AdamW: each step also shrinks every
+    /// parameter by `learning_rate * weight_decay` of itself), >= 0; 0 is plain Adam.
+    pub weight_decay: f64,
+}
+
+impl LabelerConfig {
+    /// The label schedule of this budget over `total_timesteps` agent steps, validated.
+    pub fn schedule(
+        &self,
+        total_timesteps: u64,
+    ) -> Result<crate::schedule::LabelSchedule, crate::schedule::ScheduleError> {
+        crate::schedule::LabelSchedule::new(
+            self.total_labels,
+            self.initial_fraction,
+            total_timesteps,
+        )?
+        .with_curve(self.schedule, self.schedule_scale)
+    }
 }
 
 impl Default for LabelerConfig {
@@ -416,6 +440,8 @@ impl Default for LabelerConfig {
             kind: crate::kind::LabelerKind::Scaled,
             total_labels: 1400,
             initial_fraction: 0.25,
+            schedule: crate::schedule::ScheduleCurve::Exponential,
+            schedule_scale: crate::schedule::DEFAULT_HYPERBOLIC_SCALE,
             pool_size: 200,
             selection: PairSelection::Random,
             disagreement_candidates: 16,
@@ -442,6 +468,7 @@ impl Default for PredictorConfig {
             epochs_per_round: 4,
             val_fraction: 0.2,
             min_labels: 16,
+            weight_decay: 0.0,
         }
     }
 }
@@ -671,6 +698,18 @@ impl RunConfig {
                 "the fraction must lie in [0, 1], the pool hold at least 2 segments, the budget be at least 1",
             );
         }
+        if let Err(e) = l.schedule(self.agent.total_timesteps) {
+            return invalid(
+                "labeler.schedule / schedule_scale",
+                format!("{:?} / {}", l.schedule, l.schedule_scale),
+                match e {
+                    crate::schedule::ScheduleError::ScaleOutOfRange(_) => {
+                        "schedule_scale must be a positive number of steps (Christiano: 2e6)"
+                    }
+                    _ => "the schedule needs total_timesteps > 0 and initial_fraction in [0, 1]",
+                },
+            );
+        }
         let e = &l.estimator;
         if !(0.0..1.0).contains(&e.predict_share) {
             return invalid(
@@ -755,6 +794,13 @@ impl RunConfig {
                 "must be a finite number >= 0 (0: hard Bradley-Terry without a margin; default 1)",
             );
         }
+        if !(p.weight_decay >= 0.0 && p.weight_decay.is_finite()) {
+            return invalid(
+                "predictor.weight_decay",
+                p.weight_decay.to_string(),
+                "must be a finite number >= 0 (0: plain Adam, the default)",
+            );
+        }
         if !(p.robust_bound > 0.0 && p.robust_bound.is_finite()) {
             return invalid(
                 "predictor.robust_bound",
@@ -808,6 +854,32 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("divide"), "{e}");
+    }
+
+    #[test]
+    fn schedule_curve_and_weight_decay_parse_round_trip_and_bad_values_are_refused() {
+        let text = "[labeler]\nschedule = \"hyperbolic\"\nschedule_scale = 5e5\n[predictor]\nweight_decay = 0.5\n";
+        let c = RunConfig::parse(text, "x").unwrap();
+        let s = c.labeler.schedule(c.agent.total_timesteps).unwrap();
+        assert_eq!(s.curve, crate::schedule::ScheduleCurve::Hyperbolic);
+        assert_eq!((s.scale, c.predictor.weight_decay), (5e5, 0.5));
+        assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+        let d = RunConfig::default();
+        assert_eq!(
+            d.labeler.schedule(d.agent.total_timesteps).unwrap().curve,
+            crate::schedule::ScheduleCurve::Exponential
+        );
+        assert_eq!(d.predictor.weight_decay, 0.0);
+        let err = |text: &str| RunConfig::parse(text, "x").unwrap_err().to_string();
+        let e = err("[labeler]\nschedule = \"linear\"\n");
+        assert!(e.contains("exponential") && e.contains("hyperbolic"), "{e}");
+        let e = err("[labeler]\nschedule = \"hyperbolic\"\nschedule_scale = 0\n");
+        assert!(e.contains("schedule_scale") && e.contains("2e6"), "{e}");
+        let e = err("[predictor]\nweight_decay = -1\n");
+        assert!(
+            e.contains("predictor.weight_decay") && e.contains(">= 0"),
+            "{e}"
+        );
     }
 
     #[test]

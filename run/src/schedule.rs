@@ -17,15 +17,41 @@
 //! The rate `d/dt` of the bracket is `ln(100) / (0.99 T) * 0.01^x`, decaying by 100x over
 //! the run. rl-teacher uses the same curve without the `/ (1 - 0.01)` normalisation, so it
 //! ends at `initial + 0.99 remaining`; we normalise so the whole budget is used by `T`.
-//! The curve inverts in closed form, `x = ln(1 - 0.99 q) / ln(0.01)` for a share `q` of
-//! `remaining`; [`LabelSchedule::step_for`] finds the exact first step by bisection on
-//! `wanted_by` so that it agrees with the integer rounding of `wanted_by` exactly.
+//! [`LabelSchedule::step_for`] finds the exact first step by bisection on `wanted_by`, so that it
+//! agrees with the integer rounding of `wanted_by` exactly.
+//!
+//! # Curves
+//! The share of `remaining` due by `x = t / T` ([`ScheduleCurve`]):
+//!
+//! ```text
+//! exponential (default):  (1 - 0.01^x) / (1 - 0.01)            rate falls 100x over the run
+//! hyperbolic, scale c:    ln(1 + t / c) / ln(1 + T / c)         rate proportional to c / (t + c)
+//! ```
+//!
+//! `hyperbolic` is the rate Christiano et al. 2017 state ("proportional to 2e6 / (T + 2e6)", so
+//! `c = 2e6` steps): over a 1M-step run the rate falls only to 2/3 of its start, and the labels
+//! keep following the policy to the end, where `exponential` has asked 90 % of them by 40 % of
+//! the steps.
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
 /// Ratio of the label rate at the last timestep to the rate at step 0 (as in rl-teacher).
 pub const DECAY_FLOOR: f64 = 0.01;
+
+/// How the labels after the initial share are spread over the run (module docs: the formulas).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ScheduleCurve {
+    /// rl-teacher's `LabelAnnealer`: the rate decays as `0.01^(t / T)` (the paper's runs).
+    #[default]
+    Exponential,
+    /// Christiano et al. 2017's stated rate, proportional to `scale / (t + scale)`.
+    Hyperbolic,
+}
+
+/// The default `hyperbolic` scale: Christiano et al.'s 2e6 steps.
+pub const DEFAULT_HYPERBOLIC_SCALE: f64 = 2e6;
 
 /// Why a [`LabelSchedule`] is invalid.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -34,6 +60,8 @@ pub enum ScheduleError {
     ZeroTimesteps,
     /// `initial_fraction` is outside `[0, 1]` or NaN.
     FractionOutOfRange(f64),
+    /// The hyperbolic scale is not a positive finite number of steps.
+    ScaleOutOfRange(f64),
 }
 
 impl fmt::Display for ScheduleError {
@@ -46,6 +74,10 @@ impl fmt::Display for ScheduleError {
                     "label schedule initial_fraction must be in [0, 1], got {v}"
                 )
             }
+            Self::ScaleOutOfRange(v) => write!(
+                f,
+                "label schedule scale must be a positive number of steps (Christiano: 2e6), got {v}"
+            ),
         }
     }
 }
@@ -66,10 +98,20 @@ pub struct LabelSchedule {
     pub initial_fraction: f64,
     /// Agent timesteps of the whole run (> 0); the whole budget is due by then.
     pub total_timesteps: u64,
+    /// How the rest of the budget is spread (default: exponential).
+    #[serde(default)]
+    pub curve: ScheduleCurve,
+    /// `curve = hyperbolic`: the scale `c` in steps (> 0; unused otherwise).
+    #[serde(default = "default_scale")]
+    pub scale: f64,
+}
+
+fn default_scale() -> f64 {
+    DEFAULT_HYPERBOLIC_SCALE
 }
 
 impl LabelSchedule {
-    /// A validated schedule: `total_timesteps > 0` and `initial_fraction` in `[0, 1]`.
+    /// A validated exponential schedule: `total_timesteps > 0` and `initial_fraction` in `[0, 1]`.
     pub fn new(
         total_labels: u64,
         initial_fraction: f64,
@@ -79,9 +121,19 @@ impl LabelSchedule {
             total_labels,
             initial_fraction,
             total_timesteps,
+            curve: ScheduleCurve::Exponential,
+            scale: DEFAULT_HYPERBOLIC_SCALE,
         };
         s.validate()?;
         Ok(s)
+    }
+
+    /// The same budget spread by `curve` (with `scale` steps for `hyperbolic`), validated.
+    pub fn with_curve(mut self, curve: ScheduleCurve, scale: f64) -> Result<Self, ScheduleError> {
+        self.curve = curve;
+        self.scale = scale;
+        self.validate()?;
+        Ok(self)
     }
 
     /// Check the invariants that [`LabelSchedule::new`] enforces.
@@ -91,6 +143,10 @@ impl LabelSchedule {
         }
         if !(0.0..=1.0).contains(&self.initial_fraction) {
             return Err(ScheduleError::FractionOutOfRange(self.initial_fraction));
+        }
+        if self.curve == ScheduleCurve::Hyperbolic && !(self.scale > 0.0 && self.scale.is_finite())
+        {
+            return Err(ScheduleError::ScaleOutOfRange(self.scale));
         }
         Ok(())
     }
@@ -116,10 +172,19 @@ impl LabelSchedule {
         }
         let initial = self.initial_labels();
         let remaining = self.total_labels - initial;
-        let x = agent_step as f64 / self.total_timesteps as f64;
-        let share = (1.0 - DECAY_FLOOR.powf(x)) / (1.0 - DECAY_FLOOR);
+        let share = self.share(agent_step);
         let spread = (remaining as f64 * share.clamp(0.0, 1.0)).floor() as u64;
         initial.saturating_add(spread.min(remaining))
+    }
+
+    /// The share of the labels after the initial ones due by `agent_step < total_timesteps`
+    /// (module docs: the curves); NaN for an invalid scale, which `wanted_by` clamps to 0.
+    fn share(&self, agent_step: u64) -> f64 {
+        let (t, total) = (agent_step as f64, self.total_timesteps as f64);
+        match self.curve {
+            ScheduleCurve::Exponential => (1.0 - DECAY_FLOOR.powf(t / total)) / (1.0 - DECAY_FLOOR),
+            ScheduleCurve::Hyperbolic => (t / self.scale).ln_1p() / (total / self.scale).ln_1p(),
+        }
     }
 
     /// Labels still due at `agent_step` given `labels_so_far` already requested:
@@ -161,6 +226,8 @@ mod tests {
             total_labels: 0,
             initial_fraction: 0.0,
             total_timesteps: 1,
+            curve: ScheduleCurve::Exponential,
+            scale: DEFAULT_HYPERBOLIC_SCALE,
         })
     }
 
@@ -189,6 +256,12 @@ mod tests {
             LabelSchedule::new(1400, 0.25, 2_000_000).unwrap_or(paper_like()),
             LabelSchedule::new(7, 0.1, 13).unwrap_or(paper_like()),
             LabelSchedule::new(700, 0.0, 1).unwrap_or(paper_like()),
+            paper_like()
+                .with_curve(ScheduleCurve::Hyperbolic, 2e6)
+                .unwrap_or(paper_like()),
+            LabelSchedule::new(7, 0.1, 13)
+                .and_then(|s| s.with_curve(ScheduleCurve::Hyperbolic, 1.0))
+                .unwrap_or(paper_like()),
         ] {
             let step = (s.total_timesteps / 5000).max(1);
             let mut prev = s.wanted_by(0);
@@ -214,6 +287,57 @@ mod tests {
         let last = s.wanted_by(1000) - s.wanted_by(900);
         assert_eq!(first, 279);
         assert_eq!(last, 5);
+    }
+
+    #[test]
+    fn hyperbolic_hand_computed_points() {
+        // 1000 labels, 250 up front, T = 1000, c = 1000: share(t) = ln(1 + t/1000) / ln 2.
+        let s = paper_like()
+            .with_curve(ScheduleCurve::Hyperbolic, 1000.0)
+            .unwrap_or(paper_like());
+        assert_eq!(s.curve, ScheduleCurve::Hyperbolic);
+        assert_eq!(s.wanted_by(0), 250);
+        // t = 250: ln 1.25 / ln 2 = 0.321928 -> 750 * that = 241.45 -> 241 -> 491.
+        assert_eq!(s.wanted_by(250), 491);
+        // t = 500: ln 1.5 / ln 2 = 0.584963 -> 438.72 -> 438 -> 688 (exponential: 931).
+        assert_eq!(s.wanted_by(500), 688);
+        assert_eq!(s.wanted_by(1000), 1000);
+        // The rate halves over the run (c / (t + c) from 1 to 1/2): first tenth ln 1.1 / ln 2
+        // = 0.137504 -> 103; last tenth 1000 - (250 + floor(750 ln 1.9 / ln 2 = 694.5)) = 56.
+        assert_eq!(s.wanted_by(100) - s.wanted_by(0), 103);
+        assert_eq!(s.wanted_by(1000) - s.wanted_by(900), 56);
+        // Christiano's c = 2e6 over 1M steps: 45 % of the rest by 40 % of the steps
+        // (ln 1.2 / ln 1.5 = 0.449660: 1050 * that = 472.1 -> 350 + 472 = 822), against 90 %
+        // with the exponential curve.
+        let c = LabelSchedule::new(1400, 0.25, 1_000_000)
+            .and_then(|s| s.with_curve(ScheduleCurve::Hyperbolic, DEFAULT_HYPERBOLIC_SCALE))
+            .unwrap_or(paper_like());
+        assert_eq!(c.wanted_by(400_000), 822);
+        // Bisection agrees with the curve.
+        assert_eq!(c.step_for(822).map(|t| c.wanted_by(t) >= 822), Some(true));
+        assert_eq!(
+            c.step_for(822).map(|t| c.wanted_by(t - 1) < 822),
+            Some(true)
+        );
+    }
+
+    #[test]
+    fn hyperbolic_scale_is_validated() {
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = paper_like().with_curve(ScheduleCurve::Hyperbolic, bad);
+            assert!(
+                matches!(e, Err(ScheduleError::ScaleOutOfRange(_))),
+                "{bad}: {e:?}"
+            );
+        }
+        // The exponential curve ignores the scale.
+        assert!(
+            paper_like()
+                .with_curve(ScheduleCurve::Exponential, 0.0)
+                .is_ok()
+        );
+        let msg = ScheduleError::ScaleOutOfRange(0.0).to_string();
+        assert!(msg.contains("2e6"), "{msg}");
     }
 
     #[test]
@@ -258,6 +382,8 @@ mod tests {
             total_labels: 100,
             initial_fraction: f64::NAN,
             total_timesteps: 0,
+            curve: ScheduleCurve::Exponential,
+            scale: DEFAULT_HYPERBOLIC_SCALE,
         };
         assert!(s.validate().is_err());
         assert_eq!(s.initial_labels(), 0);
@@ -266,6 +392,8 @@ mod tests {
             total_labels: 100,
             initial_fraction: 3.0,
             total_timesteps: 10,
+            curve: ScheduleCurve::Hyperbolic,
+            scale: f64::NAN,
         };
         assert_eq!(s.wanted_by(0), 100);
     }
@@ -300,9 +428,17 @@ mod tests {
         let json = serde_json::to_string(&s).unwrap_or_default();
         assert_eq!(
             json,
-            r#"{"total_labels":1000,"initial_fraction":0.25,"total_timesteps":1000}"#
+            r#"{"total_labels":1000,"initial_fraction":0.25,"total_timesteps":1000,"curve":"exponential","scale":2000000.0}"#
         );
         let back: Result<LabelSchedule, _> = serde_json::from_str(&json);
         assert!(back.is_ok_and(|b| b == s));
+        // Written before the curves existed: the exponential curve.
+        let old: Result<LabelSchedule, _> = serde_json::from_str(
+            r#"{"total_labels":1000,"initial_fraction":0.25,"total_timesteps":1000}"#,
+        );
+        assert!(old.is_ok_and(|b| b == s));
+        let h = s.with_curve(ScheduleCurve::Hyperbolic, 10.0);
+        let json = h.map(|h| serde_json::to_string(&h).unwrap_or_default());
+        assert!(json.is_ok_and(|j| j.contains(r#""curve":"hyperbolic","scale":10.0"#)));
     }
 }

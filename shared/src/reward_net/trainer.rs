@@ -275,6 +275,31 @@ impl EnsembleTrainer {
         self.loss
     }
 
+    /// Sets every member's decoupled weight decay (AdamW: each step first shrinks every
+    /// parameter by `learning_rate * weight_decay` of itself); 0, the default, is plain Adam.
+    /// Negative or non-finite values are an error.
+    pub fn set_weight_decay(&mut self, weight_decay: f64) -> Result<(), RewardNetError> {
+        if !(weight_decay >= 0.0 && weight_decay.is_finite()) {
+            return Err(RewardNetError::InvalidSetting {
+                what: "weight decay",
+                value: weight_decay,
+            });
+        }
+        for opt in &mut self.optimizers {
+            let mut params = opt.params().clone();
+            params.weight_decay = weight_decay;
+            opt.set_params(params);
+        }
+        Ok(())
+    }
+
+    /// The decoupled weight decay of every member's Adam.
+    pub fn weight_decay(&self) -> f64 {
+        self.optimizers
+            .first()
+            .map_or(f64::NAN, |o| o.params().weight_decay)
+    }
+
     /// The Adam learning rate.
     pub fn learning_rate(&self) -> f64 {
         self.optimizers
@@ -320,6 +345,42 @@ mod tests {
         assert_ne!(flat0, t.to_flat().unwrap());
         // The ensemble view and the trainer agree.
         assert_eq!(t.ensemble().to_flat().unwrap(), t.to_flat().unwrap());
+    }
+
+    #[test]
+    fn weight_decay_shrinks_the_parameters_and_bad_values_are_refused() {
+        let s = spec(2, 1, 8, 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let pairs: Vec<LabeledPair> = (0..16)
+            .map(|i| {
+                let l =
+                    Clip::new(normal_vec(&mut rng, 10), normal_vec(&mut rng, 5), 5, 2, 1).unwrap();
+                let r =
+                    Clip::new(normal_vec(&mut rng, 10), normal_vec(&mut rng, 5), 5, 2, 1).unwrap();
+                LabeledPair::new(l, r, if i % 2 == 0 { 1.0 } else { 0.0 }).unwrap()
+            })
+            .collect();
+        let refs: Vec<&LabeledPair> = pairs.iter().collect();
+        let norm = |decay: f64| {
+            let mut t = EnsembleTrainer::new(s.clone(), 1, 1e-2, LabelLoss::Soft).unwrap();
+            assert_eq!(t.weight_decay(), 0.0);
+            t.set_weight_decay(decay).unwrap();
+            assert_eq!(t.weight_decay(), decay);
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            for _ in 0..30 {
+                t.train_epoch(&refs, 8, &mut rng).unwrap();
+            }
+            t.to_flat().unwrap().iter().map(|w| w * w).sum::<f32>()
+        };
+        // Same data, seeds and steps: only the decay differs. 60 steps a member at lr 1e-2 and
+        // decay 5 shrink every weight by (1 - 0.05)^60 = 0.046 before Adam's own moves.
+        let (plain, decayed) = (norm(0.0), norm(5.0));
+        assert!(decayed < 0.5 * plain, "{plain} -> {decayed}");
+        let mut t = EnsembleTrainer::new(s, 1, 1e-2, LabelLoss::Soft).unwrap();
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            assert!(t.set_weight_decay(bad).is_err(), "{bad}");
+        }
+        assert_eq!(t.weight_decay(), 0.0);
     }
 
     /// Synthetic task: 50-step clips, obs_dim 11, act_dim 3, i.i.d. N(0, 1)
