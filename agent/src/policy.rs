@@ -126,6 +126,12 @@ impl ActorCritic {
         })
     }
 
+    /// Sets every action dimension's log standard deviation to `value` (`agent.ppo.init_logstd`).
+    pub fn set_logstd(&self, value: f32) -> candle_core::Result<()> {
+        self.logstd
+            .set(&Tensor::full(value, (1, self.act_dim), &Device::Cpu)?)
+    }
+
     /// Every parameter with its safetensors name, in a fixed order.
     pub fn named_vars(&self) -> Vec<(String, &Var)> {
         let mut out = Vec::new();

@@ -218,6 +218,7 @@ impl Trainer {
         let mut env = Env::new(config.env, config.seed).context("creating the environment")?;
         let mut init_rng = ChaCha8Rng::seed_from_u64(config.seed);
         let policy = ActorCritic::new(env.obs_dim(), env.act_dim(), ppo.hidden, &mut init_rng)?;
+        policy.set_logstd(ppo.init_logstd as f32)?;
         let adam = Adam::new(
             &policy
                 .named_vars()
@@ -768,6 +769,35 @@ mod tests {
         assert_eq!(
             cfg.agent.learned_reward,
             LearnedRewardTransform::SigmoidRollout
+        );
+    }
+
+    #[test]
+    fn init_logstd_sets_the_first_policy_std_and_bad_values_are_refused() {
+        let std_of = |text: &str| {
+            let cfg = RunConfig::parse(text, "test").expect("parses");
+            let t = Trainer::new(cfg).expect("hopper trainer");
+            let l: Vec<f32> = t
+                .policy
+                .logstd
+                .flatten_all()
+                .and_then(|l| l.to_vec1())
+                .expect("logstd");
+            l.iter().map(|x| x.exp()).collect::<Vec<f32>>()
+        };
+        assert!(std_of("").iter().all(|&s| s == 1.0));
+        let std = std_of("[agent.ppo]\ninit_logstd = -1.0\n");
+        assert_eq!(std.len(), 3);
+        assert!(
+            std.iter().all(|&s| (s - (-1f32).exp()).abs() < 1e-6),
+            "{std:?}"
+        );
+        let e = RunConfig::parse("[agent.ppo]\ninit_logstd = -9.0\n", "test")
+            .expect_err("out of range")
+            .to_string();
+        assert!(
+            e.contains("agent.ppo.init_logstd") && e.contains("[-5, 2]"),
+            "{e}"
         );
     }
 

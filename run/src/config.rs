@@ -531,6 +531,9 @@ pub struct PpoConfig {
     pub norm_adv: bool,
     /// Hidden units of both two-layer tanh MLPs (paper: 64).
     pub hidden: usize,
+    /// The policy's initial log standard deviation, every action dimension (CleanRL: 0, std 1);
+    /// learned from there. In [-5, 2].
+    pub init_logstd: f64,
     /// Running mean/std observation normalisation, then clip to +-obs_clip.
     pub normalize_obs: bool,
     /// Observation clip after normalisation (10).
@@ -590,6 +593,7 @@ impl Default for PpoConfig {
             max_grad_norm: 0.5,
             norm_adv: true,
             hidden: 64,
+            init_logstd: 0.0,
             normalize_obs: true,
             obs_clip: 10.0,
             normalize_reward: true,
@@ -671,6 +675,13 @@ impl RunConfig {
                 "agent.ppo.hidden / update_epochs",
                 format!("{} / {}", ppo.hidden, ppo.update_epochs),
                 "both must be at least 1",
+            );
+        }
+        if !(-5.0..=2.0).contains(&ppo.init_logstd) {
+            return invalid(
+                "agent.ppo.init_logstd",
+                ppo.init_logstd.to_string(),
+                "must lie in [-5, 2] (0: std 1, CleanRL's; -1: std 0.37)",
             );
         }
         if self.agent.total_timesteps < ppo.num_steps as u64 {
