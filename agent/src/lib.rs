@@ -3,6 +3,7 @@
 //! # Layout
 //! - [`normalize`]: observation and reward normalisation (Gymnasium's wrappers).
 //! - [`pipeline`]: segments out to the labeler, reward weights in from the predictor.
+//! - [`explore`]: labelling-only segments from a second environment (PPO never trains on them).
 //! - [`pace`]: waiting for the labels a person owes the schedule.
 //! - [`policy`]: the actor-critic and its plain-Rust rollout copy.
 //! - [`rollout`]: the rollout buffer and GAE.
@@ -18,6 +19,7 @@
 //! - [`render`]: the `render` command: a video of a run's trained policy (animated WebP).
 
 pub mod checkpoint;
+pub mod explore;
 pub mod instant;
 pub mod kernels;
 pub mod loss;

@@ -14,7 +14,8 @@ use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
 use rlhps_shared::services::{self, BACKPRESSURE_TIMEOUT, Ipc};
 use rlhps_shared::wire::{self, MAGIC, SegmentHeader, WIRE_VERSION};
 
-use crate::ppo::Trainer;
+use crate::explore::Explorer;
+use crate::ppo::{RawSteps, Trainer};
 
 type SegmentPublisher = iceoryx2::port::publisher::Publisher<Ipc, [f32], SegmentHeader>;
 type WeightsSubscriber =
@@ -143,7 +144,6 @@ impl Pipeline {
     pub fn publish_segments(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
         let raw = trainer.raw();
         let cfg = &trainer.config.agent;
-        let (obs_dim, act_dim, nq) = trainer.config.env.dims();
         let len = cfg.segment_len;
         let n = raw.true_rewards.len();
         if n < len {
@@ -173,61 +173,100 @@ impl Pipeline {
             } else {
                 (inside[self.rng.random_range(0..inside.len())], 0)
             };
-            let range = s..s + len;
-            let true_return: f64 = raw.true_rewards[range.clone()].iter().sum();
-            let header = SegmentHeader {
-                magic: MAGIC,
-                version: WIRE_VERSION,
-                segment_id: self.id_base | (self.next_id & 0xff_ffff),
-                agent_step: raw.agent_step[s + len - 1],
-                true_return,
-                robot: wire::robot_id(trainer.config.env),
-                len: len as u32,
-                obs_dim: obs_dim as u32,
-                act_dim: act_dim as u32,
-                nq: nq as u32,
-                flags,
-            };
-            self.next_id += 1;
-            let mut sample = self
-                .segments
-                .loan_slice_uninit(header.payload_len())
-                .map_err(|e| services::send_err("segments", e))?;
-            *sample.user_header_mut() = header;
-            // Written in place into the loaned shared memory: observations, actions, true
-            // rewards, qpos (the wire's payload order), no intermediate buffer.
-            let parts = (
-                &raw.obs[s * obs_dim..(s + len) * obs_dim],
-                &raw.act[s * act_dim..(s + len) * act_dim],
-                &raw.true_rewards[range],
-                &raw.qpos[s * nq..(s + len) * nq],
-            );
-            let out = sample.payload_mut();
-            let (o, rest) = out.split_at_mut(parts.0.len());
-            let (a, rest) = rest.split_at_mut(parts.1.len());
-            let (r, q) = rest.split_at_mut(parts.2.len());
-            o.write_copy_of_slice(parts.0);
-            a.write_copy_of_slice(parts.1);
-            for (dst, &x) in r.iter_mut().zip(parts.2) {
-                dst.write(x as f32);
-            }
-            q.write_copy_of_slice(parts.3);
-            // SAFETY: the four parts are `payload_len()` elements together (the header's
-            // lengths), so every element of the payload was written just above.
-            let sample = unsafe { sample.assume_init() };
-            match sample.send() {
-                Ok(delivered) => {
-                    tracing::debug!(delivered, "segment sent");
-                    self.published += 1;
-                    sent += 1;
-                }
-                Err(e) => {
-                    warn!("publishing a segment: {e:?}");
-                    sent += 1;
-                }
-            }
+            self.publish_window(raw, s, len, flags, trainer)?;
+            sent += 1;
         }
         let _ = self.notifier.notify();
+        Ok(())
+    }
+
+    /// Plays `agent.explore_segments` labelling-only segments with `explorer` and publishes
+    /// each, flagged [`wire::SEGMENT_EXPLORE`] (and [`wire::SEGMENT_CROSSES_RESET`] where an
+    /// episode ended inside it). Returns how many.
+    pub fn publish_explore(
+        &mut self,
+        trainer: &Trainer,
+        explorer: &mut Explorer,
+    ) -> anyhow::Result<usize> {
+        let len = trainer.config.agent.segment_len;
+        let n = trainer.config.agent.explore_segments;
+        for _ in 0..n {
+            let seg = explorer.segment(trainer, len)?;
+            let flags = wire::SEGMENT_EXPLORE
+                | if seg.crosses_reset {
+                    wire::SEGMENT_CROSSES_RESET
+                } else {
+                    0
+                };
+            self.publish_window(&explorer.raw, 0, len, flags, trainer)?;
+        }
+        if n > 0 {
+            let _ = self.notifier.notify();
+        }
+        Ok(n)
+    }
+
+    /// Publishes steps `s..s + len` of `raw` as one segment with `flags` (a failed send is
+    /// logged: a dead or stalled labeler never stops training; no shared memory to loan is an
+    /// error).
+    fn publish_window(
+        &mut self,
+        raw: &RawSteps,
+        s: usize,
+        len: usize,
+        flags: u32,
+        trainer: &Trainer,
+    ) -> anyhow::Result<()> {
+        let (obs_dim, act_dim, nq) = trainer.config.env.dims();
+        let range = s..s + len;
+        let true_return: f64 = raw.true_rewards[range.clone()].iter().sum();
+        let header = SegmentHeader {
+            magic: MAGIC,
+            version: WIRE_VERSION,
+            segment_id: self.id_base | (self.next_id & 0xff_ffff),
+            agent_step: raw.agent_step[s + len - 1],
+            true_return,
+            robot: wire::robot_id(trainer.config.env),
+            len: len as u32,
+            obs_dim: obs_dim as u32,
+            act_dim: act_dim as u32,
+            nq: nq as u32,
+            flags,
+        };
+        self.next_id += 1;
+        let mut sample = self
+            .segments
+            .loan_slice_uninit(header.payload_len())
+            .map_err(|e| services::send_err("segments", e))?;
+        *sample.user_header_mut() = header;
+        // Written in place into the loaned shared memory: observations, actions, true
+        // rewards, qpos (the wire's payload order), no intermediate buffer.
+        let parts = (
+            &raw.obs[s * obs_dim..(s + len) * obs_dim],
+            &raw.act[s * act_dim..(s + len) * act_dim],
+            &raw.true_rewards[range],
+            &raw.qpos[s * nq..(s + len) * nq],
+        );
+        let out = sample.payload_mut();
+        let (o, rest) = out.split_at_mut(parts.0.len());
+        let (a, rest) = rest.split_at_mut(parts.1.len());
+        let (r, q) = rest.split_at_mut(parts.2.len());
+        o.write_copy_of_slice(parts.0);
+        a.write_copy_of_slice(parts.1);
+        for (dst, &x) in r.iter_mut().zip(parts.2) {
+            dst.write(x as f32);
+        }
+        q.write_copy_of_slice(parts.3);
+        // SAFETY: the four parts are `payload_len()` elements together (the header's
+        // lengths), so every element of the payload was written just above.
+        let sample = unsafe { sample.assume_init() };
+        match sample.send() {
+            Ok(delivered) => {
+                tracing::debug!(delivered, "segment sent");
+                self.published += 1;
+            }
+            Err(e) => warn!("publishing a segment: {e:?}"),
+        }
         Ok(())
     }
 }

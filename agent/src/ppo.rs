@@ -102,7 +102,7 @@ pub struct RawSteps {
 }
 
 impl RawSteps {
-    fn clear(&mut self) {
+    pub(crate) fn clear(&mut self) {
         self.obs.clear();
         self.act.clear();
         self.qpos.clear();

@@ -325,6 +325,12 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     } else {
         None
     };
+    // Labelling-only segments (agent.explore_segments): a second environment, learned reward only.
+    let mut explorer = if learned && config.agent.explore_segments > 0 {
+        Some(crate::explore::Explorer::new(&config).context("the explorer's environment")?)
+    } else {
+        None
+    };
     info!(run = %run.display(), env = %config.env, seed = config.seed,
           total_timesteps = config.agent.total_timesteps, reward = ?config.agent.reward, "training PPO");
 
@@ -386,6 +392,9 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                 }
                 let report = trainer.iterate_with(|t| {
                     p.publish_segments(t)?;
+                    if let Some(e) = explorer.as_mut() {
+                        p.publish_explore(t, e)?;
+                    }
                     p.poll_weights(t);
                     Ok(())
                 })?;
@@ -423,6 +432,9 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
             metrics.record("reward/weights_version", trainer.ensemble_version as f64);
             metrics.record("reward/segments_published", p.published as f64);
             metrics.record("reward/rejected_weights", p.rejected_weights as f64);
+            if let Some(e) = &explorer {
+                metrics.record("reward/explore_steps", e.steps as f64);
+            }
             if let Some(pacer) = &pacer {
                 metrics.record("pace/waited_secs", pacer.waited_secs());
                 metrics.record("pace/waits", pacer.waits() as f64);

@@ -489,6 +489,12 @@ pub struct AgentConfig {
     pub segment_len: usize,
     /// Segments sampled from each rollout (learned reward only).
     pub segments_per_rollout: usize,
+    /// Labelling-only segments played after each rollout by a second environment with the
+    /// policy's mean plus k times its noise, k ~ U(0, explore_noise_max) per segment (learned
+    /// reward only; 0: none). PPO never trains on them (the agent's `explore` module).
+    pub explore_segments: usize,
+    /// The largest noise scale k of a labelling-only segment, in [0, 3] (1: the policy's own).
+    pub explore_noise_max: f64,
     /// Waiting for the labels the schedule has due (learned reward only): auto, labels, free.
     pub pace: Pace,
     /// Labels the made count may lag the schedule's due count before a paced agent waits.
@@ -568,6 +574,8 @@ impl Default for AgentConfig {
             learned_reward: LearnedRewardTransform::Sigmoid,
             segment_len: 50,
             segments_per_rollout: 8,
+            explore_segments: 0,
+            explore_noise_max: 1.0,
             pace: Pace::Auto,
             pace_slack: 10,
             ppo: PpoConfig::default(),
@@ -696,6 +704,17 @@ impl RunConfig {
                 "agent.segment_len",
                 self.agent.segment_len.to_string(),
                 "must be between 1 and 1000 steps",
+            );
+        }
+        if self.agent.explore_segments > 64 || !(0.0..=3.0).contains(&self.agent.explore_noise_max)
+        {
+            return invalid(
+                "agent.explore_segments / explore_noise_max",
+                format!(
+                    "{} / {}",
+                    self.agent.explore_segments, self.agent.explore_noise_max
+                ),
+                "at most 64 labelling-only segments a rollout (0: none), noise scale in [0, 3]",
             );
         }
         let l = &self.labeler;

@@ -156,6 +156,10 @@ pub struct SegmentHeader {
 /// person.
 pub const SEGMENT_CROSSES_RESET: u32 = 1;
 
+/// [`SegmentHeader::flags`] bit: a labelling-only segment (`agent.explore_segments`), played by
+/// the agent's second environment with scaled policy noise; PPO never trained on its steps.
+pub const SEGMENT_EXPLORE: u32 = 2;
+
 /// A segment decoded from a payload, borrowing it.
 #[derive(Debug, Clone, Copy)]
 pub struct SegmentView<'a> {

@@ -2,7 +2,8 @@
 //! own iceoryx2 domain: labels reach the database and weights reach the agent; kill -9 of the
 //! predictor, the labeler or the agent loses nothing and the run goes on; swap-labeler keeps the
 //! agent's PID; malformed messages are rejected and counted while everything keeps running; an
-//! agent with no weights yet keeps publishing new windows of its last rollout, taking no steps.
+//! agent with no weights yet keeps publishing new windows of its last rollout, taking no steps;
+//! labelling-only segments reach the labeler and never PPO.
 
 use std::time::Duration;
 
@@ -407,5 +408,76 @@ fn before_its_first_weights_the_agent_keeps_publishing_new_windows_without_steps
     // No weights and no PPO update.
     assert_eq!(run.predictor("weights_version"), 0);
     assert!(run.agent_metric("charts/learning_rate").is_nan());
+    assert!(run.pid("agent").is_some_and(alive), "the agent died");
+}
+
+#[test]
+fn labelling_only_segments_reach_the_labeler_and_ppo_never_trains_on_them() {
+    // 3 labelling-only segments after each rollout of 1024 steps, besides the 6 cut from it.
+    let config = Run::config("oracle", 5000, 2_000_000, 0.02).replace(
+        "segments_per_rollout = 6\n",
+        "segments_per_rollout = 6\nexplore_segments = 3\n",
+    );
+    assert!(config.contains("explore_segments = 3"));
+    let run = Run::start_with("explore", &config);
+    run.wait("the agent to train on learned rewards", 120, |r| {
+        r.agent_metric("reward/weights_version") >= 1.0
+    });
+    let node = services::node(&run.dir, "test-listener").unwrap();
+    let segments = services::segments(&node, &run.dir)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let mut got: Vec<SegmentHeader> = Vec::new();
+    let start = std::time::Instant::now();
+    while start.elapsed() < Duration::from_secs(60)
+        && got
+            .iter()
+            .filter(|h| h.flags & wire::SEGMENT_EXPLORE != 0)
+            .count()
+            < 9
+    {
+        while let Some(s) = segments.receive().unwrap() {
+            got.push(*s.user_header());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let (explore, cut): (Vec<&SegmentHeader>, Vec<&SegmentHeader>) = got
+        .iter()
+        .partition(|h| h.flags & wire::SEGMENT_EXPLORE != 0);
+    assert!(
+        explore.len() >= 9,
+        "{} labelling-only of {}",
+        explore.len(),
+        got.len()
+    );
+    // Played after a rollout: stamped with the learner's step then, a whole number of rollouts
+    // (the learner's counter never counts them); the cut ones end inside their rollout.
+    for h in &explore {
+        assert_eq!(h.len, 25);
+        assert_eq!(h.agent_step % 1024, 0, "{h:?}");
+        assert!(h.true_return.is_finite());
+    }
+    assert!(cut.iter().any(|h| h.agent_step % 1024 != 0), "{cut:?}");
+    // Three for every six cut from a rollout (the listener may have joined mid-rollout).
+    assert!(
+        explore.len() * 2 <= cut.len() + 6 && explore.len() * 2 + 6 >= cut.len(),
+        "{} labelling-only, {} cut",
+        explore.len(),
+        cut.len()
+    );
+    // The labeler took them (none rejected) and the agent counted their steps apart: PPO's
+    // updates stay one per 1024 of its own steps.
+    run.wait("the explorer's steps in the metrics", 30, |r| {
+        r.agent_metric("reward/explore_steps") >= 9.0 * 25.0
+    });
+    assert_eq!(run.labeler("rejected_segments"), 0);
+    let updates = run.update_steps();
+    assert!(!updates.is_empty());
+    assert!(updates.iter().all(|s| s % 1024 == 0), "{updates:?}");
+    // 3 x 25 steps after every rollout.
+    let explore_steps = run.agent_metric("reward/explore_steps");
+    assert_eq!(explore_steps % 75.0, 0.0, "{explore_steps}");
     assert!(run.pid("agent").is_some_and(alive), "the agent died");
 }
