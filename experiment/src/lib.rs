@@ -15,9 +15,11 @@
 //! - [`stats`]: IQM, stratified bootstrap, probability of improvement (rliable);
 //! - [`report`]: learning-curve PNGs and the markdown tables;
 //! - [`teachers`]: the report's weak-teacher table (RLHP vs RLHPS under each teacher preset).
+//! - [`levers`]: the report's lever table (a `lever-*` grid against the paper grid's defaults and PPO).
 #![deny(missing_docs)]
 
 pub mod grid;
+pub mod levers;
 pub mod progress;
 pub mod report;
 pub mod runner;

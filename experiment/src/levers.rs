@@ -1,0 +1,272 @@
+//! The lever table of the report (issue 16): for a grid named `lever-<name>` (one setting changed
+//! against today's defaults, `deploy/experiments/lever-*.toml`), each of its conditions against
+//! the same condition, robot, seed and step budget in the `paper` grid (today's defaults), and
+//! both against PPO with the true reward.
+//!
+//! - **ratio to PPO**: a run's final return divided by the IQM of the paper grid's PPO runs on its
+//!   robot; pooled over robots as the IQM of those ratios with a bootstrap CI stratified by robot.
+//!   The baseline's ratio is taken over the lever's seeds only, so both rows compare like with
+//!   like.
+//! - **P(lever > default)**: the probability that a run with the lever ends above a run without
+//!   it, averaged over robots, with its stratified-bootstrap CI (`stats`).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fmt::Write;
+
+use crate::stats::{self, Estimate, REPS, SEED};
+use crate::summary::Summary;
+
+/// The grid of today's defaults the levers are measured against.
+pub const BASELINE_GRID: &str = "paper";
+
+/// Per robot: the lever's and the baseline's final returns (same seeds) and PPO's IQM.
+struct Cell {
+    lever: Vec<f64>,
+    baseline: Vec<f64>,
+    ppo: f64,
+}
+
+fn fmt(e: &Estimate, digits: usize) -> String {
+    crate::report::fmt_est(e, digits)
+}
+
+/// The markdown section for a `lever-*` grid (its runs `runs`; `all`: every summary, for the
+/// baseline's and PPO's runs), or `None` for any other grid or when no baseline run matches.
+pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String> {
+    if !grid.starts_with("lever-") {
+        return None;
+    }
+    let conditions: BTreeSet<&str> = runs.iter().map(|s| s.condition.as_str()).collect();
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "### The lever against today's defaults (grid `{grid}`)\n"
+    );
+    let _ = writeln!(
+        md,
+        "Each condition with the lever against the same condition, robot, seed and step budget in grid \
+         `{BASELINE_GRID}` (today's defaults). Ratio to PPO: final return over the IQM of the `{BASELINE_GRID}` \
+         grid's PPO runs on the robot; pooled: IQM of the ratios over robots and seeds, 95 % bootstrap CI \
+         stratified by robot; the default's ratio over the lever's seeds only. P(lever > default): probability \
+         of improvement averaged over robots, 95 % CI.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| condition | robots (runs) | ratio to PPO, lever | ratio to PPO, default | P(lever > default) |"
+    );
+    let _ = writeln!(md, "|---|---|---|---|---|");
+    let mut per_robot = String::new();
+    let mut any = false;
+    for condition in &conditions {
+        let cells = cells(runs, all, condition);
+        if cells.is_empty() {
+            continue;
+        }
+        any = true;
+        let ratios = |pick: fn(&Cell) -> &Vec<f64>| -> Vec<Vec<f64>> {
+            cells
+                .values()
+                .map(|c| pick(c).iter().map(|r| r / c.ppo).collect())
+                .collect()
+        };
+        let lever = stats::stratified(&ratios(|c| &c.lever), stats::iqm, REPS, SEED);
+        let base = stats::stratified(&ratios(|c| &c.baseline), stats::iqm, REPS, SEED);
+        let pairs: Vec<(Vec<f64>, Vec<f64>)> = cells
+            .values()
+            .map(|c| (c.lever.clone(), c.baseline.clone()))
+            .collect();
+        let p = stats::probability_of_improvement(&pairs, REPS, SEED);
+        let n: usize = cells.values().map(|c| c.lever.len()).sum();
+        // One seed a robot: the stratified bootstrap has nothing to resample, so no interval.
+        let one_seed = cells.values().all(|c| c.lever.len() < 2);
+        let show = |e: &Estimate| {
+            if one_seed {
+                format!("{:.2} (one seed: no CI)", e.value)
+            } else {
+                fmt(e, 2)
+            }
+        };
+        let _ = writeln!(
+            md,
+            "| {condition} | {} ({n}) | {} | {} | {} |",
+            cells.len(),
+            show(&lever),
+            show(&base),
+            show(&p)
+        );
+        for (robot, c) in &cells {
+            let _ = writeln!(
+                per_robot,
+                "| {condition} | {} | {} | {} | {:.0} |",
+                crate::report::robot_title(robot),
+                returns(&c.lever),
+                returns(&c.baseline),
+                c.ppo
+            );
+        }
+    }
+    if !any {
+        return None;
+    }
+    let _ = writeln!(
+        md,
+        "\nPer robot, final return of each seed (lever; default on the same seeds) and PPO's IQM:\n"
+    );
+    let _ = writeln!(md, "| condition | robot | lever | default | PPO |");
+    let _ = writeln!(md, "|---|---|---|---|---|");
+    md.push_str(&per_robot);
+    let _ = writeln!(md);
+    Some(md)
+}
+
+fn returns(v: &[f64]) -> String {
+    v.iter()
+        .map(|r| format!("{r:.0}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// robot -> the lever's runs of `condition`, the baseline's on the same seeds and steps, PPO's
+/// IQM; robots without a baseline run or PPO are left out.
+fn cells(runs: &[&Summary], all: &[Summary], condition: &str) -> BTreeMap<String, Cell> {
+    let mut out = BTreeMap::new();
+    let robots: BTreeSet<&str> = runs
+        .iter()
+        .filter(|s| s.condition == condition)
+        .map(|s| s.robot.as_str())
+        .collect();
+    for robot in robots {
+        let ppo: Vec<f64> = all
+            .iter()
+            .filter(|s| s.grid == BASELINE_GRID && s.robot == robot && s.condition == "ppo")
+            .map(|s| s.final_return)
+            .collect();
+        if ppo.is_empty() {
+            continue;
+        }
+        let ppo = stats::iqm(&ppo);
+        let (mut lever, mut baseline) = (Vec::new(), Vec::new());
+        let mut mine: Vec<&&Summary> = runs
+            .iter()
+            .filter(|s| s.condition == condition && s.robot == robot)
+            .collect();
+        mine.sort_by_key(|s| s.seed);
+        for s in mine {
+            if let Some(b) = all.iter().find(|b| {
+                b.grid == BASELINE_GRID
+                    && b.robot == robot
+                    && b.condition == condition
+                    && b.seed == s.seed
+                    && b.total_timesteps == s.total_timesteps
+            }) {
+                lever.push(s.final_return);
+                baseline.push(b.final_return);
+            }
+        }
+        if !lever.is_empty() && ppo.abs() > 0.0 {
+            out.insert(
+                robot.to_string(),
+                Cell {
+                    lever,
+                    baseline,
+                    ppo,
+                },
+            );
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::summary::Curve;
+
+    fn run(grid: &str, robot: &str, condition: &str, seed: u64, final_return: f64) -> Summary {
+        Summary {
+            format: 1,
+            grid: grid.into(),
+            name: format!("{robot}__{condition}__s{seed}"),
+            robot: robot.into(),
+            condition: condition.into(),
+            seed,
+            total_timesteps: 1_000_000,
+            steps: 1_001_472,
+            updates: Some(488),
+            episodes: 100,
+            final_return,
+            final_episodes: 10,
+            recent_return: Some(final_return),
+            labels: BTreeMap::new(),
+            labels_by_teacher: BTreeMap::new(),
+            wall_secs: 60.0,
+            commit: None,
+            curve: Curve {
+                steps: vec![1_000_000],
+                returns: vec![final_return],
+            },
+            config: String::new(),
+            instant_rewards: None,
+        }
+    }
+
+    #[test]
+    fn only_lever_grids_with_a_baseline_get_a_section() {
+        let all = vec![
+            run("paper", "hopper", "rlhp-1400", 1, 1.0),
+            run("paper", "hopper", "ppo", 1, 2.0),
+            run("lever-x", "ant", "rlhp-1400", 1, 2.0),
+        ];
+        let paper: Vec<&Summary> = all.iter().filter(|s| s.grid == "paper").collect();
+        assert!(section("paper", &paper, &all).is_none());
+        // Ant has no baseline run in the paper grid.
+        let lever: Vec<&Summary> = all.iter().filter(|s| s.grid == "lever-x").collect();
+        assert!(section("lever-x", &lever, &all).is_none());
+        // One seed a robot: the values without an interval.
+        let mut all = all;
+        all.push(run("paper", "ant", "rlhp-1400", 1, 1.0));
+        all.push(run("paper", "ant", "ppo", 1, 4.0));
+        let lever: Vec<&Summary> = all.iter().filter(|s| s.grid == "lever-x").collect();
+        let md = section("lever-x", &lever, &all).unwrap();
+        assert!(
+            md.contains("| rlhp-1400 | 1 (1) | 0.50 (one seed: no CI) | 0.25 (one seed: no CI) | 1.00 (one seed: no CI) |"),
+            "{md}"
+        );
+    }
+
+    #[test]
+    fn ratios_to_ppo_on_the_levers_seeds_and_the_probability_of_improvement() {
+        let mut all = Vec::new();
+        for (robot, ppo) in [("hopper", 1000.0), ("ant", 500.0)] {
+            for seed in 1..=3 {
+                let s = seed as f64;
+                all.push(run("paper", robot, "ppo", seed, ppo));
+                // Default at half of PPO, the lever at PPO's level.
+                all.push(run("paper", robot, "rlhp-1400", seed, ppo * 0.5 + s));
+                all.push(run("lever-x", robot, "rlhp-1400", seed, ppo + s));
+            }
+            // A baseline seed the lever did not run, far off: never taken.
+            all.push(run("paper", robot, "rlhp-1400", 4, 1e6));
+        }
+        // A lever run with no baseline seed is left out.
+        all.push(run("lever-x", "hopper", "rlhp-1400", 9, -1e6));
+        let lever: Vec<&Summary> = all.iter().filter(|s| s.grid == "lever-x").collect();
+        let md = section("lever-x", &lever, &all).unwrap();
+        assert!(md.contains("(grid `lever-x`)"), "{md}");
+        assert!(!md.contains("no CI"), "{md}");
+        // Ratios: lever 1.000-1.006 on both robots, default 0.500-0.506.
+        assert!(md.contains("| rlhp-1400 | 2 (6) | 1.00 ["), "{md}");
+        assert!(md.contains("| 0.50 ["), "{md}");
+        // The lever beats the default on every pair.
+        assert!(md.contains("| 1.00 [1.00, 1.00] |"), "{md}");
+        assert!(
+            md.contains("| rlhp-1400 | Hopper | 1001, 1002, 1003 | 501, 502, 503 | 1000 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| rlhp-1400 | Ant | 501, 502, 503 | 251, 252, 253 | 500 |"),
+            "{md}"
+        );
+        assert!(!md.contains("1000000"), "{md}");
+    }
+}
