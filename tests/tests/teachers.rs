@@ -5,7 +5,9 @@
 //! its keyed Boltzmann draw says. (The other teachers' draws are keyed too, but what they answer
 //! also depends on what the outbox does not record: `skip` and `equal` on the pool's mean clip
 //! return, `myopic` on the clips' per-step true rewards, `noisy-slider` on Algorithm 1's
-//! history order; their unit tests in `labeler/src/simulated.rs` check them.)
+//! history order; their unit tests in `labeler/src/simulated.rs` check them.) Each scaled rule
+//! (`margin`, `bradley-terry`) answers through the pipeline, the winner above 0.5, graded, and
+//! every label records its rule.
 
 use rlhps_labeler::simulated::Draws;
 use rlhps_tests::run::Run;
@@ -185,4 +187,71 @@ fn a_run_with_preset_stoc_answers_with_its_keyed_boltzmann_draws() {
             ms.len()
         }
     );
+}
+
+#[test]
+fn each_scaled_rule_answers_through_the_pipeline_and_every_label_records_it() {
+    // Algorithm 1 answers from the winner's return alone; margin and bradley-terry from the
+    // difference of the two returns: the winner always gets z > 0.5, and close pairs get graded
+    // answers, not only 0, 0.5 and 1.
+    let budget = 24;
+    for (rule, record) in [
+        ("margin", "perfect;rule=margin"),
+        ("bradley-terry", "perfect;rule=bradley-terry,tau=0.25"),
+    ] {
+        let config = Run::config("scaled", budget, 200_000, 1.0).replace(
+            "[labeler]\n",
+            &format!("[labeler]\nscaled_rule = \"{rule}\"\nscaled_tau = 0.25\n"),
+        );
+        assert!(config.contains(rule));
+        let run = Run::start_with(&format!("rule-{rule}"), &config);
+        run.wait("the whole budget in the database", 300, |r| {
+            r.db_counts()["labels"].as_u64().unwrap_or(0) >= budget
+        });
+        let counts = run.db_counts();
+        assert_eq!(
+            counts["by_teacher"][record].as_u64(),
+            Some(budget),
+            "{rule}: {counts}"
+        );
+        let outbox = rusqlite::Connection::open(run.dir.join("labeler-outbox.sqlite")).unwrap();
+        let rows: Vec<(f64, f64, f64, String)> = outbox
+            .prepare("SELECT z, left_return, right_return, teacher FROM made")
+            .unwrap()
+            .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))
+            .unwrap()
+            .collect::<Result<_, _>>()
+            .unwrap();
+        assert_eq!(rows.len() as u64, budget, "{rule}");
+        let mut graded = 0;
+        for (z, l, r, teacher) in &rows {
+            assert_eq!(teacher, record);
+            assert!((0.0..=1.0).contains(z), "{rule}: z = {z}");
+            if l != r {
+                assert_eq!(*z > 0.5, l > r, "{rule}: z = {z} for returns {l} / {r}");
+                assert_ne!(*z, 0.5, "{rule}: a tie for returns {l} / {r}");
+            }
+            if *z > 0.0 && *z < 1.0 && *z != 0.5 {
+                graded += 1;
+            }
+        }
+        assert!(graded > 0, "{rule}: every answer hard: {rows:?}");
+        // The spread a rule divides by moves as labels come, so strength is monotone in the gap
+        // only at one spread; the extremes still order: the pair furthest apart is answered at
+        // least as strongly as the closest.
+        let strength = |(z, ..): &(f64, f64, f64, String)| (z - 0.5).abs();
+        let gap = |(_, l, r, _): &(f64, f64, f64, String)| (l - r).abs();
+        let far = rows
+            .iter()
+            .max_by(|a, b| gap(a).total_cmp(&gap(b)))
+            .unwrap();
+        let close = rows
+            .iter()
+            .min_by(|a, b| gap(a).total_cmp(&gap(b)))
+            .unwrap();
+        assert!(
+            strength(far) >= strength(close),
+            "{rule}: far {far:?} weaker than close {close:?}"
+        );
+    }
 }
