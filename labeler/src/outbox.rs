@@ -229,6 +229,15 @@ impl Outbox {
             .query_row("SELECT COUNT(*) FROM made", [], |r| r.get::<_, i64>(0))? as u64)
     }
 
+    /// Creation times (Unix ms) of the newest `n` labels of `kind`, newest first.
+    pub fn recent_times_ms(&self, kind: &str, n: usize) -> anyhow::Result<Vec<i64>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT created_unix_ms FROM made WHERE kind = ?1 ORDER BY created_unix_ms DESC LIMIT ?2",
+        )?;
+        let rows = stmt.query_map(params![kind, n as i64], |r| r.get::<_, i64>(0))?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
     /// Labels made by `kind`.
     pub fn count_kind(&self, kind: &str) -> anyhow::Result<u64> {
         Ok(self.conn.query_row(

@@ -158,6 +158,16 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
     let st = run.deploy(&["status", run.dir.to_str().unwrap()]);
     let st = String::from_utf8_lossy(&st.stdout).to_string();
     assert!(st.contains("agent waiting for labels:"), "{st}");
+    // The page says so too: the agent waits, the labels due.
+    let (_, body) = http(
+        &url(&run),
+        "GET",
+        "/api/progress?session=script-person-1",
+        None,
+    );
+    let p: Value = serde_json::from_str(&body).unwrap_or(Value::Null);
+    assert_eq!(p["agent_waiting"], Value::Bool(true), "{body}");
+    assert!(p["due"].as_u64().is_some_and(|d| d >= 12), "{body}");
 
     // The person answers the rest at about 1 label/s; the agent follows them to its end.
     let rest = person(&run, 24 - given, Duration::from_millis(900), |r| {
@@ -171,6 +181,19 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
         24 - given,
         "the agent ended before its person gave the budget"
     );
+    // The person's pace at the end: about 0.9 s a label plus the page's round trips, and no
+    // labelling left.
+    let (_, body) = http(
+        &url(&run),
+        "GET",
+        "/api/progress?session=script-person-1",
+        None,
+    );
+    let p: Value = serde_json::from_str(&body).unwrap_or(Value::Null);
+    let pace = p["secs_per_label"].as_f64().unwrap_or(f64::NAN);
+    assert!((0.85..10.0).contains(&pace), "{body}");
+    assert_eq!(p["eta_secs"].as_f64(), Some(0.0), "{body}");
+    assert_eq!(p["agent_waiting"], Value::Bool(false), "{body}");
     let made = made(&run);
     assert_eq!(made.len(), 24, "{made:?}");
     assert!(made.iter().all(|(_, k)| k == "human"), "{made:?}");

@@ -145,6 +145,7 @@ impl HumanLabeler {
             agent_step: Mutex::new(0),
             skipped_across_reset: Default::default(),
             predictor_status: run_dir.join("predictor-status.json"),
+            run_dir: run_dir.to_path_buf(),
             dt: render.dt,
             size: (h.width, h.height),
         });

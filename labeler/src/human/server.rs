@@ -78,6 +78,8 @@ pub struct Shared {
     pub skipped_across_reset: std::sync::atomic::AtomicU64,
     /// `predictor-status.json`.
     pub predictor_status: PathBuf,
+    /// The run folder (the agent's pacing file, `agent-pace.json`).
+    pub run_dir: PathBuf,
     /// Seconds of robot time per environment step (Gymnasium's dt).
     pub dt: f64,
     /// Frame width and height.
@@ -391,6 +393,16 @@ fn check_session(s: Option<&str>) -> Result<String, Refusal> {
     }
 }
 
+/// The person's newest labels the page's pace estimate averages over.
+const PACE_WINDOW: usize = 10;
+
+/// The mean interval in seconds between labels created at `times_ms` (any order); `None` with
+/// fewer than two.
+fn secs_per_label(times_ms: &[i64]) -> Option<f64> {
+    let (lo, hi) = (times_ms.iter().min()?, times_ms.iter().max()?);
+    (times_ms.len() >= 2).then(|| (hi - lo) as f64 / 1000.0 / (times_ms.len() - 1) as f64)
+}
+
 fn progress_json(s: &Shared) -> Value {
     let counts = s.queue.lock().map(|q| q.counts()).unwrap_or_default();
     let (made, human) = s
@@ -403,9 +415,25 @@ fn progress_json(s: &Shared) -> Value {
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or(Value::Null);
+    // Whether the agent waits for the person, and the person's own pace: the mean interval
+    // between their newest labels (at most PACE_WINDOW), and the time the budget left takes at it.
+    let pace = rlhps_shared::dir::read_agent_pace(&s.run_dir);
+    let waiting = pace.as_ref().is_some_and(|p| p.waiting);
+    let times = s
+        .outbox
+        .lock()
+        .ok()
+        .and_then(|o| o.recent_times_ms("human", PACE_WINDOW).ok())
+        .unwrap_or_default();
+    let secs_per_label = secs_per_label(&times);
+    let eta_secs = secs_per_label.map(|t| t * s.total_labels.saturating_sub(made) as f64);
     json!({
         "labels": made,
         "human_labels": human,
+        "agent_waiting": waiting,
+        "due": pace.as_ref().map(|p| p.due),
+        "secs_per_label": secs_per_label,
+        "eta_secs": eta_secs,
         "budget": s.total_labels,
         "agent_step": s.agent_step.lock().map(|v| *v).unwrap_or(0),
         "total_timesteps": s.total_timesteps,
@@ -659,6 +687,15 @@ async fn skip(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_persons_pace_is_the_mean_interval_of_their_newest_labels() {
+        assert_eq!(secs_per_label(&[]), None);
+        assert_eq!(secs_per_label(&[5_000]), None);
+        // Any order: 4 labels over 3 s.
+        assert_eq!(secs_per_label(&[4_000, 1_000, 3_000, 2_000]), Some(1.0));
+        assert_eq!(secs_per_label(&[10_000, 4_000]), Some(6.0));
+    }
 
     #[test]
     fn host_names_are_the_runs_own() {

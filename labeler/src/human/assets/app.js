@@ -26,11 +26,21 @@
   // The last answer's fate stays shown while the next pair loads.
   function saved(msg) { $("saved").textContent = msg; }
 
+  function fmtDuration(secs) {
+    const s = Math.max(0, Math.round(Number(secs)));
+    if (s < 60) return `${s} s`;
+    const m = Math.round(s / 60);
+    return m < 60 ? `${m} min` : `${Math.floor(m / 60)} h ${m % 60} min`;
+  }
   function fmtProgress(p) {
     if (!p) return "";
     const acc = (p.val_accuracy === null || p.val_accuracy === undefined)
       ? "n/a (no weights yet)" : Number(p.val_accuracy).toFixed(3);
-    return `labels ${p.labels} of ${p.budget} (yours: ${p.human_labels}) · agent timestep ${p.agent_step} of ${p.total_timesteps}` +
+    const waiting = p.agent_waiting
+      ? ` · the agent is waiting for you: ${p.labels} of ${p.due} due` : "";
+    const left = (p.eta_secs === null || p.eta_secs === undefined) ? ""
+      : ` · about ${fmtDuration(p.eta_secs)} of labelling left at your pace (${Number(p.secs_per_label).toFixed(1)} s a label)`;
+    return `labels ${p.labels} of ${p.budget} (yours: ${p.human_labels})${waiting}${left} · agent timestep ${p.agent_step} of ${p.total_timesteps}` +
       ` · predictor validation accuracy ${acc} · pairs ready ahead ${p.ready}`;
   }
   function showProgress(p) { $("progress").textContent = fmtProgress(p); }
