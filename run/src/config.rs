@@ -38,6 +38,26 @@ pub enum ConfigError {
         /// What would be valid.
         fix: &'static str,
     },
+    /// A value does not fit the rest of the config (the fix says what to change).
+    #[error("config field {field} = {value} is invalid: {fix}")]
+    Unfit {
+        /// The dotted field name.
+        field: &'static str,
+        /// The value given.
+        value: String,
+        /// What would be valid.
+        fix: String,
+    },
+    /// An `[env_options]` value is out of range, or the robot has no such option.
+    #[error("config field env_options.{field} = {value} is invalid: {fix}")]
+    EnvOption {
+        /// The option's name.
+        field: &'static str,
+        /// The value given.
+        value: String,
+        /// What would be valid.
+        fix: String,
+    },
     /// `[labeler.teacher]` does not fit the labeler kind.
     #[error("config {role} = \"{kind}\" cannot take [labeler.teacher]: {fix}")]
     Teacher {
@@ -64,6 +84,9 @@ pub struct RunConfig {
     pub labeler: LabelerConfig,
     /// The predictor process.
     pub predictor: PredictorConfig,
+    /// `[env_options]`: Gymnasium v5 constructor arguments of the robot (all absent: its defaults).
+    #[serde(skip_serializing_if = "crate::env_options::EnvOptions::is_empty")]
+    pub env_options: crate::env_options::EnvOptions,
 }
 
 /// Where the agent's rewards come from.
@@ -561,6 +584,7 @@ impl Default for RunConfig {
             agent: AgentConfig::default(),
             labeler: LabelerConfig::default(),
             predictor: PredictorConfig::default(),
+            env_options: crate::env_options::EnvOptions::default(),
         }
     }
 }
@@ -643,8 +667,45 @@ impl RunConfig {
         toml::to_string_pretty(self).unwrap_or_default()
     }
 
+    /// `(obs_dim, act_dim, nq)` of the run's robot under its `[env_options]`.
+    pub fn dims(&self) -> (usize, usize, usize) {
+        self.env_options.dims(self.env)
+    }
+
+    /// The run's robot constants: Gymnasium's v5 defaults with `[env_options]` over them.
+    pub fn robot_spec(&self) -> Result<crate::robot::RobotSpec, ConfigError> {
+        self.env_options.spec(self.env)
+    }
+
+    /// The objective the synthetic teacher answers from, if any (`[labeler.teacher] objective`).
+    pub fn objective(&self) -> Option<crate::objective::Objective> {
+        self.labeler.teacher.objective
+    }
+
     /// Checks value ranges that serde cannot.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.robot_spec()?;
+        if let Some(o) = self.objective()
+            && let Err(fix) = o.check_robot(self.env)
+        {
+            return Err(ConfigError::Unfit {
+                field: "labeler.teacher.objective",
+                value: format!("\"{o}\" with env = \"{}\"", self.env),
+                fix,
+            });
+        }
+        let person = self.labeler.kind == crate::kind::LabelerKind::Human
+            || (self.labeler.kind == crate::kind::LabelerKind::Estimator
+                && self.labeler.estimator.base == EstimatorBase::Human);
+        if let Some(o) = self.objective()
+            && person
+        {
+            return Err(ConfigError::Unfit {
+                field: "labeler.teacher.objective",
+                value: format!("\"{o}\" with a person labelling"),
+                fix: "an objective is for the synthetic teachers (kind oracle or scaled, or the estimator's synthetic base); a person answers from what they see: remove it, or tell the person what to prefer".into(),
+            });
+        }
         let ppo = &self.agent.ppo;
         let invalid = |field, value: String, fix| Err(ConfigError::Invalid { field, value, fix });
         if ppo.num_steps == 0

@@ -156,6 +156,69 @@ pub fn is_complete(run: &Path, updates: u64) -> bool {
     read_done(run).is_some_and(|d| d.all_done() && d.updates >= updates)
 }
 
+/// The SHA-256 of a run's own MJCF model (`[env_options] xml_file`), `sha256sum`'s format
+/// (`<hex>  <absolute path>`), written when the run is prepared; every later start checks it.
+pub const MODEL_CHECKSUM: &str = "env-model.sha256";
+
+/// Why a run's model cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelCheckError {
+    /// The model file cannot be read.
+    #[error(
+        "cannot read env_options.xml_file {path}: {source} (give the path of an MJCF file of the robot)"
+    )]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The model changed since the run was prepared.
+    #[error(
+        "env_options.xml_file {path} changed since the run started (sha256 {recorded} in {MODEL_CHECKSUM}, now {now}): restore the file, or start a new run folder"
+    )]
+    Changed {
+        /// The file.
+        path: PathBuf,
+        /// The recorded digest.
+        recorded: String,
+        /// The digest now.
+        now: String,
+    },
+}
+
+/// Checks `model` against the run's [`MODEL_CHECKSUM`], writing it first when the run has none.
+/// Returns the digest.
+pub fn check_model(run: &Path, model: &Path) -> Result<String, ModelCheckError> {
+    let bytes = std::fs::read(model).map_err(|source| ModelCheckError::Read {
+        path: model.to_path_buf(),
+        source,
+    })?;
+    let now = crate::sha256::hex(&bytes);
+    let record = run.join(MODEL_CHECKSUM);
+    match std::fs::read_to_string(&record) {
+        Ok(text) => {
+            let recorded = text.split_whitespace().next().unwrap_or("").to_string();
+            if recorded != now {
+                return Err(ModelCheckError::Changed {
+                    path: model.to_path_buf(),
+                    recorded,
+                    now,
+                });
+            }
+        }
+        Err(_) => {
+            std::fs::write(&record, format!("{now}  {}\n", model.display())).map_err(|source| {
+                ModelCheckError::Read {
+                    path: record.clone(),
+                    source,
+                }
+            })?;
+        }
+    }
+    Ok(now)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -196,5 +259,28 @@ mod tests {
         );
         assert_eq!(updates_for(100, 0), 100);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_model_is_checksummed_once_and_checked_after() {
+        let run = std::env::temp_dir().join(format!("rlhps-model-check-{}", std::process::id()));
+        std::fs::create_dir_all(&run).unwrap();
+        let model = run.join("robot.xml");
+        std::fs::write(&model, "<mujoco/>").unwrap();
+        let first = check_model(&run, &model).unwrap();
+        assert_eq!(first, crate::sha256::hex(b"<mujoco/>"));
+        let text = std::fs::read_to_string(run.join(MODEL_CHECKSUM)).unwrap();
+        assert!(
+            text.starts_with(&first) && text.contains("robot.xml"),
+            "{text}"
+        );
+        assert_eq!(check_model(&run, &model).unwrap(), first);
+        std::fs::write(&model, "<mujoco model=\"x\"/>").unwrap();
+        let e = check_model(&run, &model).unwrap_err().to_string();
+        assert!(
+            e.contains("changed since the run started") && e.contains("new run"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&run).unwrap();
     }
 }

@@ -6,6 +6,9 @@
 //! - [`config`]: the run config (TOML) all processes read, with its validation.
 //! - [`teacher`]: `[labeler.teacher]`, synthetic teachers that err like people (B-Pref).
 //! - [`robot`]: the five robots and their Gymnasium v5 constants.
+//! - [`env_options`]: `[env_options]`, Gymnasium's v5 constructor arguments over those constants.
+//! - [`objective`]: what an objective teacher prefers instead of the reward (backward, backflip, jump).
+//! - [`sha256`]: the checksum of a user's MJCF model kept in the run folder.
 //! - [`kind`]: the labeler kinds.
 //! - [`schedule`]: how many labels should exist at each agent step (the labeler asks by it, the
 //!   agent paces itself to a person by it).
@@ -14,7 +17,10 @@
 
 pub mod config;
 pub mod dir;
+pub mod env_options;
 pub mod kind;
+pub mod objective;
 pub mod robot;
 pub mod schedule;
+pub mod sha256;
 pub mod teacher;

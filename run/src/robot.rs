@@ -8,6 +8,8 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::env_options::MainBody;
+
 /// One of the five MuJoCo locomotion robots of the paper's comparison.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -39,11 +41,13 @@ pub enum Noise {
 pub enum Health {
     /// Never terminates (HalfCheetah, Swimmer).
     Always,
-    /// Hopper: `-100 < state_vector()[2:] < 100`, `0.7 < qpos[1]`, `-0.2 < qpos[2] < 0.2`, strict.
+    /// Hopper: `state_vector()[2:]` inside `healthy_state_range`, `qpos[1]` inside `healthy_z_range`,
+    /// `qpos[2]` inside `healthy_angle_range`, strict (defaults: (-100, 100), (0.7, inf), (-0.2, 0.2)).
     Hopper,
-    /// Walker2d: `0.8 < qpos[1] < 2.0` and `-1 < qpos[2] < 1`, strict; finiteness is not checked.
+    /// Walker2d: `qpos[1]` inside `healthy_z_range`, `qpos[2]` inside `healthy_angle_range`, strict
+    /// (defaults (0.8, 2.0), (-1, 1)); finiteness is not checked.
     Walker2d,
-    /// Ant: the state vector is finite and `0.2 <= qpos[2] <= 1.0`.
+    /// Ant: the state vector is finite and `low <= qpos[2] <= high` of `healthy_z_range` (0.2, 1.0).
     Ant,
 }
 
@@ -80,6 +84,20 @@ pub struct RobotSpec {
     pub forward_from_body_xpos: bool,
     /// TimeLimit of the registration.
     pub max_episode_steps: usize,
+    /// `terminate_when_unhealthy` (a robot that never terminates: true, and always healthy).
+    pub terminate_when_unhealthy: bool,
+    /// Hopper's `healthy_state_range`: every `state_vector()[2:]` entry strictly inside.
+    pub healthy_state_range: (f64, f64),
+    /// `healthy_z_range` (Hopper, Walker2d: strict; Ant: inclusive, as Gymnasium compares).
+    pub healthy_z_range: (f64, f64),
+    /// `healthy_angle_range` (Hopper, Walker2d; strict).
+    pub healthy_angle_range: (f64, f64),
+    /// Ant's `contact_force_range`: `cfrc_ext` clipped to it.
+    pub contact_force_range: (f64, f64),
+    /// Ant's `main_body`, whose `xpos[0]` is the forward position.
+    pub main_body: MainBody,
+    /// A user's MJCF file in place of [`RobotSpec::xml_file`] (`[env_options] xml_file`).
+    pub custom_xml: Option<std::path::PathBuf>,
 }
 
 impl Robot {
@@ -134,6 +152,13 @@ impl Robot {
                 qvel_noise: Noise::Uniform(5e-3),
                 forward_from_body_xpos: false,
                 max_episode_steps: 1000,
+                terminate_when_unhealthy: true,
+                healthy_state_range: (-100.0, 100.0),
+                healthy_z_range: (0.7, f64::INFINITY),
+                healthy_angle_range: (-0.2, 0.2),
+                contact_force_range: (-1.0, 1.0),
+                main_body: MainBody::Index(1),
+                custom_xml: None,
             },
             Robot::Walker2d => RobotSpec {
                 gym_id: "Walker2d-v5",
@@ -151,6 +176,13 @@ impl Robot {
                 qvel_noise: Noise::Uniform(5e-3),
                 forward_from_body_xpos: false,
                 max_episode_steps: 1000,
+                terminate_when_unhealthy: true,
+                healthy_state_range: (-100.0, 100.0),
+                healthy_z_range: (0.8, 2.0),
+                healthy_angle_range: (-1.0, 1.0),
+                contact_force_range: (-1.0, 1.0),
+                main_body: MainBody::Index(1),
+                custom_xml: None,
             },
             Robot::HalfCheetah => RobotSpec {
                 gym_id: "HalfCheetah-v5",
@@ -168,6 +200,13 @@ impl Robot {
                 qvel_noise: Noise::Normal(0.1),
                 forward_from_body_xpos: false,
                 max_episode_steps: 1000,
+                terminate_when_unhealthy: true,
+                healthy_state_range: (-100.0, 100.0),
+                healthy_z_range: (f64::NEG_INFINITY, f64::INFINITY),
+                healthy_angle_range: (f64::NEG_INFINITY, f64::INFINITY),
+                contact_force_range: (-1.0, 1.0),
+                main_body: MainBody::Index(1),
+                custom_xml: None,
             },
             Robot::Swimmer => RobotSpec {
                 gym_id: "Swimmer-v5",
@@ -185,6 +224,13 @@ impl Robot {
                 qvel_noise: Noise::Uniform(0.1),
                 forward_from_body_xpos: false,
                 max_episode_steps: 1000,
+                terminate_when_unhealthy: true,
+                healthy_state_range: (-100.0, 100.0),
+                healthy_z_range: (f64::NEG_INFINITY, f64::INFINITY),
+                healthy_angle_range: (f64::NEG_INFINITY, f64::INFINITY),
+                contact_force_range: (-1.0, 1.0),
+                main_body: MainBody::Index(1),
+                custom_xml: None,
             },
             Robot::Ant => RobotSpec {
                 gym_id: "Ant-v5",
@@ -202,6 +248,13 @@ impl Robot {
                 qvel_noise: Noise::Normal(0.1),
                 forward_from_body_xpos: true,
                 max_episode_steps: 1000,
+                terminate_when_unhealthy: true,
+                healthy_state_range: (-100.0, 100.0),
+                healthy_z_range: (0.2, 1.0),
+                healthy_angle_range: (f64::NEG_INFINITY, f64::INFINITY),
+                contact_force_range: (-1.0, 1.0),
+                main_body: MainBody::Index(1),
+                custom_xml: None,
             },
         }
     }

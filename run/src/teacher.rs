@@ -167,6 +167,10 @@ pub struct TeacherConfig {
     /// `scaled` only: z rounded to this resolution (a slider's), in (0, 1], dividing 1.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub z_step: Option<f64>,
+    /// Answer from this objective's clip returns instead of the environment's reward (backward,
+    /// backflip, jump; `rlhps_run::objective`); the labels record it (`perfect;objective=jump`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub objective: Option<crate::objective::Objective>,
 }
 
 /// A threshold on clip returns.
