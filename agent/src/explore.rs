@@ -58,7 +58,7 @@ impl Explorer {
     /// The explorer of `config` (its robot, seeded from `config.seed`), reset.
     pub fn new(config: &RunConfig) -> anyhow::Result<Self> {
         let seed = config.seed ^ EXPLORE_SEED;
-        let mut env = Env::new(config.env, seed)?;
+        let mut env = Env::with_options(config.env, &config.env_options, seed)?;
         let mut next_obs_raw = vec![0.0; env.obs_dim()];
         env.reset(&mut next_obs_raw)?;
         Ok(Self {
@@ -92,8 +92,15 @@ impl Explorer {
         let mut mean = vec![0.0f32; act_dim];
         let mut clipped = vec![0.0f64; act_dim];
         let mut crosses_reset = false;
+        let objective = trainer.config.objective();
+        let robot = trainer.config.env;
+        let mut before = Vec::new();
         self.raw.clear();
         for _ in 0..len {
+            if objective.is_some() {
+                before.clear();
+                before.extend_from_slice(self.env.qpos());
+            }
             self.raw
                 .obs
                 .extend(self.next_obs_raw.iter().map(|&x| x as f32));
@@ -111,6 +118,11 @@ impl Explorer {
             let s = self.env.step(&clipped, &mut self.next_obs_raw)?;
             self.steps += 1;
             self.raw.true_rewards.push(s.reward);
+            if let Some(o) = objective {
+                // The objective of the step, as the learner's rollout computes it.
+                let v = o.step_value(robot, &before, self.env.qpos(), s.x_velocity);
+                self.raw.objective.push(v);
+            }
             self.raw.terminated.push(s.terminated);
             self.raw.agent_step.push(trainer.global_step);
             let done = s.terminated || s.truncated;

@@ -41,11 +41,12 @@ impl Pipeline {
     /// Opens the agent's ports in the run's domain.
     pub fn open(run_dir: &Path, trainer: &Trainer) -> anyhow::Result<Self> {
         let node = services::node(run_dir, "agent")?;
-        let (obs_dim, act_dim, nq) = trainer.config.env.dims();
+        let (obs_dim, act_dim, nq) = trainer.config.dims();
         let len = trainer.config.agent.segment_len;
+        let objective = usize::from(trainer.config.objective().is_some());
         let segments = services::segments(&node, run_dir)?
             .publisher_builder()
-            .initial_max_slice_len(len * (obs_dim + act_dim + 1 + nq))
+            .initial_max_slice_len(len * (obs_dim + act_dim + 1 + nq + objective))
             .set_backpressure_handler(|info: &BackpressureInfo| {
                 // A dead or stalled labeler must never stop training.
                 if info.elapsed_time < BACKPRESSURE_TIMEOUT {
@@ -217,9 +218,15 @@ impl Pipeline {
         flags: u32,
         trainer: &Trainer,
     ) -> anyhow::Result<()> {
-        let (obs_dim, act_dim, nq) = trainer.config.env.dims();
+        let (obs_dim, act_dim, nq) = trainer.config.dims();
+        let objective = trainer.config.objective();
         let range = s..s + len;
         let true_return: f64 = raw.true_rewards[range.clone()].iter().sum();
+        let values = if objective.is_some() {
+            &raw.objective[range.clone()]
+        } else {
+            &[][..]
+        };
         let header = SegmentHeader {
             magic: MAGIC,
             version: WIRE_VERSION,
@@ -232,6 +239,9 @@ impl Pipeline {
             act_dim: act_dim as u32,
             nq: nq as u32,
             flags,
+            objective: objective.map_or(0, |o| o.id()),
+            reserved: 0,
+            objective_return: values.iter().sum(),
         };
         self.next_id += 1;
         let mut sample = self
@@ -240,7 +250,8 @@ impl Pipeline {
             .map_err(|e| services::send_err("segments", e))?;
         *sample.user_header_mut() = header;
         // Written in place into the loaned shared memory: observations, actions, true
-        // rewards, qpos (the wire's payload order), no intermediate buffer.
+        // rewards, qpos, the objective's values (the wire's payload order), no intermediate
+        // buffer.
         let parts = (
             &raw.obs[s * obs_dim..(s + len) * obs_dim],
             &raw.act[s * act_dim..(s + len) * act_dim],
@@ -250,15 +261,20 @@ impl Pipeline {
         let out = sample.payload_mut();
         let (o, rest) = out.split_at_mut(parts.0.len());
         let (a, rest) = rest.split_at_mut(parts.1.len());
-        let (r, q) = rest.split_at_mut(parts.2.len());
+        let (r, rest) = rest.split_at_mut(parts.2.len());
+        let (q, v) = rest.split_at_mut(parts.3.len());
         o.write_copy_of_slice(parts.0);
         a.write_copy_of_slice(parts.1);
         for (dst, &x) in r.iter_mut().zip(parts.2) {
             dst.write(x as f32);
         }
         q.write_copy_of_slice(parts.3);
-        // SAFETY: the four parts are `payload_len()` elements together (the header's
-        // lengths), so every element of the payload was written just above.
+        for (dst, &x) in v.iter_mut().zip(values) {
+            dst.write(x as f32);
+        }
+        // SAFETY: the five parts are `payload_len()` elements together (the header's
+        // lengths; the objective's `len` only when the header names one), so every element
+        // of the payload was written just above.
         let sample = unsafe { sample.assume_init() };
         match sample.send() {
             Ok(delivered) => {

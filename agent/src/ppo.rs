@@ -55,6 +55,8 @@ pub struct EpisodeEnd {
     pub global_step: u64,
     /// Sum of true rewards.
     pub ret: f64,
+    /// Sum of the objective's per-step values (`[labeler.teacher] objective`; None without one).
+    pub objective: Option<f64>,
     /// Steps.
     pub length: u64,
 }
@@ -93,6 +95,8 @@ pub struct RawSteps {
     pub qpos: Vec<f32>,
     /// True reward of step t.
     pub true_rewards: Vec<f64>,
+    /// The objective's value of step t (`rlhps_run::objective`; empty without an objective).
+    pub objective: Vec<f64>,
     /// Step t ended its episode by termination.
     pub terminated: Vec<bool>,
     /// Step t ended its episode (termination or truncation).
@@ -107,6 +111,7 @@ impl RawSteps {
         self.act.clear();
         self.qpos.clear();
         self.true_rewards.clear();
+        self.objective.clear();
         self.terminated.clear();
         self.done.clear();
         self.agent_step.clear();
@@ -147,6 +152,9 @@ pub struct ScalarState {
     /// Statistics of the learned reward (learned reward only).
     #[serde(default)]
     pub learned_rms: Option<RunningMeanStd>,
+    /// The objective's return of the running episode so far (0 in checkpoints from before).
+    #[serde(default)]
+    pub episode_objective: f64,
 }
 
 /// The PPO learner with its env.
@@ -174,7 +182,10 @@ pub struct Trainer {
     next_obs: Vec<f32>,
     next_done: bool,
     episode_return: f64,
+    episode_objective: f64,
     episode_length: u64,
+    /// qpos before the step being taken (the objective's `q-`).
+    qpos_before: Vec<f64>,
     sample_rng: ChaCha8Rng,
     shuffle_rng: ChaCha8Rng,
     raw: RawSteps,
@@ -215,7 +226,8 @@ impl Trainer {
     /// A fresh learner: networks, env and generators all derived from `config.seed`.
     pub fn new(config: RunConfig) -> anyhow::Result<Self> {
         let ppo = &config.agent.ppo;
-        let mut env = Env::new(config.env, config.seed).context("creating the environment")?;
+        let mut env = Env::with_options(config.env, &config.env_options, config.seed)
+            .context("creating the environment")?;
         let mut init_rng = ChaCha8Rng::seed_from_u64(config.seed);
         let policy = ActorCritic::new(env.obs_dim(), env.act_dim(), ppo.hidden, &mut init_rng)?;
         policy.set_logstd(ppo.init_logstd as f32)?;
@@ -251,7 +263,9 @@ impl Trainer {
             next_obs,
             next_done: false,
             episode_return: 0.0,
+            episode_objective: 0.0,
             episode_length: 0,
+            qpos_before: Vec::new(),
             raw: RawSteps::default(),
             ensemble: None,
             ensemble_version: 0,
@@ -347,6 +361,8 @@ impl Trainer {
         let mut final_obs: Vec<FinalObs> = Vec::new();
         let mut episodes = Vec::new();
         let mut norm_buf = vec![0.0f32; obs_dim];
+        let objective = self.config.objective();
+        let robot = self.config.env;
         self.buffer.clear();
         self.raw.clear();
         for step in 0..ppo.num_steps {
@@ -356,6 +372,10 @@ impl Trainer {
             self.raw
                 .qpos
                 .extend(self.env.qpos().iter().map(|&x| x as f32));
+            if objective.is_some() {
+                self.qpos_before.clear();
+                self.qpos_before.extend_from_slice(self.env.qpos());
+            }
             self.global_step += 1;
             self.buffer.obs.extend_from_slice(&self.next_obs);
             self.buffer.dones.push(self.next_done);
@@ -371,6 +391,11 @@ impl Trainer {
             self.episode_return += s.reward;
             self.episode_length += 1;
             self.raw.true_rewards.push(s.reward);
+            if let Some(o) = objective {
+                let v = o.step_value(robot, &self.qpos_before, self.env.qpos(), s.x_velocity);
+                self.episode_objective += v;
+                self.raw.objective.push(v);
+            }
             self.raw.terminated.push(s.terminated);
             self.raw.agent_step.push(self.global_step);
             // NormalizeObservation sees the final observation of an episode too.
@@ -384,6 +409,7 @@ impl Trainer {
                 episodes.push(EpisodeEnd {
                     global_step: self.global_step,
                     ret: self.episode_return,
+                    objective: objective.map(|_| self.episode_objective),
                     length: self.episode_length,
                 });
                 if self.recent_returns.len() == RECENT_EPISODES {
@@ -391,6 +417,7 @@ impl Trainer {
                 }
                 self.recent_returns.push_back(self.episode_return);
                 self.episode_return = 0.0;
+                self.episode_objective = 0.0;
                 self.episode_length = 0;
                 self.env.reset(&mut self.next_obs_raw)?;
                 self.obs_norm.observe(&self.next_obs_raw, &mut norm_buf);
@@ -627,6 +654,7 @@ impl Trainer {
             sample_rng: rng_state(&self.sample_rng),
             shuffle_rng: rng_state(&self.shuffle_rng),
             learned_rms: Some(self.learned_rms.clone()),
+            episode_objective: self.episode_objective,
         }
     }
 
@@ -651,6 +679,7 @@ impl Trainer {
             .normalize(&self.next_obs_raw, &mut self.next_obs);
         self.next_done = s.next_done;
         self.episode_return = s.episode_return;
+        self.episode_objective = s.episode_objective;
         self.episode_length = s.episode_length;
         self.recent_returns = s.recent_returns.into_iter().collect();
         self.sample_rng = rng_from(s.sample_rng);

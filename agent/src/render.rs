@@ -130,7 +130,7 @@ pub fn render(args: &RenderArgs) -> anyhow::Result<Video> {
         width: args.width,
         height: args.height,
     };
-    let mut renderer = ClipRenderer::new(robot, size)?;
+    let mut renderer = ClipRenderer::with_spec(robot, trainer.env.spec(), size)?;
     let nq = renderer.nq();
     let poses = qpos.len() / nq;
     let stride = frame_stride(renderer.dt());

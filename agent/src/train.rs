@@ -119,8 +119,23 @@ fn init_run(a: &InitArgs) -> anyhow::Result<()> {
     }
     c.validate()?;
     std::fs::create_dir_all(&a.run).with_context(|| format!("creating {}", a.run.display()))?;
+    own_model(&mut c, &a.run)?;
     std::fs::write(&path, c.to_toml()).with_context(|| format!("writing {}", path.display()))?;
     println!("{}", c.labeler.kind.name());
+    Ok(())
+}
+
+/// A run with its own MJCF model (`[env_options] xml_file`): the path made absolute (the run
+/// folder's config must not depend on where a process starts) and its SHA-256 recorded in the run
+/// folder the first time, checked every time after ([`dir::MODEL_CHECKSUM`]).
+fn own_model(c: &mut RunConfig, run: &Path) -> anyhow::Result<()> {
+    let Some(xml) = c.env_options.xml_file.as_mut() else {
+        return Ok(());
+    };
+    *xml = std::path::absolute(&*xml)
+        .with_context(|| format!("resolving env_options.xml_file {}", xml.display()))?;
+    let digest = dir::check_model(run, xml)?;
+    info!(xml_file = %xml.display(), sha256 = %digest, "the run's own model");
     Ok(())
 }
 
@@ -293,9 +308,10 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
         None if args.resume => bail!("--resume needs --run <folder> of the run to continue"),
         None => default_run_dir(args)?,
     };
-    let config = resolve_config(args, &run)?;
+    let mut config = resolve_config(args, &run)?;
     std::fs::create_dir_all(&run)
         .with_context(|| format!("creating run folder {}", run.display()))?;
+    own_model(&mut config, &run)?;
     let ckpt_path = run.join(checkpoint::FILE);
     let mut trainer = Trainer::new(config.clone())?;
     let mut metrics = if args.resume {
@@ -507,6 +523,9 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
 fn log_episodes(metrics: &mut Metrics, r: &IterationReport) -> anyhow::Result<()> {
     for ep in &r.episodes {
         metrics.record("charts/episodic_return", ep.ret);
+        if let Some(o) = ep.objective {
+            metrics.record("charts/objective_return", o);
+        }
         metrics.record("charts/episodic_length", ep.length as f64);
         metrics.dump(ep.global_step)?;
     }

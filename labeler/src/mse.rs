@@ -152,7 +152,7 @@ pub fn predictions(
     anyhow::ensure!(n >= 10, "only {n} synthetic labels: too few to split");
     let (test, train) = split(n, test_share, seed);
     let (test, train) = (&test[..], &train[..]);
-    let (obs_dim, _, _) = run.config.env.dims();
+    let (obs_dim, _, _) = run.config.dims();
     let ensemble = match features {
         EstimatorFeatures::Returns => None,
         EstimatorFeatures::Clip => Some(train_ensemble(run, train, seed)?),
@@ -216,7 +216,7 @@ fn train_ensemble(
     train: &[usize],
     seed: u64,
 ) -> anyhow::Result<rlhps_shared::reward_net::RewardEnsemble> {
-    let (obs_dim, act_dim, _) = run.config.env.dims();
+    let (obs_dim, act_dim, _) = run.config.dims();
     let p = &run.config.predictor;
     let spec = RewardNetSpec {
         obs_dim,
@@ -391,7 +391,7 @@ mod tests {
     /// function of the clips (so the fits have something to learn).
     fn run_labels(n: usize, seed: u64) -> RunLabels {
         let config = RunConfig::default();
-        let (obs_dim, act_dim, _) = config.env.dims();
+        let (obs_dim, act_dim, _) = config.dims();
         let len = 5;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let clip = |rng: &mut ChaCha8Rng| -> (Vec<f32>, Vec<f32>) {

@@ -9,6 +9,7 @@ use iceoryx2::prelude::*;
 use tracing::warn;
 
 use rlhps_shared::config::RunConfig;
+use rlhps_shared::objective::Objective;
 use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
 use rlhps_shared::services::{self, BACKPRESSURE_TIMEOUT, CONNECTION_REFRESH, Ipc};
 use rlhps_shared::wire::{self, PreferenceHeader, SegmentHeader, WeightsHeader};
@@ -37,6 +38,9 @@ pub struct Ports {
     preference_notifier: iceoryx2::port::notifier::Notifier<Ipc>,
     weights: iceoryx2::port::subscriber::Subscriber<Ipc, [f32], WeightsHeader>,
     spec: RewardNetSpec,
+    /// The objective the teacher answers from (`[labeler.teacher] objective`): a segment's
+    /// objective values stand in for its true rewards.
+    objective: Option<Objective>,
     /// Counters.
     pub received: Received,
 }
@@ -44,7 +48,7 @@ pub struct Ports {
 impl Ports {
     /// Opens the ports of a labeler named `name` in `run_dir`'s domain.
     pub fn open(run_dir: &Path, config: &RunConfig, name: &str) -> anyhow::Result<Self> {
-        let (obs_dim, act_dim, _) = config.env.dims();
+        let (obs_dim, act_dim, _) = config.dims();
         let node = services::node(run_dir, name)?;
         let segments = services::segments(&node, run_dir)?
             .subscriber_builder()
@@ -96,6 +100,7 @@ impl Ports {
                 hidden: config.predictor.hidden,
                 members: config.predictor.members,
             },
+            objective: config.objective(),
             received: Received::default(),
         })
     }
@@ -123,11 +128,27 @@ impl Ports {
                     if v.header.obs_dim as usize == self.spec.obs_dim
                         && v.header.act_dim as usize == self.spec.act_dim =>
                 {
+                    // With an objective, the teacher's "true" return is the objective's.
+                    let (ret, rewards) = match (self.objective, v.objective) {
+                        (None, _) => (v.header.true_return, v.true_rewards),
+                        (Some(want), Some((got, values))) if want == got => {
+                            (v.header.objective_return, values)
+                        }
+                        (Some(want), got) => {
+                            self.received.rejected_segments += 1;
+                            warn!(
+                                segment = v.header.segment_id,
+                                "rejected: the segment carries objective {}, this labeler's teacher answers from {want}: give the agent and the labeler the same [labeler.teacher] objective (the run's config.toml)",
+                                got.map_or("none", |(o, _)| o.name())
+                            );
+                            continue;
+                        }
+                    };
                     self.received.agent_step = self.received.agent_step.max(v.header.agent_step);
                     out.push(PoolSegment {
                         id: v.header.segment_id,
-                        true_return: v.header.true_return,
-                        true_rewards: v.true_rewards.to_vec(),
+                        true_return: ret,
+                        true_rewards: rewards.to_vec(),
                         obs: v.obs.to_vec(),
                         act: v.act.to_vec(),
                         len: v.header.len as usize,

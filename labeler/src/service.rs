@@ -356,7 +356,7 @@ fn message(
     a: Answer,
     teacher: &str,
 ) -> anyhow::Result<Pending> {
-    let (obs_dim, act_dim, _) = config.env.dims();
+    let (obs_dim, act_dim, _) = config.dims();
     let mut payload = Vec::with_capacity(2 * left.len * (obs_dim + act_dim));
     payload.extend_from_slice(&left.obs);
     payload.extend_from_slice(&left.act);

@@ -127,6 +127,53 @@ pub trait Teacher {
     }
 }
 
+/// A synthetic teacher answering from an objective (`[labeler.teacher] objective`): the
+/// teacher itself, unchanged (the pool's returns are already the objective's, `ports`), under
+/// a name that says so (`perfect;objective=backflip`).
+struct ObjectiveTeacher {
+    inner: Box<dyn Teacher>,
+    name: String,
+}
+
+impl Teacher for ObjectiveTeacher {
+    fn kind(&self) -> LabelerKind {
+        self.inner.kind()
+    }
+    fn answer(&mut self, pair: Pair<'_>, ctx: &Context<'_>) -> anyhow::Result<Verdict> {
+        self.inner.answer(pair, ctx)
+    }
+    fn wanted(&self, scheduled: u64, ctx: &Context<'_>) -> u64 {
+        self.inner.wanted(scheduled, ctx)
+    }
+    fn accepts(&self, segment: &PoolSegment) -> bool {
+        self.inner.accepts(segment)
+    }
+    fn keeps_qpos(&self) -> bool {
+        self.inner.keeps_qpos()
+    }
+    fn teacher_name(&self) -> &str {
+        &self.name
+    }
+    fn report(&self, status: &mut crate::service::Status) {
+        self.inner.report(status)
+    }
+    fn person_answers(&self, ctx: &Context<'_>) -> bool {
+        self.inner.person_answers(ctx)
+    }
+}
+
+/// What a label of `teacher` answering from `objective` records: `<teacher>;objective=<name>`
+/// (the teacher's name alone without an objective).
+pub fn objective_record(
+    teacher: &str,
+    objective: Option<rlhps_shared::objective::Objective>,
+) -> String {
+    match objective {
+        Some(o) => format!("{teacher};objective={o}"),
+        None => teacher.to_string(),
+    }
+}
+
 /// The teacher of `kind` for a run, restored from the outbox (the scaled oracle's history).
 pub fn build(
     kind: LabelerKind,
@@ -148,7 +195,7 @@ pub fn build(
                 LabelerKind::Scaled => rule.record(&model.name(t.preset)),
                 _ => model.name(t.preset),
             };
-            match (kind, model.is_perfect()) {
+            let teacher: Box<dyn Teacher> = match (kind, model.is_perfect()) {
                 // Every option off: today's teachers, untouched.
                 (LabelerKind::Oracle, true) => Box::new(crate::oracle::OracleTeacher),
                 (_, true) => Box::new(crate::scaled::ScaledOracle::with_rule(
@@ -163,6 +210,21 @@ pub fn build(
                     outbox.returns()?,
                     rule,
                 )?),
+            };
+            match t.objective {
+                Some(o) => {
+                    let name = objective_record(teacher.teacher_name(), Some(o));
+                    anyhow::ensure!(
+                        name.len() <= rlhps_shared::wire::TEACHER_LEN,
+                        "the teacher's record {name} is longer than {} bytes: give the teacher's options with fewer digits",
+                        rlhps_shared::wire::TEACHER_LEN
+                    );
+                    Box::new(ObjectiveTeacher {
+                        inner: teacher,
+                        name,
+                    })
+                }
+                None => teacher,
             }
         }
         LabelerKind::Estimator => {
@@ -172,7 +234,7 @@ pub fn build(
                 base != LabelerKind::Estimator,
                 "the estimator's base cannot be the estimator"
             );
-            let (obs_dim, act_dim, _) = config.env.dims();
+            let (obs_dim, act_dim, _) = config.dims();
             Box::new(crate::estimator::Estimator::new(
                 e.clone(),
                 build(base, config, run_dir, outbox)?,

@@ -62,7 +62,7 @@ pub struct Status {
 
 /// The reward-net sizes for the run's robot.
 pub fn spec(config: &RunConfig) -> RewardNetSpec {
-    let (obs_dim, act_dim, _) = config.env.dims();
+    let (obs_dim, act_dim, _) = config.dims();
     RewardNetSpec {
         obs_dim,
         act_dim,
@@ -311,7 +311,7 @@ fn write_status(path: &Path, status: &Status) {
 /// Runs the predictor of `run_dir` until `stop`.
 pub fn run(run_dir: &Path, config: RunConfig, stop: &AtomicBool) -> anyhow::Result<()> {
     let spec = spec(&config);
-    let (obs_dim, act_dim, _) = config.env.dims();
+    let (obs_dim, act_dim, _) = config.dims();
     let mut db = PreferenceDb::open(&run_dir.join(DB_FILE))?;
     let weights_path: PathBuf = run_dir.join(WEIGHTS_FILE);
     let saved = load_weights(&weights_path, &spec)?;

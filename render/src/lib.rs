@@ -16,15 +16,13 @@
 //! frames as separate JPEGs; JPEG encodes in ~1 ms a frame (an H.264 video costs 3x that and two
 //! `<video>` elements drift and drop frames).
 
-use std::path::PathBuf;
-
 use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::MjRenderer;
 use mujoco_rs::wrappers::mj_model::MjtObjBase;
 use mujoco_rs::wrappers::mj_visualization::MjvCamera;
 use tracing::debug;
 
-use rlhps_shared::envs::{self, Robot};
+use rlhps_shared::envs::{self, Robot, RobotSpec};
 
 /// Frames per second of real time a clip is drawn at, at most: every [`frame_stride`]-th step.
 pub const TARGET_FPS: f64 = 30.0;
@@ -158,24 +156,30 @@ pub struct ClipRenderer {
     rgb: Vec<u8>,
 }
 
-fn models_path(robot: Robot) -> PathBuf {
-    envs::models_dir().join(robot.spec().xml_file)
-}
-
 impl ClipRenderer {
     /// Loads `robot`'s model and starts an offscreen renderer of `size`, with MuJoCo's shadow
     /// map at 1024 px and no multisampling (4x cheaper than the defaults, the same picture up to
     /// slight edge aliasing: `reference/rendering.md`).
     pub fn new(robot: Robot, size: RenderSize) -> Result<Self, RenderError> {
+        Self::with_spec(robot, &robot.spec(), size)
+    }
+
+    /// Like [`ClipRenderer::new`] for the robot as a run's `[env_options]` make it (its own MJCF
+    /// file, its frame skip).
+    pub fn with_spec(
+        robot: Robot,
+        spec: &RobotSpec,
+        size: RenderSize,
+    ) -> Result<Self, RenderError> {
         if !(16..=1024).contains(&size.width) || !(16..=1024).contains(&size.height) {
             return Err(RenderError::Size {
                 width: size.width,
                 height: size.height,
             });
         }
-        let mut model = envs::load_model(robot).map_err(|e| RenderError::Model {
+        let mut model = envs::load_spec_model(spec).map_err(|e| RenderError::Model {
             robot: robot.name().into(),
-            message: format!("{e} ({})", models_path(robot).display()),
+            message: format!("{e} ({})", envs::model_path(spec).display()),
         })?;
         {
             let vis = model.vis_mut();
@@ -201,7 +205,7 @@ impl ClipRenderer {
             .build(&model)
             .map_err(|e| RenderError::Start(format!("{e} ({e:?})")))?;
         let nq = model.ffi().nq as usize;
-        let dt = model.ffi().opt.timestep * robot.spec().frame_skip as f64;
+        let dt = model.ffi().opt.timestep * spec.frame_skip as f64;
         let data = MjData::new(Box::new(model));
         debug!(
             robot = robot.name(),

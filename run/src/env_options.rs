@@ -270,7 +270,7 @@ impl EnvOptions {
                         "body 0 is the world, which never moves: give 1 (the torso, the default) or a body's name".into(),
                     ));
                 }
-                MainBody::Name(n) if n.is_empty() => {
+                MainBody::Name(n) if n.is_empty() || n.contains('\0') => {
                     return Err(invalid(
                         "main_body",
                         b,

@@ -22,4 +22,4 @@ pub mod reward_net;
 pub mod services;
 pub mod wire;
 
-pub use rlhps_run::{config, dir, schedule, teacher};
+pub use rlhps_run::{config, dir, env_options, objective, schedule, teacher};

@@ -6,7 +6,7 @@
 //!
 //! | service | header | payload (`[f32]`, in this order) | publisher -> subscribers |
 //! |---|---|---|---|
-//! | `segments` | [`SegmentHeader`] | obs `[len*obs_dim]`, act `[len*act_dim]`, true reward `[len]`, qpos `[len*nq]` | agent -> labeler |
+//! | `segments` | [`SegmentHeader`] | obs `[len*obs_dim]`, act `[len*act_dim]`, true reward `[len]`, qpos `[len*nq]`, objective `[len]` (only with [`SegmentHeader::objective`] set) | agent -> labeler |
 //! | `preferences` | [`PreferenceHeader`] (with the teacher's name) | left obs, left act, right obs, right act (`len*obs_dim`, `len*act_dim` each) | labeler -> predictor |
 //! | `acks` | - | [`Ack`] (fixed size) | predictor -> labeler |
 //! | `reward-weights` | [`WeightsHeader`] | the ensemble's flat parameters (`reward_net` order) | predictor -> agent, labeler |
@@ -17,11 +17,13 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::envs::Robot;
+use rlhps_run::objective::Objective;
 
 /// `b"RLHP"`: the first field of every header.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"RLHP");
-/// Bumped whenever a header or payload layout changes (3: [`PreferenceHeader::teacher`]).
-pub const WIRE_VERSION: u32 = 3;
+/// Bumped whenever a header or payload layout changes (3: [`PreferenceHeader::teacher`]; 4: a
+/// segment's objective, [`SegmentHeader::objective`]).
+pub const WIRE_VERSION: u32 = 4;
 
 pub use rlhps_run::teacher::TEACHER_LEN;
 
@@ -149,6 +151,13 @@ pub struct SegmentHeader {
     /// Bit set of `SEGMENT_*` flags ([`SEGMENT_CROSSES_RESET`]); also keeps the layout free of
     /// implicit padding.
     pub flags: u32,
+    /// The objective whose per-step values the payload carries after qpos
+    /// (`rlhps_run::objective::Objective::id`; 0: none, no such part).
+    pub objective: u32,
+    /// Zero; keeps the layout free of implicit padding.
+    pub reserved: u32,
+    /// Sum of the objective's values over the segment (0 without an objective).
+    pub objective_return: f64,
 }
 
 /// [`SegmentHeader::flags`] bit: the window crosses an episode reset, so its qpos jumps (a
@@ -173,6 +182,8 @@ pub struct SegmentView<'a> {
     pub true_rewards: &'a [f32],
     /// `[len, nq]` for rendering.
     pub qpos: &'a [f32],
+    /// The objective and its `[len]` per-step values, when the agent computes one.
+    pub objective: Option<(Objective, &'a [f32])>,
 }
 
 impl SegmentHeader {
@@ -184,7 +195,8 @@ impl SegmentHeader {
     /// Floats in the payload this header describes.
     pub fn payload_len(&self) -> usize {
         let len = self.len as usize;
-        len * (self.obs_dim as usize + self.act_dim as usize + 1 + self.nq as usize)
+        let objective = usize::from(self.objective != 0);
+        len * (self.obs_dim as usize + self.act_dim as usize + 1 + self.nq as usize + objective)
     }
 
     /// Checks the header against `payload` and splits it.
@@ -197,22 +209,34 @@ impl SegmentHeader {
             self.payload_len(),
             payload,
         )?;
-        if !self.true_return.is_finite() {
+        if !self.true_return.is_finite() || !self.objective_return.is_finite() {
             return Err(WireError::Invalid {
                 what: WHAT,
-                detail: format!("true_return is {}", self.true_return),
+                detail: format!(
+                    "true_return is {}, objective_return {}",
+                    self.true_return, self.objective_return
+                ),
             });
         }
+        let objective = match self.objective {
+            0 => None,
+            id => Some(Objective::from_id(id).ok_or_else(|| WireError::Invalid {
+                what: WHAT,
+                detail: format!("objective {id} is none this build knows: run all three binaries from the same build"),
+            })?),
+        };
         let len = self.len as usize;
         let (obs, rest) = payload.split_at(len * self.obs_dim as usize);
         let (act, rest) = rest.split_at(len * self.act_dim as usize);
-        let (true_rewards, qpos) = rest.split_at(len);
+        let (true_rewards, rest) = rest.split_at(len);
+        let (qpos, values) = rest.split_at(len * self.nq as usize);
         Ok(SegmentView {
             header: *self,
             obs,
             act,
             true_rewards,
             qpos,
+            objective: objective.map(|o| (o, values)),
         })
     }
 }
@@ -503,6 +527,7 @@ mod tests {
             act_dim: 1,
             nq: 3,
             flags: 0,
+            ..Default::default()
         }
     }
 
@@ -526,9 +551,33 @@ mod tests {
             h.decode(&payload[1..]),
             Err(WireError::Length { .. })
         ));
-        let old = SegmentHeader { version: 0, ..h };
+        assert!(v.objective.is_none());
+        let old = SegmentHeader { version: 3, ..h };
         let e = old.decode(&payload).unwrap_err();
         assert!(e.to_string().contains("same build"), "{e}");
+
+        // With an objective its values follow qpos.
+        let h = SegmentHeader {
+            objective: Objective::Backflip.id(),
+            objective_return: 1.5,
+            ..segment_header(2)
+        };
+        assert_eq!(h.payload_len(), payload.len() + 2);
+        let payload: Vec<f32> = (0..h.payload_len()).map(|i| i as f32).collect();
+        let v = h.decode(&payload).unwrap();
+        assert_eq!(v.qpos, &[8.0, 9.0, 10.0, 11.0, 12.0, 13.0]);
+        assert_eq!(
+            v.objective,
+            Some((Objective::Backflip, &[14.0f32, 15.0][..]))
+        );
+        let e = SegmentHeader { objective: 77, ..h }
+            .decode(&payload)
+            .unwrap_err();
+        assert!(e.to_string().contains("objective 77"), "{e}");
+        assert!(matches!(
+            h.decode(&payload[..payload.len() - 1]),
+            Err(WireError::Length { .. })
+        ));
     }
 
     #[test]

@@ -2,6 +2,9 @@
 
 Reads one JSON request on stdin and writes one JSON answer on stdout. Modes:
 
+Every mode takes an optional "kwargs": the constructor arguments for gym.make(env, **kwargs)
+(a list becomes a tuple, the strings "inf" and "-inf" in it floats, as JSON has no infinity).
+
 - trajectories: {"mode", "env", "episodes": [{"qpos", "qvel", "actions"}]}: for each episode,
   env.reset() then set_state(qpos, qvel), then step through the actions until terminated or
   truncated. Answers {"episodes": [{"obs0", "steps": [{"obs", "reward", "terms",
@@ -21,8 +24,17 @@ import numpy as np
 TERM_KEYS = {"forward": "reward_forward", "ctrl": "reward_ctrl", "survive": "reward_survive", "contact": "reward_contact"}
 
 
+def number(x):
+    return float(x) if x in ("inf", "-inf") else x
+
+
+def make(req):
+    kwargs = {k: tuple(number(x) for x in v) if isinstance(v, list) else number(v) for k, v in req.get("kwargs", {}).items()}
+    return gym.make(req["env"], **kwargs)
+
+
 def trajectories(req):
-    env = gym.make(req["env"])
+    env = make(req)
     out = []
     for ep in req["episodes"]:
         env.reset(seed=0)
@@ -47,7 +59,7 @@ def trajectories(req):
 
 
 def resets(req):
-    env = gym.make(req["env"])
+    env = make(req)
     qpos, qvel = [], []
     for i in range(req["n"]):
         env.reset(seed=req["seed"] if i == 0 else None)

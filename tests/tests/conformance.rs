@@ -7,10 +7,17 @@
 //! Hopper, Walker2d, HalfCheetah and Swimmer, Ant's control cost and reward within a few ulps.
 //! Reset noise: 2,000 resets on each side, compared per coordinate with a two-sample
 //! Kolmogorov-Smirnov test and against the distribution's bounds and moments.
+//!
+//! Robot options (`[env_options]`, issue 19): the same checks on non-default constructor
+//! arguments against `gymnasium.make("<Robot>-v5", **kwargs)`, a few settings per robot that
+//! exercise every option at least once ([`option_cases`]), a user's own MJCF file included (a
+//! copy of the robot's with other physics, written to a temporary folder).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rlhps_shared::envs::{Env, Noise, Robot};
+use std::path::PathBuf;
+
+use rlhps_shared::envs::{Env, EnvOptions, MainBody, Noise, Robot};
 use rlhps_tests::oracle;
 use serde_json::{Value, json};
 
@@ -72,8 +79,8 @@ struct Episode {
     steps: Vec<OurStep>,
 }
 
-fn run_ours(robot: Robot, seed: u64) -> Vec<Episode> {
-    let mut env = Env::new(robot, seed).expect("run deploy/rlhps setup");
+fn run_ours(robot: Robot, options: &EnvOptions, seed: u64) -> Vec<Episode> {
+    let mut env = Env::with_options(robot, options, seed).expect("run deploy/rlhps setup");
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
     let mut episodes = Vec::new();
     let mut total = 0;
@@ -162,9 +169,81 @@ impl Worst {
 }
 
 fn check_trajectories(robot: Robot) {
-    let ours = run_ours(robot, 11);
+    check_trajectories_with(robot, &EnvOptions::default(), &robot.to_string());
+}
+
+/// A JSON number, or "inf" / "-inf" (the oracle turns them back into floats).
+fn num(x: f64) -> Value {
+    if x.is_infinite() {
+        json!(if x > 0.0 { "inf" } else { "-inf" })
+    } else {
+        json!(x)
+    }
+}
+
+/// The `gymnasium.make` keyword arguments of `o`.
+fn kwargs(o: &EnvOptions) -> Value {
+    let mut k = serde_json::Map::new();
+    let range = |r: [f64; 2]| json!([num(r[0]), num(r[1])]);
+    if let Some(p) = &o.xml_file {
+        k.insert("xml_file".into(), json!(p.display().to_string()));
+    }
+    if let Some(v) = o.frame_skip {
+        k.insert("frame_skip".into(), json!(v));
+    }
+    for (key, v) in [
+        ("forward_reward_weight", o.forward_reward_weight),
+        ("ctrl_cost_weight", o.ctrl_cost_weight),
+        ("contact_cost_weight", o.contact_cost_weight),
+        ("healthy_reward", o.healthy_reward),
+        ("reset_noise_scale", o.reset_noise_scale),
+    ] {
+        if let Some(v) = v {
+            k.insert(key.into(), num(v));
+        }
+    }
+    for (key, v) in [
+        ("healthy_state_range", o.healthy_state_range),
+        ("healthy_z_range", o.healthy_z_range),
+        ("healthy_angle_range", o.healthy_angle_range),
+        ("contact_force_range", o.contact_force_range),
+    ] {
+        if let Some(v) = v {
+            k.insert(key.into(), range(v));
+        }
+    }
+    for (key, v) in [
+        ("terminate_when_unhealthy", o.terminate_when_unhealthy),
+        (
+            "exclude_current_positions_from_observation",
+            o.exclude_current_positions_from_observation,
+        ),
+        (
+            "include_cfrc_ext_in_observation",
+            o.include_cfrc_ext_in_observation,
+        ),
+    ] {
+        if let Some(v) = v {
+            k.insert(key.into(), json!(v));
+        }
+    }
+    match &o.main_body {
+        Some(MainBody::Index(i)) => {
+            k.insert("main_body".into(), json!(i));
+        }
+        Some(MainBody::Name(n)) => {
+            k.insert("main_body".into(), json!(n));
+        }
+        None => {}
+    }
+    Value::Object(k)
+}
+
+fn check_trajectories_with(robot: Robot, options: &EnvOptions, label: &str) {
+    let ours = run_ours(robot, options, 11);
     let request = json!({
         "mode": "trajectories",
+        "kwargs": kwargs(options),
         "env": robot.spec().gym_id,
         "episodes": ours.iter().map(|e| json!({"qpos": e.qpos, "qvel": e.qvel, "actions": e.actions})).collect::<Vec<_>>(),
     });
@@ -183,7 +262,7 @@ fn check_trajectories(robot: Robot) {
         assert_eq!(
             g_steps.len(),
             ep.steps.len(),
-            "{robot} episode {i}: Gymnasium ran {} steps, we ran {}",
+            "{label} episode {i}: Gymnasium ran {} steps, we ran {}",
             g_steps.len(),
             ep.steps.len()
         );
@@ -208,12 +287,12 @@ fn check_trajectories(robot: Robot) {
             assert_eq!(
                 s.terminated,
                 gs["terminated"].as_bool().unwrap(),
-                "{robot} ep {i} step {t} terminated"
+                "{label} ep {i} step {t} terminated"
             );
             assert_eq!(
                 s.truncated,
                 gs["truncated"].as_bool().unwrap(),
-                "{robot} ep {i} step {t} truncated"
+                "{label} ep {i} step {t} truncated"
             );
         }
         steps += ep.steps.len();
@@ -223,15 +302,15 @@ fn check_trajectories(robot: Robot) {
     let named = [("obs", &obs_w), ("reward", &rew_w)];
     for (name, worst) in named.into_iter().chain(TERMS.into_iter().zip(&terms_w)) {
         println!(
-            "{robot} {name}: max |diff| {:e} at {}; max {} ulps at {}",
+            "{label} {name}: max |diff| {:e} at {}; max {} ulps at {}",
             worst.abs, worst.abs_at, worst.ulps, worst.ulps_at
         );
     }
-    println!("{robot} reward: max |diff| / (eps * sum |terms|) = {rew_rel}");
+    println!("{label} reward: max |diff| / (eps * sum |terms|) = {rew_rel}");
     let tol = tolerance(robot);
     assert!(
         obs_w.ulps <= tol.obs_ulps,
-        "{robot} obs: {} ulps at {} (allowed {})",
+        "{label} obs: {} ulps at {} (allowed {})",
         obs_w.ulps,
         obs_w.ulps_at,
         tol.obs_ulps
@@ -239,21 +318,21 @@ fn check_trajectories(robot: Robot) {
     for (w, allowed) in terms_w.iter().zip(tol.terms_ulps) {
         assert!(
             w.ulps <= allowed,
-            "{robot}: {} ulps at {} (allowed {allowed})",
+            "{label}: {} ulps at {} (allowed {allowed})",
             w.ulps,
             w.ulps_at
         );
     }
     assert!(
         rew_rel <= tol.reward_eps,
-        "{robot} reward: {rew_rel} eps * sum |terms| (max |diff| {:e} at {}; allowed {})",
+        "{label} reward: {rew_rel} eps * sum |terms| (max |diff| {:e} at {}; allowed {})",
         rew_w.abs,
         rew_w.abs_at,
         tol.reward_eps
     );
     assert!(steps >= MIN_STEPS);
     println!(
-        "{robot}: {steps} steps, {} episodes ({terminations} terminated, {truncations} truncated)",
+        "{label}: {steps} steps, {} episodes ({terminations} terminated, {truncations} truncated)",
         ours.len()
     );
 }
@@ -278,9 +357,13 @@ fn ks_statistic(a: &mut [f64], b: &mut [f64]) -> f64 {
 }
 
 fn check_reset_noise(robot: Robot) {
+    check_reset_noise_with(robot, &EnvOptions::default(), &robot.to_string());
+}
+
+fn check_reset_noise_with(robot: Robot, options: &EnvOptions, label: &str) {
     const N: usize = 2000;
-    let spec = robot.spec();
-    let mut env = Env::new(robot, 5).unwrap();
+    let spec = options.spec(robot).unwrap();
+    let mut env = Env::with_options(robot, options, 5).unwrap();
     let mut obs = vec![0.0; env.obs_dim()];
     let (mut ours_q, mut ours_v) = (Vec::new(), Vec::new());
     for _ in 0..N {
@@ -288,8 +371,7 @@ fn check_reset_noise(robot: Robot) {
         ours_q.push(env.qpos().to_vec());
         ours_v.push(env.qvel().to_vec());
     }
-    let answer =
-        oracle::ask(&json!({"mode": "resets", "env": spec.gym_id, "n": N, "seed": 5})).unwrap();
+    let answer = oracle::ask(&json!({"mode": "resets", "env": spec.gym_id, "kwargs": kwargs(options), "n": N, "seed": 5})).unwrap();
     let column = |rows: &Vec<Vec<f64>>, k: usize| rows.iter().map(|r| r[k]).collect::<Vec<_>>();
     let theirs = |key: &str| -> Vec<Vec<f64>> {
         answer[key].as_array().unwrap().iter().map(floats).collect()
@@ -305,13 +387,21 @@ fn check_reset_noise(robot: Robot) {
     for (what, ours, gym, noise, init) in sides {
         for (k, &centre) in init.iter().enumerate() {
             let (mut a, mut b) = (column(ours, k), column(gym, k));
+            if matches!(noise, Noise::Uniform(0.0) | Noise::Normal(0.0)) {
+                // No noise: every reset is the initial state, on both sides.
+                assert!(
+                    a.iter().chain(&b).all(|&x| x == centre),
+                    "{label} {what}[{k}]: reset_noise_scale 0 moved the state"
+                );
+                continue;
+            }
             let mean = a.iter().sum::<f64>() / N as f64;
             let sd = (a.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (N - 1) as f64).sqrt();
             let want_sd = match noise {
                 Noise::Uniform(s) => {
                     assert!(
                         a.iter().all(|x| (x - centre).abs() <= s),
-                        "{robot} {what}[{k}] outside init +-{s}"
+                        "{label} {what}[{k}] outside init +-{s}"
                     );
                     s / 3f64.sqrt()
                 }
@@ -319,20 +409,20 @@ fn check_reset_noise(robot: Robot) {
             };
             assert!(
                 (sd / want_sd - 1.0).abs() < 0.08,
-                "{robot} {what}[{k}]: sd {sd} vs {want_sd}"
+                "{label} {what}[{k}]: sd {sd} vs {want_sd}"
             );
             assert!(
                 (mean - centre).abs() < 5.0 * want_sd / (N as f64).sqrt(),
-                "{robot} {what}[{k}]: mean {mean} vs init {centre}"
+                "{label} {what}[{k}]: mean {mean} vs init {centre}"
             );
             let d = ks_statistic(&mut a, &mut b);
             assert!(
                 d < d_crit,
-                "{robot} {what}[{k}]: KS D = {d:.4} >= {d_crit:.4}"
+                "{label} {what}[{k}]: KS D = {d:.4} >= {d_crit:.4}"
             );
         }
     }
-    println!("{robot}: reset noise matches Gymnasium (KS at alpha 1e-3, D_crit {d_crit:.4})");
+    println!("{label}: reset noise matches Gymnasium (KS at alpha 1e-3, D_crit {d_crit:.4})");
 }
 
 #[test]
@@ -365,4 +455,187 @@ fn reset_noise_matches_gymnasium() {
     for robot in Robot::ALL {
         check_reset_noise(robot);
     }
+}
+
+/// A copy of `robot`'s MJCF file with `from` replaced by `to` (other physics, the same layout),
+/// in a temporary folder.
+fn own_model(robot: Robot, from: &str, to: &str) -> PathBuf {
+    let spec = robot.spec();
+    let text = std::fs::read_to_string(rlhps_shared::envs::model_path(&spec)).unwrap();
+    assert!(text.contains(from), "{} has no {from}", spec.xml_file);
+    let dir = std::env::temp_dir().join(format!("rlhps-conformance-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("own-{}", spec.xml_file));
+    std::fs::write(&path, text.replace(from, to)).unwrap();
+    path
+}
+
+/// Non-default settings per robot; together they give every option of every robot a
+/// non-default value at least once (checked by `every_option_is_exercised`).
+fn option_cases(robot: Robot) -> Vec<(&'static str, EnvOptions)> {
+    let o = EnvOptions::default;
+    match robot {
+        Robot::Hopper => vec![
+            (
+                "hopper (no termination, all ranges, weights)",
+                EnvOptions {
+                    terminate_when_unhealthy: Some(false),
+                    healthy_state_range: Some([-50.0, 50.0]),
+                    healthy_z_range: Some([0.8, f64::INFINITY]),
+                    healthy_angle_range: Some([-0.5, 0.5]),
+                    forward_reward_weight: Some(-1.0),
+                    ctrl_cost_weight: Some(0.01),
+                    healthy_reward: Some(0.5),
+                    reset_noise_scale: Some(0.02),
+                    exclude_current_positions_from_observation: Some(false),
+                    frame_skip: Some(2),
+                    ..o()
+                },
+            ),
+            (
+                "hopper (own model: gravity 0 0 -12, narrow ranges, terminating)",
+                EnvOptions {
+                    xml_file: Some(own_model(
+                        robot,
+                        "<option integrator=\"RK4\" timestep=\"0.002\"/>",
+                        "<option integrator=\"RK4\" timestep=\"0.002\" gravity=\"0 0 -12\"/>",
+                    )),
+                    healthy_z_range: Some([0.75, 2.0]),
+                    healthy_angle_range: Some([-0.3, 0.1]),
+                    healthy_state_range: Some([-20.0, 20.0]),
+                    ..o()
+                },
+            ),
+        ],
+        Robot::Walker2d => vec![(
+            "walker2d (own model: gravity 0 0 -6, wide ranges, no termination)",
+            EnvOptions {
+                xml_file: Some(own_model(
+                    robot,
+                    "<option integrator=\"RK4\" timestep=\"0.002\"/>",
+                    "<option integrator=\"RK4\" timestep=\"0.002\" gravity=\"0 0 -6\"/>",
+                )),
+                healthy_z_range: Some([0.5, 2.5]),
+                healthy_angle_range: Some([-2.0, 2.0]),
+                terminate_when_unhealthy: Some(false),
+                healthy_reward: Some(2.0),
+                forward_reward_weight: Some(0.5),
+                ctrl_cost_weight: Some(0.0),
+                reset_noise_scale: Some(0.0),
+                exclude_current_positions_from_observation: Some(false),
+                frame_skip: Some(5),
+                ..o()
+            },
+        )],
+        Robot::HalfCheetah => vec![(
+            "halfcheetah (own model: gravity 0 0 -7, backwards reward, noise 0.3, x observed, frame_skip 3)",
+            EnvOptions {
+                xml_file: Some(own_model(
+                    robot,
+                    "gravity=\"0 0 -9.81\"",
+                    "gravity=\"0 0 -7\"",
+                )),
+                forward_reward_weight: Some(-1.0),
+                ctrl_cost_weight: Some(0.05),
+                reset_noise_scale: Some(0.3),
+                exclude_current_positions_from_observation: Some(false),
+                frame_skip: Some(3),
+                ..o()
+            },
+        )],
+        Robot::Swimmer => vec![(
+            "swimmer (own model: viscosity 0.2, x and y observed)",
+            EnvOptions {
+                xml_file: Some(own_model(robot, "viscosity=\"0.1\"", "viscosity=\"0.2\"")),
+                forward_reward_weight: Some(2.0),
+                ctrl_cost_weight: Some(1e-3),
+                reset_noise_scale: Some(0.2),
+                exclude_current_positions_from_observation: Some(false),
+                frame_skip: Some(2),
+                ..o()
+            },
+        )],
+        Robot::Ant => vec![
+            (
+                "ant (no contact forces in obs, main body 2, no termination)",
+                EnvOptions {
+                    include_cfrc_ext_in_observation: Some(false),
+                    exclude_current_positions_from_observation: Some(false),
+                    main_body: Some(MainBody::Index(2)),
+                    terminate_when_unhealthy: Some(false),
+                    healthy_z_range: Some([0.3, 1.2]),
+                    healthy_reward: Some(0.5),
+                    contact_cost_weight: Some(1e-3),
+                    contact_force_range: Some([-0.5, 0.5]),
+                    reset_noise_scale: Some(0.05),
+                    frame_skip: Some(4),
+                    ..o()
+                },
+            ),
+            (
+                "ant (own model: timestep 0.008, contact forces clipped to +-0.3, main body by name, weights)",
+                EnvOptions {
+                    xml_file: Some(own_model(
+                        robot,
+                        "<option integrator=\"RK4\" timestep=\"0.01\"/>",
+                        "<option integrator=\"RK4\" timestep=\"0.008\"/>",
+                    )),
+                    contact_force_range: Some([-0.3, 0.3]),
+                    main_body: Some(MainBody::Name("torso".into())),
+                    forward_reward_weight: Some(2.0),
+                    ctrl_cost_weight: Some(0.1),
+                    healthy_z_range: Some([0.25, 0.9]),
+                    ..o()
+                },
+            ),
+        ],
+    }
+}
+
+fn check_options(robot: Robot) {
+    for (label, options) in option_cases(robot) {
+        check_trajectories_with(robot, &options, label);
+        if options.reset_noise_scale.is_some() {
+            check_reset_noise_with(robot, &options, label);
+        }
+    }
+}
+
+#[test]
+fn every_option_is_exercised() {
+    for (name, robots) in rlhps_shared::env_options::OPTIONS {
+        for &robot in robots {
+            assert!(
+                option_cases(robot)
+                    .iter()
+                    .any(|(_, o)| o.given().contains(&name)),
+                "no conformance case gives {robot} a non-default {name}"
+            );
+        }
+    }
+}
+
+#[test]
+fn hopper_options_match_gymnasium() {
+    check_options(Robot::Hopper);
+}
+
+#[test]
+fn walker2d_options_match_gymnasium() {
+    check_options(Robot::Walker2d);
+}
+
+#[test]
+fn halfcheetah_options_match_gymnasium() {
+    check_options(Robot::HalfCheetah);
+}
+
+#[test]
+fn swimmer_options_match_gymnasium() {
+    check_options(Robot::Swimmer);
+}
+
+#[test]
+fn ant_options_match_gymnasium() {
+    check_options(Robot::Ant);
 }

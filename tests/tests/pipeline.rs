@@ -256,6 +256,7 @@ fn malformed_messages_are_rejected_and_counted_without_crashing() {
         act_dim: act_dim as u32,
         nq: nq as u32,
         flags: 0,
+        ..Default::default()
     };
     for (h, bad_at) in [
         (seg, Some(1usize)),

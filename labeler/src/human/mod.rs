@@ -132,8 +132,10 @@ impl HumanLabeler {
             width: h.width,
             height: h.height,
         };
-        let render = RenderThread::start(config.env, size, queue.clone(), ready_times.clone())
-            .map_err(misconfigured)?;
+        let spec = config.robot_spec().map_err(misconfigured)?;
+        let render =
+            RenderThread::start(config.env, spec, size, queue.clone(), ready_times.clone())
+                .map_err(misconfigured)?;
         let shared = Arc::new(Shared {
             queue,
             outbox: Mutex::new(Outbox::open(outbox_path)?),

@@ -45,6 +45,7 @@ impl RenderThread {
     /// Starts the thread and waits until its renderer is built (or has failed to start).
     pub fn start(
         robot: Robot,
+        spec: rlhps_shared::envs::RobotSpec,
         size: RenderSize,
         queue: Arc<Mutex<PairQueue>>,
         ready_times: ReadyTimes,
@@ -54,7 +55,7 @@ impl RenderThread {
         let handle = std::thread::Builder::new()
             .name("human-render".into())
             .spawn(move || {
-                let mut renderer = match ClipRenderer::new(robot, size) {
+                let mut renderer = match ClipRenderer::with_spec(robot, &spec, size) {
                     Ok(r) => {
                         let _ = started.send(Ok(r.dt()));
                         r

@@ -631,7 +631,9 @@ fn commit(s: &Shared, id: u64, session: &str, z: f64) -> Result<u64, Refusal> {
                 ),
             ));
         }
-        let (obs_dim, act_dim, _) = s.robot.dims();
+        // The clips' own sizes (the pool took only segments of the run's dims).
+        let steps = pair.left.len.max(1);
+        let (obs_dim, act_dim) = (pair.left.obs.len() / steps, pair.left.act.len() / steps);
         let mut payload = Vec::with_capacity(2 * pair.left.len * (obs_dim + act_dim));
         payload.extend_from_slice(&pair.left.obs);
         payload.extend_from_slice(&pair.left.act);

@@ -19,7 +19,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-pub use robot::{Health, Noise, Robot, RobotSpec, UnknownRobot};
+pub use rlhps_run::env_options::EnvOptions;
+pub use robot::{Health, MainBody, Noise, Robot, RobotSpec, UnknownRobot};
 
 /// Where the MJCF models are looked for when `RLHPS_MODELS_DIR` is not set: the `.deps` folder
 /// that `deploy/rlhps setup` fills, as seen by the build.
@@ -93,6 +94,43 @@ pub enum EnvError {
         /// Physics values this model needs.
         want: usize,
     },
+    /// `[env_options]` does not fit the robot.
+    #[error(transparent)]
+    Options(#[from] rlhps_run::config::ConfigError),
+    /// A user's model (`[env_options] xml_file`) is not the robot's layout.
+    #[error(
+        "env_options.xml_file {path} is not {robot}'s layout: it has nq {nq}, {nu} actuators and {obs} observations where {robot} needs nq {want_nq}, {want_nu} and {want_obs}: give a model of the same robot (same joints, actuators and bodies)"
+    )]
+    Layout {
+        /// The file.
+        path: PathBuf,
+        /// The robot.
+        robot: Robot,
+        /// The model's nq.
+        nq: usize,
+        /// The model's actuators.
+        nu: usize,
+        /// Its observation size under the options.
+        obs: usize,
+        /// The robot's nq.
+        want_nq: usize,
+        /// The robot's actuators.
+        want_nu: usize,
+        /// The robot's observation size under the options.
+        want_obs: usize,
+    },
+    /// Ant's `main_body` is not a body of the model.
+    #[error(
+        "env_options.main_body = {body} is not a body of {path} (it has {nbody} bodies, 0 the world): give a body's index or name, e.g. 1 or \"torso\""
+    )]
+    MainBody {
+        /// The option.
+        body: MainBody,
+        /// The model file.
+        path: PathBuf,
+        /// Bodies in the model.
+        nbody: usize,
+    },
     /// The observation buffer has the wrong size.
     #[error("observation buffer has {got} entries, {robot} observes {want}")]
     ObsLength {
@@ -134,10 +172,14 @@ pub struct Step {
     pub x_velocity: f64,
 }
 
-/// One robot's simulation, Gymnasium v5 `make(id)` equivalent (TimeLimit included).
+/// One robot's simulation, Gymnasium v5 `make(id, **kwargs)` equivalent (TimeLimit included).
 pub struct Env {
     robot: Robot,
     spec: RobotSpec,
+    /// Body whose `xpos[0]` is the forward position (Ant's `main_body`).
+    main_body: usize,
+    /// `mj_rnePostConstraint` after the step: its `cfrc_ext` feeds Ant's observation or cost.
+    rne: bool,
     data: MjData<Arc<MjModel>>,
     init_qpos: Vec<f64>,
     init_qvel: Vec<f64>,
@@ -187,10 +229,30 @@ pub fn models_dir() -> PathBuf {
     }
 }
 
+/// The MJCF file of `spec`: the user's own (`[env_options] xml_file`), else Gymnasium's from
+/// [`models_dir`].
+pub fn model_path(spec: &RobotSpec) -> PathBuf {
+    match &spec.custom_xml {
+        Some(p) => p.clone(),
+        None => models_dir().join(spec.xml_file),
+    }
+}
+
 /// Loads `robot`'s MJCF model from [`models_dir`].
 pub fn load_model(robot: Robot) -> Result<MjModel, EnvError> {
-    let path = models_dir().join(robot.spec().xml_file);
+    load_spec_model(&robot.spec())
+}
+
+/// Loads the MJCF model of `spec` ([`model_path`]).
+pub fn load_spec_model(spec: &RobotSpec) -> Result<MjModel, EnvError> {
+    let path = model_path(spec);
     if !path.is_file() {
+        if spec.custom_xml.is_some() {
+            return Err(EnvError::ModelLoad {
+                path,
+                message: "no such file (env_options.xml_file: give the path of an MJCF file of the robot)".into(),
+            });
+        }
         return Err(EnvError::ModelMissing { path });
     }
     crate::mujoco_log::route_warnings();
@@ -207,9 +269,40 @@ impl Env {
         Self::with_model(robot, Arc::new(load_model(robot)?), seed)
     }
 
+    /// `gymnasium.make("<Robot>-v5", **options)`: the robot with `[env_options]` over its
+    /// defaults, a user's model checked for the robot's layout.
+    pub fn with_options(robot: Robot, options: &EnvOptions, seed: u64) -> Result<Self, EnvError> {
+        let spec = options.spec(robot)?;
+        let model = Arc::new(load_spec_model(&spec)?);
+        let env = Self::with_spec_model(robot, spec, model, seed)?;
+        let (want_obs, want_nu, want_nq) = options.dims(robot);
+        if (env.obs_dim, env.nu, env.nq) != (want_obs, want_nu, want_nq) {
+            return Err(EnvError::Layout {
+                path: model_path(&env.spec),
+                robot,
+                nq: env.nq,
+                nu: env.nu,
+                obs: env.obs_dim,
+                want_nq,
+                want_nu,
+                want_obs,
+            });
+        }
+        Ok(env)
+    }
+
     /// Like [`Env::new`] on an already loaded model (several envs can share one).
     pub fn with_model(robot: Robot, model: Arc<MjModel>, seed: u64) -> Result<Self, EnvError> {
-        let spec = robot.spec();
+        Self::with_spec_model(robot, robot.spec(), model, seed)
+    }
+
+    /// The robot with the constants `spec` on an already loaded model (of `spec`'s file).
+    pub fn with_spec_model(
+        robot: Robot,
+        spec: RobotSpec,
+        model: Arc<MjModel>,
+        seed: u64,
+    ) -> Result<Self, EnvError> {
         let ffi = model.ffi();
         let (nq, nv, nu, nbody) = (
             ffi.nq as usize,
@@ -229,9 +322,28 @@ impl Env {
             } else {
                 0
             };
+        let main_body = match &spec.main_body {
+            MainBody::Index(i) => Some(*i as usize).filter(|&i| i < nbody),
+            MainBody::Name(n) => {
+                model.name_to_id(mujoco_rs::wrappers::mj_model::MjtObjBase::mjOBJ_BODY, n)
+            }
+        };
+        let Some(main_body) = main_body.filter(|&b| b > 0) else {
+            return Err(EnvError::MainBody {
+                body: spec.main_body.clone(),
+                path: model_path(&spec),
+                nbody,
+            });
+        };
+        // Gymnasium calls mj_rnePostConstraint after every step; its outputs (cacc, cfrc_int,
+        // cfrc_ext) feed no later physics, and only Ant reads them (observation and contact
+        // cost), so the others skip it and get the same floats.
+        let rne = spec.health == Health::Ant;
         let data = MjData::new(model);
         Ok(Self {
             robot,
+            main_body,
+            rne,
             spec,
             data,
             init_qpos,
@@ -381,7 +493,7 @@ impl Env {
                 want,
             })?;
         self.data.forward();
-        if self.spec.contact_forces_in_obs {
+        if self.rne {
             self.data.rne_post_constraint();
         }
         self.elapsed_steps = state.elapsed_steps;
@@ -414,10 +526,7 @@ impl Env {
         for _ in 0..self.spec.frame_skip {
             self.data.step();
         }
-        if self.spec.contact_forces_in_obs {
-            // Gymnasium calls mj_rnePostConstraint after every step; its outputs (cacc, cfrc_int,
-            // cfrc_ext) feed no later physics, and only Ant reads them (observation and contact
-            // cost), so the others skip it and get the same floats.
+        if self.rne {
             self.data.rne_post_constraint();
         }
         let x_after = self.forward_position();
@@ -428,7 +537,7 @@ impl Env {
         let healthy = self.is_healthy();
         let spec = &self.spec;
         let ctrl_cost = spec.ctrl_cost_weight * action.iter().map(|a| a * a).sum::<f64>();
-        let contact_cost = if spec.contact_cost_weight > 0.0 {
+        let contact_cost = if spec.health == Health::Ant {
             spec.contact_cost_weight * self.contact_force_sq_sum()
         } else {
             0.0
@@ -450,7 +559,7 @@ impl Env {
         Ok(Step {
             reward,
             terms,
-            terminated: !healthy,
+            terminated: !healthy && spec.terminate_when_unhealthy,
             truncated: self.elapsed_steps >= spec.max_episode_steps,
             x_velocity,
         })
@@ -469,8 +578,8 @@ impl Env {
 
     fn forward_position(&self) -> f64 {
         if self.spec.forward_from_body_xpos {
-            // Ant-v5: `data.body(main_body=1).xpos[0]`.
-            self.data.xpos()[1][0]
+            // Ant-v5: `data.body(main_body).xpos[0]` (default 1, the torso).
+            self.data.xpos()[self.main_body][0]
         } else {
             self.data.qpos()[0]
         }
@@ -490,18 +599,21 @@ impl Env {
             vel_part.copy_from_slice(qvel);
         }
         if self.spec.contact_forces_in_obs {
+            let (lo, hi) = self.spec.contact_force_range;
             let forces = &self.data.cfrc_ext()[1..];
             for (o, f) in force_part.iter_mut().zip(forces.iter().flatten()) {
-                *o = f.clamp(-1.0, 1.0);
+                *o = f.clamp(lo, hi);
             }
         }
     }
 
     fn contact_force_sq_sum(&self) -> f64 {
-        // Ant-v5 `contact_forces = clip(cfrc_ext, -1, 1)` over all bodies, world included.
+        // Ant-v5 `contact_forces = clip(cfrc_ext, *contact_force_range)` over all bodies, world
+        // included.
+        let (lo, hi) = self.spec.contact_force_range;
         let mut sum = 0.0;
         for f in self.data.cfrc_ext()[..self.nbody].iter().flatten() {
-            let c = f.clamp(-1.0, 1.0);
+            let c = f.clamp(lo, hi);
             sum += c * c;
         }
         sum
@@ -510,23 +622,24 @@ impl Env {
     fn is_healthy(&self) -> bool {
         let qpos = self.data.qpos();
         let qvel = self.data.qvel();
-        match self.spec.health {
+        let s = &self.spec;
+        let (z_lo, z_hi) = s.healthy_z_range;
+        let (a_lo, a_hi) = s.healthy_angle_range;
+        match s.health {
             Health::Always => true,
             Health::Hopper => {
-                let state_ok = qpos[2..]
-                    .iter()
-                    .chain(qvel)
-                    .all(|&s| -100.0 < s && s < 100.0);
+                let (s_lo, s_hi) = s.healthy_state_range;
+                let state_ok = qpos[2..].iter().chain(qvel).all(|&x| s_lo < x && x < s_hi);
                 let (z, angle) = (qpos[1], qpos[2]);
-                state_ok && 0.7 < z && z < f64::INFINITY && -0.2 < angle && angle < 0.2
+                state_ok && z_lo < z && z < z_hi && a_lo < angle && angle < a_hi
             }
             Health::Walker2d => {
                 let (z, angle) = (qpos[1], qpos[2]);
-                0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0
+                z_lo < z && z < z_hi && a_lo < angle && angle < a_hi
             }
             Health::Ant => {
-                let finite = qpos.iter().chain(qvel).all(|s| s.is_finite());
-                finite && 0.2 <= qpos[2] && qpos[2] <= 1.0
+                let finite = qpos.iter().chain(qvel).all(|x| x.is_finite());
+                finite && z_lo <= qpos[2] && qpos[2] <= z_hi
             }
         }
     }
@@ -535,6 +648,8 @@ impl Env {
 fn sample_noise(rng: &mut ChaCha8Rng, init: &[f64], noise: Noise) -> Vec<f64> {
     init.iter()
         .map(|&x| match noise {
+            // numpy's uniform(-0, 0) is 0 (rand refuses the empty range).
+            Noise::Uniform(scale) if scale == 0.0 => x + 0.0,
             Noise::Uniform(scale) => x + rng.random_range(-scale..scale),
             Noise::Normal(scale) => x + scale * rng.sample::<f64, _>(StandardNormal),
         })
