@@ -57,6 +57,8 @@ pub struct EpisodeEnd {
     pub ret: f64,
     /// Sum of the objective's per-step values (`[labeler.teacher] objective`; None without one).
     pub objective: Option<f64>,
+    /// Mean forward velocity over the episode (Gymnasium's `x_velocity`, m/s).
+    pub forward_velocity: f64,
     /// Steps.
     pub length: u64,
 }
@@ -155,6 +157,9 @@ pub struct ScalarState {
     /// The objective's return of the running episode so far (0 in checkpoints from before).
     #[serde(default)]
     pub episode_objective: f64,
+    /// Sum of the running episode's forward velocities so far (0 in checkpoints from before).
+    #[serde(default)]
+    pub episode_x_velocity: f64,
 }
 
 /// The PPO learner with its env.
@@ -183,6 +188,7 @@ pub struct Trainer {
     next_done: bool,
     episode_return: f64,
     episode_objective: f64,
+    episode_x_velocity: f64,
     episode_length: u64,
     /// qpos before the step being taken (the objective's `q-`).
     qpos_before: Vec<f64>,
@@ -264,6 +270,7 @@ impl Trainer {
             next_done: false,
             episode_return: 0.0,
             episode_objective: 0.0,
+            episode_x_velocity: 0.0,
             episode_length: 0,
             qpos_before: Vec::new(),
             raw: RawSteps::default(),
@@ -389,6 +396,7 @@ impl Trainer {
             self.raw.act.extend(clipped.iter().map(|&x| x as f32));
             let s = self.env.step(&clipped, &mut self.next_obs_raw)?;
             self.episode_return += s.reward;
+            self.episode_x_velocity += s.x_velocity;
             self.episode_length += 1;
             self.raw.true_rewards.push(s.reward);
             if let Some(o) = objective {
@@ -410,6 +418,7 @@ impl Trainer {
                     global_step: self.global_step,
                     ret: self.episode_return,
                     objective: objective.map(|_| self.episode_objective),
+                    forward_velocity: self.episode_x_velocity / self.episode_length.max(1) as f64,
                     length: self.episode_length,
                 });
                 if self.recent_returns.len() == RECENT_EPISODES {
@@ -418,6 +427,7 @@ impl Trainer {
                 self.recent_returns.push_back(self.episode_return);
                 self.episode_return = 0.0;
                 self.episode_objective = 0.0;
+                self.episode_x_velocity = 0.0;
                 self.episode_length = 0;
                 self.env.reset(&mut self.next_obs_raw)?;
                 self.obs_norm.observe(&self.next_obs_raw, &mut norm_buf);
@@ -655,6 +665,7 @@ impl Trainer {
             shuffle_rng: rng_state(&self.shuffle_rng),
             learned_rms: Some(self.learned_rms.clone()),
             episode_objective: self.episode_objective,
+            episode_x_velocity: self.episode_x_velocity,
         }
     }
 
@@ -680,6 +691,7 @@ impl Trainer {
         self.next_done = s.next_done;
         self.episode_return = s.episode_return;
         self.episode_objective = s.episode_objective;
+        self.episode_x_velocity = s.episode_x_velocity;
         self.episode_length = s.episode_length;
         self.recent_returns = s.recent_returns.into_iter().collect();
         self.sample_rng = rng_from(s.sample_rng);

@@ -523,6 +523,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
 fn log_episodes(metrics: &mut Metrics, r: &IterationReport) -> anyhow::Result<()> {
     for ep in &r.episodes {
         metrics.record("charts/episodic_return", ep.ret);
+        metrics.record("charts/forward_velocity", ep.forward_velocity);
         if let Some(o) = ep.objective {
             metrics.record("charts/objective_return", o);
         }

@@ -475,6 +475,51 @@ pub fn write(summaries: &[Summary], out: &Path, source: &str) -> anyhow::Result<
     Ok(p)
 }
 
+/// Runs whose teacher answered from an objective (`[labeler.teacher] objective`): the
+/// objective's final return beside the environment's, and the forward velocity, per condition.
+fn objective_table(md: &mut String, conds: &BTreeMap<(usize, String), Vec<&Summary>>) {
+    if !conds.values().flatten().any(|s| s.objective.is_some()) {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "| condition | objective | final objective return (mean; per seed) | final true return (mean) | final forward velocity m/s (mean) |\n|---|---|---|---|---|"
+    );
+    let mean_of = |rs: &[&Summary], f: &dyn Fn(&Summary) -> Option<f64>| {
+        let v: Vec<f64> = rs.iter().filter_map(|s| f(s)).collect();
+        if v.is_empty() {
+            "-".to_string()
+        } else {
+            format!("{:.2}", stats::mean(&v))
+        }
+    };
+    for ((_, c), rs) in conds {
+        let names: BTreeSet<&str> = rs.iter().filter_map(|s| s.objective.as_deref()).collect();
+        let per_seed = rs
+            .iter()
+            .filter_map(|s| {
+                s.final_objective_return
+                    .map(|o| format!("s{} {o:.1}", s.seed))
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        let _ = writeln!(
+            md,
+            "| {c} | {} | {}; {} | {:.1} | {} |",
+            if names.is_empty() {
+                "none (the reward)".to_string()
+            } else {
+                names.into_iter().collect::<Vec<_>>().join(", ")
+            },
+            mean_of(rs, &|s| s.final_objective_return),
+            if per_seed.is_empty() { "-" } else { &per_seed },
+            stats::mean(&finals(rs)),
+            mean_of(rs, &|s| s.final_forward_velocity),
+        );
+    }
+    let _ = writeln!(md);
+}
+
 fn write_grid(md: &mut String, out: &Path, grid: &str, runs: &[&Summary]) -> anyhow::Result<()> {
     let t = table(runs);
     let commits: BTreeSet<&str> = runs.iter().filter_map(|s| s.commit.as_deref()).collect();
@@ -531,6 +576,7 @@ fn write_grid(md: &mut String, out: &Path, grid: &str, runs: &[&Summary]) -> any
             );
         }
         let _ = writeln!(md);
+        objective_table(md, conds);
         let comp = comparisons(&[conds]);
         if !comp.is_empty() {
             let _ = writeln!(md, "| X | Y | P(X > Y) [95 % CI] |\n|---|---|---|\n{comp}");
@@ -680,6 +726,9 @@ mod tests {
             final_return,
             final_episodes: 5,
             recent_return: Some(final_return),
+            objective: None,
+            final_objective_return: None,
+            final_forward_velocity: None,
             labels: BTreeMap::new(),
             labels_by_teacher: BTreeMap::new(),
             wall_secs: 60.0,

@@ -53,6 +53,17 @@ pub struct Summary {
     pub final_episodes: u64,
     /// The agent's last `charts/recent_return` (mean true return of its recent episodes).
     pub recent_return: Option<f64>,
+    /// The objective the run's teacher answered from (`[labeler.teacher] objective`), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub objective: Option<String>,
+    /// Mean objective return (`charts/objective_return`) of the same final episodes as
+    /// `final_return`, beside it (None without an objective).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_objective_return: Option<f64>,
+    /// Mean forward velocity (`charts/forward_velocity`, m/s) of the same final episodes (None
+    /// in runs from before it was logged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_forward_velocity: Option<f64>,
     /// Labels in the preference database, by labeler kind (empty for PPO).
     pub labels: BTreeMap<String, u64>,
     /// Labels by the teacher they came from (`perfect`, `stoc`, `human`...; `unrecorded` before
@@ -167,6 +178,10 @@ pub struct Curve {
 struct Metrics {
     /// (step, true episodic return).
     episodes: Vec<(u64, f64)>,
+    /// (step, objective return) of the same episodes (empty without an objective).
+    objective: Vec<(u64, f64)>,
+    /// (step, mean forward velocity) of the same episodes.
+    forward_velocity: Vec<(u64, f64)>,
     last_recent: Option<f64>,
     last_step: u64,
     active_secs: f64,
@@ -177,6 +192,8 @@ fn read_metrics(path: &Path) -> anyhow::Result<Metrics> {
         .with_context(|| format!("reading {} (is this a run folder?)", path.display()))?;
     let mut m = Metrics {
         episodes: Vec::new(),
+        objective: Vec::new(),
+        forward_velocity: Vec::new(),
         last_recent: None,
         last_step: 0,
         active_secs: 0.0,
@@ -206,6 +223,10 @@ fn read_metrics(path: &Path) -> anyhow::Result<Metrics> {
         prev_wall = Some(wall);
         match key {
             "charts/episodic_return" if value.is_finite() => m.episodes.push((step, value)),
+            "charts/objective_return" if value.is_finite() => m.objective.push((step, value)),
+            "charts/forward_velocity" if value.is_finite() => {
+                m.forward_velocity.push((step, value))
+            }
             "charts/recent_return" if value.is_finite() => m.last_recent = Some(value),
             _ => {}
         }
@@ -348,6 +369,24 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
         ((m.episodes.len() as f64 * FINAL_SHARE).ceil() as usize).clamp(1, m.episodes.len());
     let tail = &m.episodes[m.episodes.len() - n_final..];
     let final_return = tail.iter().map(|e| e.1).sum::<f64>() / n_final as f64;
+    // The objective and the velocity are logged with every episode's return (the last n_final
+    // of each are the same episodes).
+    let final_mean = |rows: &[(u64, f64)]| {
+        (rows.len() >= n_final).then(|| {
+            round3(
+                rows[rows.len() - n_final..]
+                    .iter()
+                    .map(|e| e.1)
+                    .sum::<f64>()
+                    / n_final as f64,
+            )
+        })
+    };
+    let objective =
+        rlhps_run::config::RunConfig::parse(&config, &config_path.display().to_string())
+            .ok()
+            .and_then(|c| c.objective())
+            .map(|o| o.name().to_string());
     let (wall_secs, commit) = match attempts {
         Some(a) if a.work_secs() > 0.0 => (a.work_secs(), a.last_commit()),
         Some(a) => (m.active_secs, a.last_commit()),
@@ -367,6 +406,9 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
         final_return: round3(final_return),
         final_episodes: n_final as u64,
         recent_return: m.last_recent.map(round3),
+        final_objective_return: objective.as_ref().and_then(|_| final_mean(&m.objective)),
+        objective,
+        final_forward_velocity: final_mean(&m.forward_velocity),
         labels: labels_by_kind(run),
         labels_by_teacher: labels_by_teacher(run),
         wall_secs: (wall_secs * 10.0).round() / 10.0,

@@ -403,6 +403,48 @@ mod tests {
     }
 
     #[test]
+    fn an_objective_teacher_answers_as_its_rule_and_says_so() {
+        // The pool's returns are already the objective's (ports.rs): each kind, perfect or weak,
+        // answers exactly as without the objective, under a name that records it.
+        for (teacher, kind, want) in [
+            ("", LabelerKind::Oracle, "perfect;objective=backflip"),
+            ("", LabelerKind::Scaled, "perfect;objective=backflip"),
+            (
+                "preset = \"mistake\"\n",
+                LabelerKind::Scaled,
+                "mistake;objective=backflip",
+            ),
+        ] {
+            let plain = config(teacher);
+            let with = config(&format!("{teacher}objective = \"backflip\"\n"));
+            // 230 pairs: a folder of its own (`run`'s is per kind and count).
+            let (a, name_a) = run(kind, &plain, 230);
+            let (b, name_b) = run(kind, &with, 230);
+            assert_eq!(a, b, "{want}");
+            assert_eq!(name_b, want);
+            assert_eq!(name_a, objective_record(&name_a, None));
+        }
+        // A person answers from what they see: no objective with kind human.
+        let e = RunConfig::parse(
+            "[labeler]\nkind = \"human\"\n[labeler.teacher]\nobjective = \"jump\"\n",
+            "test",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("labeler.teacher.objective") && e.contains("synthetic"),
+            "{e}"
+        );
+        let e = RunConfig::parse(
+            "env = \"swimmer\"\n[labeler.teacher]\nobjective = \"backflip\"\n",
+            "test",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("not defined for swimmer"), "{e}");
+    }
+
+    #[test]
     fn skipped_pairs_use_up_no_budget() {
         // Clip returns lie in [-4, 8); a threshold of 2 skips about a quarter of the pairs.
         let c = config("skip_threshold = 2.0\n");

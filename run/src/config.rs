@@ -1051,6 +1051,49 @@ mod tests {
     }
 
     #[test]
+    fn env_options_parse_round_trip_and_are_checked() {
+        let text = "env = \"hopper\"\n[env_options]\nterminate_when_unhealthy = false\nhealthy_z_range = [0.5, inf]\nframe_skip = 2\nexclude_current_positions_from_observation = false\n[labeler.teacher]\nobjective = \"backflip\"\n";
+        let c = RunConfig::parse(text, "x").unwrap();
+        assert_eq!(c.env_options.healthy_z_range, Some([0.5, f64::INFINITY]));
+        assert_eq!(c.dims(), (12, 3, 6));
+        assert_eq!(c.objective(), Some(crate::objective::Objective::Backflip));
+        let spec = c.robot_spec().unwrap();
+        assert!(!spec.terminate_when_unhealthy && spec.frame_skip == 2);
+        assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+        // The old layout (no section) writes no section.
+        assert!(!RunConfig::default().to_toml().contains("env_options"));
+        for body in ["1", "\"torso\""] {
+            let c = RunConfig::parse(
+                &format!("env = \"ant\"\n[env_options]\nmain_body = {body}\n"),
+                "x",
+            )
+            .unwrap();
+            assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+        }
+        let err = |text: &str| RunConfig::parse(text, "x.toml").unwrap_err().to_string();
+        let e = err("env = \"halfcheetah\"\n[env_options]\nterminate_when_unhealthy = false\n");
+        assert!(
+            e.contains("env_options.terminate_when_unhealthy") && e.contains("halfcheetah"),
+            "{e}"
+        );
+        let e = err("[env_options]\nhealthy_z_range = [2.0, 1.0]\n");
+        assert!(
+            e.contains("env_options.healthy_z_range") && e.contains("low < high"),
+            "{e}"
+        );
+        let e = err("[env_options]\nhealthy_zrange = [0.0, 1.0]\n");
+        assert!(
+            e.contains("healthy_zrange") && e.contains("default.toml"),
+            "{e}"
+        );
+        let e = err("env = \"swimmer\"\n[labeler.teacher]\nobjective = \"jump\"\n");
+        assert!(
+            e.contains("labeler.teacher.objective") && e.contains("swimmer"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn teacher_options_are_checked_against_the_kind() {
         let c = RunConfig::parse(
             "[labeler]\nkind = \"oracle\"\n[labeler.teacher]\npreset = \"mistake\"\nbeta = 2.0\n",

@@ -1,0 +1,93 @@
+//! An objective teacher teaches what the environment does not reward (issue 19): two short
+//! HalfCheetah runs of the real binaries, the same in everything but `[labeler.teacher]
+//! objective`. With `backward` the oracle answers from the clips' backward objective (minus the
+//! forward velocity), without it from the environment's reward (forward velocity less the
+//! control cost); the agent sees neither, only the reward the predictor learns from the labels.
+//! The test asks for a sign, not a speed: the mean forward velocity of the last quarter of the
+//! training episodes is lower under `backward` labels than under the reward's.
+//!
+//! Sizes, measured on dev-2c (2 cores, busy) on 2026-12-15: see `STEPS` and docs/RESULTS.md
+//! ("Robot options (issue 19)").
+
+use rlhps_tests::run::Run;
+use rlhps_tests::util::read_metrics;
+
+/// Environment steps per run: the smallest budget at which the sign held at every seed tried.
+const STEPS: u64 = 40_960;
+
+fn config(seed: u64, objective: Option<&str>) -> String {
+    let teacher = objective.map_or(String::new(), |o| {
+        format!("[labeler.teacher]\nobjective = \"{o}\"\n")
+    });
+    format!(
+        "env = \"halfcheetah\"\nseed = {seed}\n\
+         [agent]\ntotal_timesteps = {STEPS}\ncheckpoint_every = 10\nsegment_len = 25\nsegments_per_rollout = 8\n\
+         [agent.ppo]\nnum_steps = 1024\nnum_minibatches = 16\nupdate_epochs = 4\n\
+         [labeler]\nkind = \"oracle\"\ntotal_labels = 400\ninitial_fraction = 0.1\nresend_after_ms = 300\n\
+         [predictor]\nmin_labels = 8\nepochs_per_round = 2\n{teacher}"
+    )
+}
+
+/// (mean forward velocity, mean objective return) of the last quarter of the run's episodes;
+/// the objective's NaN when it logs none.
+fn final_means(run: &Run) -> (f64, f64, usize) {
+    let rows = read_metrics(&run.dir.join("metrics.csv"));
+    let of = |key: &str| -> Vec<f64> {
+        rows.iter()
+            .filter(|r| r.key == key)
+            .map(|r| r.value)
+            .collect()
+    };
+    let tail_mean = |v: &[f64]| {
+        let n = v.len().div_ceil(4);
+        if n == 0 {
+            return f64::NAN;
+        }
+        v[v.len() - n..].iter().sum::<f64>() / n as f64
+    };
+    let velocity = of("charts/forward_velocity");
+    (
+        tail_mean(&velocity),
+        tail_mean(&of("charts/objective_return")),
+        velocity.len(),
+    )
+}
+
+#[test]
+fn backward_labels_make_halfcheetah_slower_than_reward_labels() {
+    let seed = std::env::var("RLHPS_OBJECTIVE_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
+    let backward = Run::start_with("objective-backward", &config(seed, Some("backward")));
+    let reward = Run::start_with("objective-reward", &config(seed, None));
+    let done = |r: &Run| r.dir.join(rlhps_shared::dir::AGENT_DONE).is_file();
+    backward.wait("the backward run to finish", 400, done);
+    reward.wait("the reward run to finish", 400, done);
+
+    let (v_back, o_back, n_back) = final_means(&backward);
+    let (v_rew, o_rew, n_rew) = final_means(&reward);
+    println!(
+        "seed {seed}, {STEPS} steps: final forward velocity backward {v_back:.3} m/s ({n_back} episodes, objective return {o_back:.1}), reward {v_rew:.3} m/s ({n_rew} episodes); margin {:.3} m/s",
+        v_rew - v_back
+    );
+    assert!(n_back >= 8 && n_rew >= 8, "{n_back} / {n_rew} episodes");
+    // The objective is logged only where a teacher answers from it, and it is minus the
+    // episode's summed forward velocity (1000 steps of HalfCheetah).
+    assert!(o_rew.is_nan(), "the reward run logged an objective");
+    assert!(
+        (o_back + 1000.0 * v_back).abs() < 1e-6 * o_back.abs().max(1.0),
+        "objective return {o_back} vs -1000 x velocity {v_back}"
+    );
+    // Every label of the backward run says what it answered from.
+    let teachers = backward.db_counts()["by_teacher"].clone();
+    assert!(
+        teachers["perfect;objective=backward"].as_u64().unwrap_or(0) >= 8
+            && teachers.as_object().is_some_and(|t| t.len() == 1),
+        "{teachers}"
+    );
+    assert!(
+        v_back < v_rew,
+        "backward labels should leave HalfCheetah slower than reward labels: {v_back:.3} vs {v_rew:.3} m/s"
+    );
+}
