@@ -6,14 +6,23 @@
 //! The test asks for a sign, not a speed: the mean forward velocity of the last quarter of the
 //! training episodes is lower under `backward` labels than under the reward's.
 //!
-//! Sizes, measured on dev-2c (2 cores, busy) on 2026-12-15: see `STEPS` and docs/RESULTS.md
-//! ("Robot options (issue 19)").
+//! The size, measured on dev-2c (2 cores shared with four running grids) on 2026-12-15 with
+//! this config (final forward velocity of the backward run vs the reward run, m/s):
+//!
+//! | steps | seed 1 | seed 2 | seed 3 | seed 4 | seed 5 |
+//! |---|---|---|---|---|---|
+//! | 40,960 | -0.08 vs -0.05 | | | | |
+//! | 102,400 | -0.10 vs 0.19 | -0.34 vs -0.14 | 0.11 vs 0.08 (wrong sign) | | |
+//! | 204,800 | -1.09 vs -0.47 | -1.44 vs 0.83 | -1.86 vs -0.02 | -1.19 vs 0.25 | -1.27 vs -0.05 |
+//!
+//! At 204,800 steps every seed tried has the sign with a margin of 0.62 m/s or more, the pair of
+//! runs in 38-58 s. `RLHPS_OBJECTIVE_SEED` picks another seed (default 1).
 
 use rlhps_tests::run::Run;
 use rlhps_tests::util::read_metrics;
 
-/// Environment steps per run: the smallest budget at which the sign held at every seed tried.
-const STEPS: u64 = 40_960;
+/// Environment steps per run: the smallest budget tried at which the sign held at every seed.
+const STEPS: u64 = 204_800;
 
 fn config(seed: u64, objective: Option<&str>) -> String {
     let teacher = objective.map_or(String::new(), |o| {
@@ -62,8 +71,8 @@ fn backward_labels_make_halfcheetah_slower_than_reward_labels() {
     let backward = Run::start_with("objective-backward", &config(seed, Some("backward")));
     let reward = Run::start_with("objective-reward", &config(seed, None));
     let done = |r: &Run| r.dir.join(rlhps_shared::dir::AGENT_DONE).is_file();
-    backward.wait("the backward run to finish", 400, done);
-    reward.wait("the reward run to finish", 400, done);
+    backward.wait("the backward run to finish", 600, done);
+    reward.wait("the reward run to finish", 600, done);
 
     let (v_back, o_back, n_back) = final_means(&backward);
     let (v_rew, o_rew, n_rew) = final_means(&reward);
@@ -71,7 +80,7 @@ fn backward_labels_make_halfcheetah_slower_than_reward_labels() {
         "seed {seed}, {STEPS} steps: final forward velocity backward {v_back:.3} m/s ({n_back} episodes, objective return {o_back:.1}), reward {v_rew:.3} m/s ({n_rew} episodes); margin {:.3} m/s",
         v_rew - v_back
     );
-    assert!(n_back >= 8 && n_rew >= 8, "{n_back} / {n_rew} episodes");
+    assert!(n_back >= 100 && n_rew >= 100, "{n_back} / {n_rew} episodes");
     // The objective is logged only where a teacher answers from it, and it is minus the
     // episode's summed forward velocity (1000 steps of HalfCheetah).
     assert!(o_rew.is_nan(), "the reward run logged an objective");
