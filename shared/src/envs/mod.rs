@@ -649,7 +649,7 @@ fn sample_noise(rng: &mut ChaCha8Rng, init: &[f64], noise: Noise) -> Vec<f64> {
     init.iter()
         .map(|&x| match noise {
             // numpy's uniform(-0, 0) is 0 (rand refuses the empty range).
-            Noise::Uniform(scale) if scale == 0.0 => x + 0.0,
+            Noise::Uniform(0.0) => x + 0.0,
             Noise::Uniform(scale) => x + rng.random_range(-scale..scale),
             Noise::Normal(scale) => x + scale * rng.sample::<f64, _>(StandardNormal),
         })
