@@ -463,6 +463,45 @@ pub fn load_all(dir: &Path) -> anyhow::Result<Vec<Summary>> {
     Ok(out)
 }
 
+/// A 1M-step summary of `final_return` for the tables' tests (one curve point, no labels).
+#[cfg(test)]
+pub(crate) fn test_run(
+    grid: &str,
+    robot: &str,
+    condition: &str,
+    seed: u64,
+    final_return: f64,
+) -> Summary {
+    Summary {
+        format: 1,
+        grid: grid.into(),
+        name: format!("{robot}__{condition}__s{seed}"),
+        robot: robot.into(),
+        condition: condition.into(),
+        seed,
+        total_timesteps: 1_000_000,
+        steps: 1_001_472,
+        updates: Some(488),
+        episodes: 100,
+        final_return,
+        final_episodes: 10,
+        recent_return: Some(final_return),
+        objective: None,
+        final_objective_return: None,
+        final_forward_velocity: None,
+        labels: BTreeMap::new(),
+        labels_by_teacher: BTreeMap::new(),
+        wall_secs: 60.0,
+        commit: None,
+        curve: Curve {
+            steps: vec![1_000_000],
+            returns: vec![final_return],
+        },
+        config: String::new(),
+        instant_rewards: None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
