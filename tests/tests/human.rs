@@ -350,18 +350,21 @@ async fn a_person_labels_in_chromium_while_training_runs() {
     let snap = "return [document.getElementById('left').toDataURL('image/png'), document.getElementById('right').toDataURL('image/png'), window.rlhps.state.lastIndex];";
     let a = js(&c, snap).await;
     let start = Instant::now();
-    let (mut left_changed, mut right_changed) = (false, false);
-    while !(left_changed && right_changed) {
+    // Two clips that both begin at an episode's start can show the same pixels at one frame
+    // (Hopper's reset noise is below a pixel), so "different clips" asks for some frame where
+    // they differ.
+    let (mut left_changed, mut right_changed, mut differ) = (false, false, a[0] != a[1]);
+    while !(left_changed && right_changed && differ) {
         assert!(
             start.elapsed() < Duration::from_secs(10),
-            "the clips' frames do not change"
+            "the clips' frames do not change (left {left_changed}, right {right_changed}) or the two clips never differ ({differ})"
         );
         tokio::time::sleep(Duration::from_millis(70)).await;
         let b = js(&c, snap).await;
         left_changed |= a[0] != b[0];
         right_changed |= a[1] != b[1];
+        differ |= b[0] != b[1];
     }
-    assert_ne!(a[0], a[1], "two different clips");
     let text = c
         .find(Locator::Css("body"))
         .await
