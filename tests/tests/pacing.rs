@@ -169,20 +169,13 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
     assert_eq!(p["agent_waiting"], Value::Bool(true), "{body}");
     assert!(p["due"].as_u64().is_some_and(|d| d >= 12), "{body}");
 
-    // The person answers the rest at about 1 label/s; the agent follows them to its end.
-    let rest = person(&run, 24 - given, Duration::from_millis(900), |r| {
-        r.dir.join("agent-done.json").exists()
-    });
-    run.wait("the agent to finish its budget", 240, |r| {
-        r.dir.join("agent-done.json").exists()
-    });
-    assert_eq!(
-        rest,
-        24 - given,
-        "the agent ended before its person gave the budget"
-    );
-    // The person's pace at the end: about 0.9 s a label plus the page's round trips, and no
-    // labelling left.
+    // The person answers the rest at about 1 label/s; the agent follows them to its end. After
+    // ten of them (the page's pace window: 12 or more are left to give, and the agent needs all
+    // 24 before its last rollout, so the page is still up) the page gives their pace, about 0.9 s
+    // a label plus its round trips, and the time the labels left take at it.
+    let done = |r: &Run| r.dir.join("agent-done.json").exists();
+    let slow = person(&run, 10, Duration::from_millis(900), done);
+    assert_eq!(slow, 10);
     let (_, body) = http(
         &url(&run),
         "GET",
@@ -192,8 +185,21 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
     let p: Value = serde_json::from_str(&body).unwrap_or(Value::Null);
     let pace = p["secs_per_label"].as_f64().unwrap_or(f64::NAN);
     assert!((0.85..10.0).contains(&pace), "{body}");
-    assert_eq!(p["eta_secs"].as_f64(), Some(0.0), "{body}");
-    assert_eq!(p["agent_waiting"], Value::Bool(false), "{body}");
+    let left = 24 - p["labels"].as_u64().unwrap_or(0);
+    let eta = p["eta_secs"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        left > 0 && (eta - pace * left as f64).abs() < 1e-6,
+        "{body}"
+    );
+    let rest = slow + person(&run, 24 - given - slow, Duration::from_millis(900), done);
+    run.wait("the agent to finish its budget", 240, |r| {
+        r.dir.join("agent-done.json").exists()
+    });
+    assert_eq!(
+        rest,
+        24 - given,
+        "the agent ended before its person gave the budget"
+    );
     let made = made(&run);
     assert_eq!(made.len(), 24, "{made:?}");
     assert!(made.iter().all(|(_, k)| k == "human"), "{made:?}");
