@@ -27,7 +27,7 @@ struct Cell {
 }
 
 fn fmt(e: &Estimate, digits: usize) -> String {
-    crate::report::fmt_est(e, digits)
+    crate::cells::fmt_est(e, digits)
 }
 
 /// The markdown section for a `lever-*` grid (its runs `runs`; `all`: every summary, for the
@@ -98,7 +98,7 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
             let _ = writeln!(
                 per_robot,
                 "| {condition} | {} | {} | {} | {:.0} |",
-                crate::report::robot_title(robot),
+                crate::cells::robot_title(robot),
                 returns(&c.lever),
                 returns(&c.baseline),
                 c.ppo

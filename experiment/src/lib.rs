@@ -13,13 +13,16 @@
 //! - [`status`]: done / running / failed / left and the ETA;
 //! - [`summary`]: `summary.json` of a finished run;
 //! - [`stats`]: IQM, stratified bootstrap, probability of improvement (rliable);
-//! - [`report`]: learning-curve PNGs and the markdown tables;
+//! - [`report`]: the report's markdown tables and sections;
+//! - `plot`: its PNGs (learning curves, instant rewards); `cells`: how a table writes a figure;
 //! - [`teachers`]: the report's weak-teacher table (RLHP vs RLHPS under each teacher preset).
 //! - [`levers`]: the report's lever table (a `lever-*` grid against the paper grid's defaults and PPO).
 #![deny(missing_docs)]
 
+mod cells;
 pub mod grid;
 pub mod levers;
+mod plot;
 pub mod progress;
 pub mod report;
 pub mod runner;

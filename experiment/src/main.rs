@@ -1,5 +1,4 @@
 //! `rlhps-experiment`: run a grid, show its status, summarise runs, build the report.
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -416,13 +415,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_ansi(std::io::stderr().is_terminal())
-        .with_writer(std::io::stderr)
-        .init();
+    rlhps_run::logging::init("info");
     match run(Cli::parse()) {
         Ok(code) => code,
         Err(e) => {

@@ -2,7 +2,6 @@
 //! budget, the supervisor's pid, the agent's completion record), without trusting any marker file
 //! another runner may write.
 
-use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
@@ -48,32 +47,7 @@ pub fn target_steps(run: &Path) -> Option<u64> {
 
 /// The last `global_step` in the run's `metrics.csv` (0 when there is none).
 pub fn last_step(run: &Path) -> u64 {
-    let Ok(mut f) = std::fs::File::open(run.join("metrics.csv")) else {
-        return 0;
-    };
-    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
-    let start = len.saturating_sub(4096);
-    let mut tail = String::new();
-    if f.seek(SeekFrom::Start(start)).is_err() {
-        return 0;
-    }
-    let mut bytes = Vec::new();
-    if f.read_to_end(&mut bytes).is_err() {
-        return 0;
-    }
-    tail.push_str(&String::from_utf8_lossy(&bytes));
-    // The last line may be half written: only whole lines (ending in a newline) of 4 fields count.
-    if !tail.ends_with('\n')
-        && let Some(i) = tail.rfind('\n')
-    {
-        tail.truncate(i + 1);
-    }
-    tail.lines()
-        .rev()
-        .filter(|l| l.split(',').count() == 4)
-        .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
-        .next()
-        .unwrap_or(0)
+    rlhps_run::metrics::last_step(&run.join(dir::METRICS))
 }
 
 /// The run's agent stated that it did every update of the run's budget
@@ -93,10 +67,10 @@ pub fn fraction(run: &Path) -> f64 {
 /// The newest modification time of the files a live run keeps writing.
 pub fn last_activity(run: &Path) -> Option<SystemTime> {
     [
-        "metrics.csv",
-        "predictor-status.json",
-        "labeler-status.json",
-        "checkpoint.safetensors",
+        dir::METRICS,
+        dir::PREDICTOR_STATUS,
+        dir::LABELER_STATUS,
+        dir::CHECKPOINT,
     ]
     .iter()
     .filter_map(|f| std::fs::metadata(run.join(f)).ok()?.modified().ok())

@@ -7,28 +7,13 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
-use std::sync::Once;
 
 use anyhow::{Context, bail};
-use plotters::prelude::*;
 
-use crate::grid::ROBOTS;
-use crate::stats::{self, Estimate, REPS, SEED};
+use crate::cells::{fmt_est, order_key, robot_key, robot_title};
+use crate::plot::{InstantPanel, instant_points, plot_instant, plot_robot};
+use crate::stats::{self, REPS, SEED};
 use crate::summary::Summary;
-
-/// Points of the aggregated learning curves.
-const CURVE_POINTS: usize = 100;
-
-/// The conditions in the paper's order; any other sorts after them by name.
-const ORDER: [&str; 7] = [
-    "ppo",
-    "rlhp-700",
-    "rlhp-1400",
-    "rlhps-700",
-    "rlhps-1400",
-    "demo30-1400",
-    "demo50-1400",
-];
 
 /// The comparisons of the paper (X, Y): P(X > Y).
 const COMPARISONS: [(&str, &str); 6] = [
@@ -39,51 +24,6 @@ const COMPARISONS: [(&str, &str); 6] = [
     ("rlhps-1400", "ppo"),
     ("rlhp-1400", "ppo"),
 ];
-
-fn order_key(c: &str) -> (usize, String) {
-    (
-        ORDER.iter().position(|o| *o == c).unwrap_or(ORDER.len()),
-        c.to_string(),
-    )
-}
-
-fn robot_key(r: &str) -> (usize, String) {
-    (
-        ROBOTS.iter().position(|o| *o == r).unwrap_or(ROBOTS.len()),
-        r.to_string(),
-    )
-}
-
-/// The robot's name as the paper writes it (`halfcheetah` -> `HalfCheetah`).
-pub(crate) fn robot_title(r: &str) -> String {
-    match r {
-        "hopper" => "Hopper".into(),
-        "walker2d" => "Walker2d".into(),
-        "halfcheetah" => "HalfCheetah".into(),
-        "swimmer" => "Swimmer".into(),
-        "ant" => "Ant".into(),
-        o => o.to_string(),
-    }
-}
-
-fn color(condition: &str, i: usize) -> RGBColor {
-    match condition {
-        "ppo" => RGBColor(40, 40, 40),
-        "rlhp-700" => RGBColor(120, 170, 230),
-        "rlhp-1400" => RGBColor(20, 80, 190),
-        "rlhps-700" => RGBColor(245, 150, 90),
-        "rlhps-1400" => RGBColor(210, 40, 30),
-        "demo30-1400" => RGBColor(40, 160, 60),
-        "demo50-1400" => RGBColor(150, 60, 170),
-        _ => {
-            let (r, g, b) = Palette99::pick(i).to_rgba().rgb();
-            RGBColor(r, g, b)
-        }
-    }
-}
-
-/// A condition's aggregated curve: (step, mean, lo, hi) per point.
-type Band = Vec<(f64, f64, f64, f64)>;
 
 /// Condition (sort key) -> the final returns of its runs.
 type Finals = BTreeMap<(usize, String), Vec<f64>>;
@@ -108,160 +48,6 @@ fn table<'a>(runs: &[&'a Summary]) -> Table<'a> {
     t
 }
 
-/// A run's curve linearly interpolated at `xs` (NaN before its first point and past its budget;
-/// the last point carries to the budget).
-fn interpolate(s: &Summary, xs: &[f64]) -> Vec<f64> {
-    let (st, rs) = (&s.curve.steps, &s.curve.returns);
-    xs.iter()
-        .map(|&x| {
-            if st.is_empty() || x < st[0] as f64 || x > s.total_timesteps.max(s.steps) as f64 {
-                return f64::NAN;
-            }
-            match st.iter().position(|&v| v as f64 >= x) {
-                None => *rs.last().unwrap_or(&f64::NAN),
-                Some(0) => rs[0],
-                Some(j) => {
-                    let (x0, x1) = (st[j - 1] as f64, st[j] as f64);
-                    let w = if x1 > x0 { (x - x0) / (x1 - x0) } else { 1.0 };
-                    rs[j - 1] + w * (rs[j] - rs[j - 1])
-                }
-            }
-        })
-        .collect()
-}
-
-/// Mean curve with band of a condition: (x, mean, lo, hi) for the points some run covers.
-fn aggregate_curve(runs: &[&Summary], seed: u64) -> Band {
-    let total = runs.iter().map(|s| s.total_timesteps).max().unwrap_or(0) as f64;
-    if total <= 0.0 {
-        return Vec::new();
-    }
-    let xs: Vec<f64> = (1..=CURVE_POINTS)
-        .map(|i| total * i as f64 / CURVE_POINTS as f64)
-        .collect();
-    let per_run: Vec<Vec<f64>> = runs.iter().map(|s| interpolate(s, &xs)).collect();
-    stats::mean_band(&per_run, 1000, seed)
-        .into_iter()
-        .zip(xs)
-        .filter(|((m, _, _), _)| m.is_finite())
-        .map(|((m, lo, hi), x)| (x, m, lo, hi))
-        .collect()
-}
-
-fn register_font() -> anyhow::Result<()> {
-    static ONCE: Once = Once::new();
-    let mut res = Ok(());
-    ONCE.call_once(|| {
-        // Hack (from epaint_default_fonts) embedded in the binary: no system font is needed.
-        for style in [FontStyle::Normal, FontStyle::Bold] {
-            if plotters::style::register_font(
-                "sans-serif",
-                style,
-                epaint_default_fonts::HACK_REGULAR,
-            )
-            .is_err()
-            {
-                res = Err(anyhow::anyhow!("the embedded font does not load"));
-            }
-        }
-    });
-    res
-}
-
-/// Draws one robot's learning curves into a PNG.
-fn plot_robot(
-    path: &Path,
-    title: &str,
-    conds: &BTreeMap<(usize, String), Vec<&Summary>>,
-    seed: u64,
-) -> anyhow::Result<()> {
-    register_font()?;
-    let curves: Vec<(String, usize, Band)> = conds
-        .iter()
-        .enumerate()
-        .map(|(i, ((_, c), runs))| {
-            (
-                c.clone(),
-                runs.len(),
-                aggregate_curve(runs, seed.wrapping_add(i as u64)),
-            )
-        })
-        .collect();
-    let pts = curves.iter().flat_map(|(_, _, v)| v.iter());
-    let (mut xmax, mut ymin, mut ymax) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
-    for &(x, _, lo, hi) in pts {
-        xmax = xmax.max(x);
-        ymin = ymin.min(lo);
-        ymax = ymax.max(hi);
-    }
-    if !ymin.is_finite() || !ymax.is_finite() {
-        bail!("no curve to plot for {title}");
-    }
-    let pad = ((ymax - ymin) * 0.05).max(1.0);
-    let (ymin, ymax) = (ymin - pad, ymax + pad);
-    let draw = || -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
-        root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 26))
-            .margin(16)
-            .x_label_area_size(50)
-            .y_label_area_size(80)
-            .build_cartesian_2d(0.0..xmax, ymin..ymax)?;
-        chart
-            .configure_mesh()
-            .x_desc("environment steps")
-            .y_desc("true episodic return")
-            .x_label_formatter(&|x| {
-                if xmax >= 1e5 {
-                    format!("{:.1}M", x / 1e6)
-                } else {
-                    format!("{x:.0}")
-                }
-            })
-            .y_label_formatter(&|y| format!("{y:.0}"))
-            .label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .light_line_style(RGBColor(246, 246, 246))
-            .draw()?;
-        for (i, (c, n, pts)) in curves.iter().enumerate() {
-            let col = color(c, i);
-            if pts.len() > 1 {
-                let mut band: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.3)).collect();
-                band.extend(pts.iter().rev().map(|p| (p.0, p.2)));
-                chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled())))?;
-            }
-            chart
-                .draw_series(LineSeries::new(
-                    pts.iter().map(|p| (p.0, p.1)),
-                    col.stroke_width(3),
-                ))?
-                .label(format!("{c} (n={n})"))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(3))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .label_font(("sans-serif", 16))
-            .draw()?;
-        root.present()?;
-        Ok(())
-    };
-    draw().map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
-}
-
-/// `value [lo, hi]` with `digits` decimals (`n/a` when not finite).
-pub(crate) fn fmt_est(e: &Estimate, digits: usize) -> String {
-    if !e.value.is_finite() {
-        return "n/a".into();
-    }
-    format!("{:.d$} [{:.d$}, {:.d$}]", e.value, e.lo, e.hi, d = digits)
-}
-
 fn labels_cell(runs: &[&Summary]) -> String {
     let mut total: BTreeMap<&str, u64> = BTreeMap::new();
     for s in runs {
@@ -283,110 +69,9 @@ fn finals(runs: &[&Summary]) -> Vec<f64> {
     runs.iter().map(|s| s.final_return).collect()
 }
 
-/// One robot's pooled instant rewards: (title, runs, initial points, final points).
-type InstantPanel = (String, usize, Vec<f64>, Vec<f64>);
-
 /// The condition whose instant-reward distributions the report draws (the paper's figure is of
 /// RLHPS at 1400 labels).
 const INSTANT_CONDITION: &str = "rlhps-1400";
-
-/// Pooled quantile points of `runs`' first and last rollouts (the 1st to the 99th percentile of
-/// each run, so every seed weighs alike).
-fn instant_points(runs: &[&Summary]) -> (usize, Vec<f64>, Vec<f64>) {
-    let (mut n, mut a, mut b) = (0, Vec::new(), Vec::new());
-    for s in runs {
-        let Some(ir) = &s.instant_rewards else {
-            continue;
-        };
-        let (Some(i), Some(f)) = (&ir.initial, &ir.last) else {
-            continue;
-        };
-        n += 1;
-        let inner = |q: &[f64]| q[1..q.len().saturating_sub(1)].to_vec();
-        a.extend(inner(&i.q));
-        b.extend(inner(&f.q));
-    }
-    (n, a, b)
-}
-
-/// Histograms of the instant rewards at the start (blue) and the end (grey) of training, one
-/// panel per robot, as the paper's figure.
-fn plot_instant(path: &Path, title: &str, panels: &[InstantPanel]) -> anyhow::Result<()> {
-    register_font()?;
-    const BINS: usize = 30;
-    let draw = || -> Result<(), Box<dyn std::error::Error>> {
-        let cols = panels.len().min(3);
-        let rows = panels.len().div_ceil(cols);
-        let root = BitMapBackend::new(path, (420 * cols as u32, 340 * rows as u32 + 50))
-            .into_drawing_area();
-        root.fill(&WHITE)?;
-        let (top, body) = root.split_vertically(50);
-        top.titled(title, ("sans-serif", 24))?;
-        let areas = body.split_evenly((rows, cols));
-        for ((name, n, init, last), area) in panels.iter().zip(areas) {
-            let lo = init
-                .iter()
-                .chain(last)
-                .copied()
-                .fold(f64::INFINITY, f64::min);
-            let hi = init
-                .iter()
-                .chain(last)
-                .copied()
-                .fold(f64::NEG_INFINITY, f64::max);
-            let hi = if hi > lo { hi } else { lo + 1.0 };
-            let w = (hi - lo) / BINS as f64;
-            let hist = |v: &[f64]| {
-                let mut c = vec![0.0f64; BINS];
-                for &x in v {
-                    c[(((x - lo) / w) as usize).min(BINS - 1)] += 1.0;
-                }
-                let total = v.len().max(1) as f64;
-                c.iter().map(|k| k / total).collect::<Vec<_>>()
-            };
-            let (hi_, hl) = (hist(init), hist(last));
-            let ymax = hi_.iter().chain(&hl).copied().fold(0.0, f64::max) * 1.1 + 1e-9;
-            let mut chart = ChartBuilder::on(&area)
-                .caption(format!("{name} (n={n})"), ("sans-serif", 18))
-                .margin(10)
-                .x_label_area_size(36)
-                .y_label_area_size(50)
-                .build_cartesian_2d(lo..hi, 0.0..ymax)?;
-            chart
-                .configure_mesh()
-                .x_desc("instant true reward")
-                .y_desc("share of steps")
-                .label_style(("sans-serif", 12))
-                .axis_desc_style(("sans-serif", 13))
-                .light_line_style(RGBColor(246, 246, 246))
-                .draw()?;
-            for (h, col, label) in [
-                (&hi_, RGBColor(40, 100, 220), "start (first rollout)"),
-                (&hl, RGBColor(110, 110, 110), "end (last rollout)"),
-            ] {
-                chart
-                    .draw_series(h.iter().enumerate().map(|(i, &y)| {
-                        let x0 = lo + i as f64 * w;
-                        Rectangle::new([(x0, 0.0), (x0 + w, y)], col.mix(0.45).filled())
-                    }))?
-                    .label(label)
-                    .legend(move |(x, y)| {
-                        Rectangle::new([(x, y - 5), (x + 14, y + 5)], col.mix(0.45).filled())
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(RGBColor(180, 180, 180))
-                .label_font(("sans-serif", 12))
-                .draw()?;
-        }
-        root.present()?;
-        Ok(())
-    };
-    draw().map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
-}
 
 /// The estimator's MSE table from `estimator-mse.json` beside the summaries, if present.
 fn mse_section(dir: &Path) -> Option<String> {
@@ -704,6 +389,7 @@ fn comparisons_with_robots(robots: &[&BTreeMap<(usize, String), Vec<&Summary>>])
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plot::interpolate;
     use crate::summary::Curve;
 
     fn summary(robot: &str, condition: &str, seed: u64, final_return: f64) -> Summary {

@@ -137,7 +137,9 @@ fn command(grid: &Grid, spec: &RunSpec, setup: &Setup) -> anyhow::Result<Command
         Condition::Ppo => {
             cmd = Command::new(setup.bin_dir.join("rlhps-agent"));
             cmd.arg("train").arg("--run").arg(&dir).arg("--quiet");
-            if dir.join("checkpoint.safetensors").is_file() && dir.join("config.toml").is_file() {
+            if dir.join(rlhps_run::dir::CHECKPOINT).is_file()
+                && dir.join(rlhps_run::dir::CONFIG).is_file()
+            {
                 // The checkpoint carries the config; --env/--seed/--config would be refused.
                 cmd.args(["--resume", "--total-timesteps", &steps]);
             } else {

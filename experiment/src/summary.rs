@@ -7,6 +7,9 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 
+use rlhps_run::dir;
+use rlhps_run::status::PredictorStatus;
+
 use crate::grid::RunSpec;
 use crate::state::Attempts;
 
@@ -199,20 +202,8 @@ fn read_metrics(path: &Path) -> anyhow::Result<Metrics> {
         active_secs: 0.0,
     };
     let mut prev_wall: Option<f64> = None;
-    for line in text.lines().skip(1) {
-        let mut f = line.split(',');
-        let (Some(step), Some(wall), Some(key), Some(value)) =
-            (f.next(), f.next(), f.next(), f.next())
-        else {
-            continue;
-        };
-        let (Ok(step), Ok(wall), Ok(value)) = (
-            step.parse::<u64>(),
-            wall.parse::<f64>(),
-            value.parse::<f64>(),
-        ) else {
-            continue;
-        };
+    for row in rlhps_run::metrics::rows(&text) {
+        let (step, wall, key, value) = (row.step, row.wall, row.key, row.value);
         m.last_step = m.last_step.max(step);
         if let Some(p) = prev_wall {
             let d = wall - p;
@@ -264,7 +255,7 @@ fn round3(x: f64) -> f64 {
 
 /// Seconds of work in a run's `metrics.csv` (its span without pauses), for runs no runner timed.
 pub fn active_secs(run: &Path) -> Option<f64> {
-    read_metrics(&run.join("metrics.csv"))
+    read_metrics(&run.join(dir::METRICS))
         .ok()
         .map(|m| m.active_secs)
         .filter(|s| *s > 0.0)
@@ -272,33 +263,34 @@ pub fn active_secs(run: &Path) -> Option<f64> {
 
 /// Labels by kind: the predictor's status file, else its database.
 fn labels_by_kind(run: &Path) -> BTreeMap<String, u64> {
-    label_counts(run, "by_kind", "labeler_kind")
+    label_counts(run, |s| &s.by_kind, "labeler_kind")
 }
 
 /// Labels by teacher: the predictor's status file, else its database (empty when neither has
 /// teachers: a run from before they were recorded).
 fn labels_by_teacher(run: &Path) -> BTreeMap<String, u64> {
-    label_counts(run, "by_teacher", "teacher")
+    label_counts(run, |s| &s.by_teacher, "teacher")
 }
 
 /// Label counts grouped by `column` of the preferences table: the predictor status file's
-/// `status_key`, else the database.
-fn label_counts(run: &Path, status_key: &str, column: &str) -> BTreeMap<String, u64> {
-    let from_status = std::fs::read_to_string(run.join("predictor-status.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| {
-            let by = v.get(status_key)?.as_object()?;
-            Some(
-                by.iter()
-                    .filter_map(|(k, n)| Some((k.clone(), n.as_u64()?)))
-                    .collect::<BTreeMap<_, _>>(),
-            )
-        });
+/// counts (`of`), else the database (a status file from before a count existed has it empty).
+fn label_counts(
+    run: &Path,
+    of: impl Fn(&PredictorStatus) -> &std::collections::HashMap<String, u64>,
+    column: &str,
+) -> BTreeMap<String, u64> {
+    let from_status = rlhps_run::status::read::<PredictorStatus>(&run.join(dir::PREDICTOR_STATUS))
+        .map(|s| {
+            of(&s)
+                .iter()
+                .map(|(k, n)| (k.clone(), *n))
+                .collect::<BTreeMap<_, _>>()
+        })
+        .filter(|m| !m.is_empty());
     if let Some(m) = from_status {
         return m;
     }
-    let db = run.join("preferences.sqlite");
+    let db = run.join(dir::PREFERENCES_DB);
     if !db.is_file() {
         return BTreeMap::new();
     }
@@ -337,7 +329,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
     let spec = RunSpec::from_name(&name).with_context(|| {
         format!("{name} is not named <robot>__<condition>__s<seed> as grid runs are")
     })?;
-    let config_path = run.join("config.toml");
+    let config_path = run.join(dir::CONFIG);
     let config = std::fs::read_to_string(&config_path).with_context(|| {
         format!(
             "reading {} (a run folder has one once it started)",
@@ -346,7 +338,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
     })?;
     let total = crate::progress::budget(run).map_or(0, |b| b.0);
     let target = crate::progress::target_steps(run).unwrap_or(0);
-    let m = read_metrics(&run.join("metrics.csv"))?;
+    let m = read_metrics(&run.join(dir::METRICS))?;
     let want = crate::progress::target_updates(run).unwrap_or(0);
     let done = rlhps_run::dir::read_done(run);
     let updates = match &done {
@@ -539,7 +531,7 @@ mod tests {
             ));
         }
         csv.push_str("1000,2000.0,charts/recent_return,19.5\n");
-        std::fs::write(run.join("metrics.csv"), &csv).unwrap();
+        std::fs::write(run.join(dir::METRICS), &csv).unwrap();
         std::fs::write(
             run.join("predictor-status.json"),
             r#"{"labels": 64, "by_kind": {"scaled": 60, "oracle": 4}, "by_teacher": {"stoc": 64}}"#,

@@ -44,7 +44,7 @@ fn fmt(e: &Estimate, digits: usize, n: usize) -> String {
     if n < 2 {
         return format!("{:.d$}", e.value, d = digits);
     }
-    crate::report::fmt_est(e, digits)
+    crate::cells::fmt_est(e, digits)
 }
 
 /// The markdown section for `grid` (its runs `runs`; `all` are every summary, for the perfect
@@ -215,7 +215,7 @@ fn write_budget(
         let _ = writeln!(
             md,
             "**{}**\n\n| teacher | RLHP IQM [95 % CI] | RLHPS IQM [95 % CI] | P(RLHPS > RLHP) [95 % CI] |\n|---|---|---|---|",
-            crate::report::robot_title(robot)
+            crate::cells::robot_title(robot)
         );
         for t in &rows {
             let cell = |kind| {

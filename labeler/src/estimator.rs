@@ -258,8 +258,8 @@ impl Teacher for Estimator {
         self.base.teacher_name()
     }
 
-    fn report(&self, status: &mut crate::service::Status) {
-        self.base.report(status);
+    fn figures(&self, known: crate::status::LoopFigures) -> crate::status::TeacherFigures {
+        self.base.figures(known)
     }
 
     fn person_answers(&self, ctx: &Context<'_>) -> bool {

@@ -13,12 +13,15 @@
 //! - [`error`]: misconfigurations, which stop the labeler for good.
 //! - [`outbox`]: every label made and every label not yet acknowledged, on disk.
 //! - [`teacher`]: the interface every labeler kind answers behind, and the pool's segment.
+//! - [`kinds`]: which teacher answers for each labeler kind, built from the run config.
+//! - [`status`]: what the labeler reports in its status file, and the figures a teacher adds.
 //! - [`ports`]: the iceoryx2 ports (segments, acks, weights in; preferences out).
 //! - [`service`]: the process loop.
 
 pub mod error;
 pub mod estimator;
 pub mod human;
+pub mod kinds;
 pub mod mse;
 pub mod oracle;
 pub mod outbox;
@@ -29,4 +32,5 @@ pub mod scaled;
 pub use rlhps_shared::schedule;
 pub mod service;
 pub mod simulated;
+pub mod status;
 pub mod teacher;

@@ -265,14 +265,7 @@ fn parse_kind(s: &str) -> anyhow::Result<LabelerKind> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        // No colour codes in the run's log files (logs/labeler.log); colours on a terminal.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_writer(std::io::stderr)
-        .init();
+    rlhps_shared::logging::init("info");
     let args = Args::parse();
     let result = (|| {
         let mut config = RunConfig::load(&args.run.join("config.toml")).map_err(|e| {

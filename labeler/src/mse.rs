@@ -25,7 +25,7 @@ use rlhps_shared::reward_net::{Clip, EnsembleTrainer, LabelLoss, LabeledPair, Re
 
 use crate::estimator::{ClipRef, pair_features};
 use crate::regression::{Regressor, SvrParams};
-use crate::service::OUTBOX_FILE;
+use rlhps_shared::dir::LABELER_OUTBOX as OUTBOX_FILE;
 
 /// One synthetic label with both clips.
 #[derive(Debug, Clone)]

@@ -9,79 +9,28 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
 use rlhps_shared::config::{PairSelection, RunConfig};
 use rlhps_shared::reward_net::RewardEnsemble;
 use rlhps_shared::wire::{self, LabelerKind, MAGIC, PreferenceHeader, WIRE_VERSION};
 
+use crate::kinds;
 use crate::outbox::{Outbox, Pending};
 use crate::pool::SegmentPool;
 use crate::ports::Ports;
 use crate::schedule::LabelSchedule;
-use crate::teacher::{self, Answer, Context, Pair, PoolSegment, Teacher, Verdict};
+use crate::status::{self, LoopFigures, Status};
+use crate::teacher::{Answer, Context, Pair, PoolSegment, Teacher, Verdict};
 
 /// Outbox file in the run folder.
-pub const OUTBOX_FILE: &str = "labeler-outbox.sqlite";
+pub const OUTBOX_FILE: &str = rlhps_shared::dir::LABELER_OUTBOX;
 /// Status file in the run folder.
 pub const STATUS_FILE: &str = rlhps_shared::dir::LABELER_STATUS;
 /// Most labels made or resent per loop turn, so acks and segments keep flowing.
 const BURST: usize = 32;
 /// How often the status file is rewritten.
 const STATUS_EVERY: Duration = Duration::from_millis(200);
-
-/// What the labeler reports in `labeler-status.json`.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct Status {
-    /// Process id.
-    pub pid: u32,
-    /// Kind answering now.
-    pub kind: String,
-    /// The teacher its labels record (`perfect`, `stoc`, `custom:...`, `human`).
-    #[serde(default)]
-    pub teacher: String,
-    /// Labels made in this run (all kinds, all labeler generations).
-    pub labels_made: u64,
-    /// A person answers now (kind human, or the estimator while its human base answers): the
-    /// agent paces itself to the labels (`agent.pace = "auto"`).
-    #[serde(default)]
-    pub person: bool,
-    /// Labels the schedule has due at the newest agent step.
-    #[serde(default)]
-    pub due: u64,
-    /// Labels sent but not yet acknowledged.
-    pub pending: u64,
-    /// Segments in the pool.
-    pub pool: usize,
-    /// Newest agent timestep seen.
-    pub agent_step: u64,
-    /// Segments refused since start (bad version, dimensions, NaN).
-    pub rejected_segments: u64,
-    /// Labels the predictor refused.
-    pub rejected_labels: u64,
-    /// Segments the teacher does not take (kind human: clips across an episode reset).
-    #[serde(default)]
-    pub skipped_across_reset: u64,
-    /// Pairs a simulated teacher declined since start (its skip threshold; they use no budget).
-    #[serde(default)]
-    pub teacher_skipped: u64,
-    /// The labeling page (kind human).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub url: Option<String>,
-    /// Pairs rendered and waiting for the person (kind human).
-    #[serde(default)]
-    pub ready_pairs: usize,
-    /// Pairs rendered since start (kind human).
-    #[serde(default)]
-    pub rendered_pairs: usize,
-    /// Median and p99 ms from a pair's newer segment arriving to both clips ready (kind human).
-    #[serde(default)]
-    pub arrival_to_ready_ms: [f64; 2],
-    /// Median and p99 ms from a pair's hand-over to the renderer to both clips ready.
-    #[serde(default)]
-    pub render_ms: [f64; 2],
-}
 
 /// Runs the labeler of `run_dir` with answers of `kind` until `stop`.
 pub fn run(
@@ -131,7 +80,7 @@ impl Labeler {
     pub fn open(run_dir: &Path, config: RunConfig, kind: LabelerKind) -> anyhow::Result<Self> {
         let lc = &config.labeler;
         let outbox = Outbox::open(&run_dir.join(OUTBOX_FILE))?;
-        let teacher = teacher::build(kind, &config, run_dir, &outbox)?;
+        let teacher = kinds::build(kind, &config, run_dir, &outbox)?;
         let schedule = lc
             .schedule(config.agent.total_timesteps)
             .map_err(|e| anyhow::anyhow!("labeler schedule: {e}"))?;
@@ -338,7 +287,8 @@ impl Labeler {
         self.status.labels_made = self.outbox.made_count()?;
         self.status.pending = self.outbox.pending_count()?;
         self.status.pool = self.pool.len();
-        self.teacher.report(&mut self.status);
+        let figures = self.teacher.figures(LoopFigures::of(&self.status));
+        status::merge(&mut self.status, figures);
         if let Err(e) = rlhps_shared::files::write_json_private(&self.status_path, &self.status) {
             warn!("writing {}: {e}", self.status_path.display());
         }

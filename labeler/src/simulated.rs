@@ -282,8 +282,11 @@ impl Teacher for SimulatedTeacher {
         )
     }
 
-    fn report(&self, status: &mut crate::service::Status) {
-        status.teacher_skipped = self.skipped;
+    fn figures(&self, _known: crate::status::LoopFigures) -> crate::status::TeacherFigures {
+        crate::status::TeacherFigures {
+            teacher_skipped: Some(self.skipped),
+            page: None,
+        }
     }
 }
 
@@ -505,9 +508,8 @@ mod tests {
         assert!(t.judge(cr(&hi), cr(&lo), 0.0, d).unwrap().is_some());
         // Skipped pairs are not in the scaled history; the status counts them.
         assert!(matches!(&t.base, Base::Scaled(s) if s.len() == 4));
-        let mut status = crate::service::Status::default();
-        t.report(&mut status);
-        assert_eq!(status.teacher_skipped, 1);
+        let figures = t.figures(crate::status::LoopFigures::default());
+        assert_eq!(figures.teacher_skipped, Some(1));
         // As a fraction of the reference: 0.1 x 20 = 2; a reference <= 0 switches it off.
         let mut f = teacher(
             LabelerKind::Oracle,

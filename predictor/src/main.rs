@@ -40,14 +40,7 @@ fn main() -> ExitCode {
         // SAFETY: first thing in main, single-threaded.
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") }
     });
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        // No colour codes in the run's log files (logs/<name>.log); colours on a terminal.
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_writer(std::io::stderr)
-        .init();
+    rlhps_shared::logging::init("info");
     let result = match Cli::parse().command {
         Command::Run { run } => (|| {
             let config = RunConfig::load(&run.join("config.toml"))

@@ -19,10 +19,130 @@ pub const METRICS: &str = "metrics.csv";
 /// The agent's completion record ([`AgentDone`]).
 pub const AGENT_DONE: &str = "agent-done.json";
 
-/// The labeler's status (`rlhps-labeler` writes it every 200 ms).
+/// The agent's per-step view of the learned reward beside the true one (learned runs).
+pub const INSTANT_REWARDS: &str = "instant-rewards.json";
+/// The labeler's status (`rlhps-labeler` writes it every 200 ms; [`crate::status::LabelerStatus`]).
 pub const LABELER_STATUS: &str = "labeler-status.json";
+/// Every label the labelers made and every label not yet acknowledged (SQLite).
+pub const LABELER_OUTBOX: &str = "labeler-outbox.sqlite";
+/// The labeler kind the supervisor starts (one word; `swap-labeler` rewrites it).
+pub const LABELER_KIND: &str = "labeler.kind";
+/// Options of the kind given to `swap-labeler` (one argument a line).
+pub const LABELER_ARGS: &str = "labeler.args";
+/// Present while a labeler swap waits for the supervisor.
+pub const SWAP_REQUESTED: &str = "swap-requested";
+/// Present while an agent restart waits for the supervisor.
+pub const AGENT_RESTART_REQUESTED: &str = "agent-restart-requested";
+/// The predictor's status ([`crate::status::PredictorStatus`]).
+pub const PREDICTOR_STATUS: &str = "predictor-status.json";
+/// The preference database (SQLite), the predictor's.
+pub const PREFERENCES_DB: &str = "preferences.sqlite";
+/// The latest reward-model ensemble (safetensors), the predictor's.
+pub const REWARD_WEIGHTS: &str = "reward_ensemble.safetensors";
 /// The agent's pacing to its person ([`AgentPace`]).
 pub const AGENT_PACE: &str = "agent-pace.json";
+/// The folder of each process's pid file (`<process>.pid`).
+pub const PIDS: &str = "pids";
+/// The folder of each process's log (`<process>.log`).
+pub const LOGS: &str = "logs";
+
+/// A run folder: every file it holds by one name, and the records in them. The free functions
+/// of this module take the folder's path; this type is the same knowledge with the path kept.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir(PathBuf);
+
+impl RunDir {
+    /// The run folder at `path` (nothing is read or created).
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        Self(path.into())
+    }
+    /// The folder itself.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+    /// `file` in the folder (one of this module's names).
+    pub fn file(&self, file: &str) -> PathBuf {
+        self.0.join(file)
+    }
+    /// The run config ([`CONFIG`]).
+    pub fn config(&self) -> PathBuf {
+        self.file(CONFIG)
+    }
+    /// The agent's checkpoint ([`CHECKPOINT`]).
+    pub fn checkpoint(&self) -> PathBuf {
+        self.file(CHECKPOINT)
+    }
+    /// The agent's metrics ([`METRICS`], read with [`crate::metrics`]).
+    pub fn metrics(&self) -> PathBuf {
+        self.file(METRICS)
+    }
+    /// The labeler's status file ([`LABELER_STATUS`]).
+    pub fn labeler_status(&self) -> PathBuf {
+        self.file(LABELER_STATUS)
+    }
+    /// The labeler's outbox ([`LABELER_OUTBOX`]).
+    pub fn labeler_outbox(&self) -> PathBuf {
+        self.file(LABELER_OUTBOX)
+    }
+    /// The predictor's status file ([`PREDICTOR_STATUS`]).
+    pub fn predictor_status(&self) -> PathBuf {
+        self.file(PREDICTOR_STATUS)
+    }
+    /// The preference database ([`PREFERENCES_DB`]).
+    pub fn preferences_db(&self) -> PathBuf {
+        self.file(PREFERENCES_DB)
+    }
+    /// The reward ensemble's file ([`REWARD_WEIGHTS`]).
+    pub fn reward_weights(&self) -> PathBuf {
+        self.file(REWARD_WEIGHTS)
+    }
+    /// The pid file of `process` (`pids/<process>.pid`).
+    pub fn pid_file(&self, process: &str) -> PathBuf {
+        self.0.join(PIDS).join(format!("{process}.pid"))
+    }
+    /// The log of `process` (`logs/<process>.log`).
+    pub fn log(&self, process: &str) -> PathBuf {
+        self.0.join(LOGS).join(format!("{process}.log"))
+    }
+    /// The pid `process` wrote (None: none, or not a number).
+    pub fn pid_of(&self, process: &str) -> Option<u32> {
+        std::fs::read_to_string(self.pid_file(process))
+            .ok()?
+            .trim()
+            .parse()
+            .ok()
+    }
+    /// The labeler kind the supervisor starts ([`LABELER_KIND`]; None: not prepared).
+    pub fn labeler_kind(&self) -> Option<String> {
+        let k = std::fs::read_to_string(self.file(LABELER_KIND)).ok()?;
+        Some(k.trim().to_owned()).filter(|k| !k.is_empty())
+    }
+    /// Why the run stopped for good ([`FATAL`]; None: it did not).
+    pub fn fatal(&self) -> Option<String> {
+        Some(
+            std::fs::read_to_string(self.file(FATAL))
+                .ok()?
+                .trim()
+                .to_owned(),
+        )
+    }
+    /// The labeler's status (None: no labeler reported yet, or unreadable).
+    pub fn read_labeler_status(&self) -> Option<crate::status::LabelerStatus> {
+        crate::status::read(&self.labeler_status())
+    }
+    /// The predictor's status (None: not yet, or unreadable).
+    pub fn read_predictor_status(&self) -> Option<crate::status::PredictorStatus> {
+        crate::status::read(&self.predictor_status())
+    }
+    /// The agent's pacing ([`read_agent_pace`]).
+    pub fn read_agent_pace(&self) -> Option<AgentPace> {
+        read_agent_pace(&self.0)
+    }
+    /// The agent's completion record ([`read_done`]).
+    pub fn read_done(&self) -> Option<AgentDone> {
+        read_done(&self.0)
+    }
+}
 
 /// What the agent reads of [`LABELER_STATUS`] to pace itself (the labeler writes more).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -222,6 +342,43 @@ pub fn check_model(run: &Path, model: &Path) -> Result<String, ModelCheckError> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_run_dir_names_every_file_and_reads_what_the_processes_wrote() {
+        let p = std::env::temp_dir().join(format!("rlhps-run-rundir-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(p.join(PIDS)).unwrap();
+        let run = RunDir::new(&p);
+        assert_eq!(run.config(), p.join("config.toml"));
+        assert_eq!(run.pid_file("agent"), p.join("pids/agent.pid"));
+        assert_eq!(run.log("labeler"), p.join("logs/labeler.log"));
+        // Nothing written yet: every reader says so, none fails.
+        assert_eq!(run.pid_of("agent"), None);
+        assert_eq!(run.labeler_kind(), None);
+        assert_eq!(run.fatal(), None);
+        assert!(run.read_labeler_status().is_none() && run.read_predictor_status().is_none());
+        std::fs::write(run.pid_file("agent"), "1234\n").unwrap();
+        std::fs::write(run.pid_file("labeler"), "not a pid").unwrap();
+        std::fs::write(run.file(LABELER_KIND), "scaled\n").unwrap();
+        write_fatal(&p, "labeler", "unknown kind\n 'x'").unwrap();
+        std::fs::write(
+            run.labeler_status(),
+            r#"{"pid": 9, "kind": "human", "labels_made": 2,
+            "pending": 0, "pool": 4, "agent_step": 10, "rejected_segments": 0,
+            "rejected_labels": 0, "url": "http://127.0.0.1:1/?token=t"}"#,
+        )
+        .unwrap();
+        assert_eq!(run.pid_of("agent"), Some(1234));
+        assert_eq!(run.pid_of("labeler"), None);
+        assert_eq!(run.labeler_kind().as_deref(), Some("scaled"));
+        assert_eq!(run.fatal().as_deref(), Some("labeler: unknown kind 'x'"));
+        let s = run.read_labeler_status().unwrap();
+        assert_eq!(
+            (s.pid, s.url.as_deref()),
+            (9, Some("http://127.0.0.1:1/?token=t"))
+        );
+        std::fs::remove_dir_all(&p).unwrap();
+    }
 
     #[test]
     fn completion_is_the_agents_record() {

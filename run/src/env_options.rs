@@ -32,27 +32,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::ConfigError;
+use crate::error::ConfigError;
+pub use crate::robot::MainBody;
 use crate::robot::{Noise, Robot, RobotSpec};
-
-/// Ant's `main_body`: a body by index in the model or by name.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum MainBody {
-    /// `model.body(index)` (Gymnasium's default: 1, the torso).
-    Index(u32),
-    /// `model.body(name)`.
-    Name(String),
-}
-
-impl std::fmt::Display for MainBody {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            MainBody::Index(i) => write!(f, "{i}"),
-            MainBody::Name(n) => write!(f, "\"{n}\""),
-        }
-    }
-}
 
 /// `[env_options]`: Gymnasium v5 constructor arguments; absent ones keep Gymnasium's defaults.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

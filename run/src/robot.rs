@@ -8,7 +8,24 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-pub use crate::env_options::MainBody;
+/// Ant's `main_body`: a body by index in the model or by name.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum MainBody {
+    /// `model.body(index)` (Gymnasium's default: 1, the torso).
+    Index(u32),
+    /// `model.body(name)`.
+    Name(String),
+}
+
+impl std::fmt::Display for MainBody {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            MainBody::Index(i) => write!(f, "{i}"),
+            MainBody::Name(n) => write!(f, "\"{n}\""),
+        }
+    }
+}
 
 /// One of the five MuJoCo locomotion robots of the paper's comparison.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

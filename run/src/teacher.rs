@@ -41,7 +41,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::ConfigError;
+use crate::error::ConfigError;
 use crate::kind::LabelerKind;
 
 /// Bytes of the wire's `PreferenceHeader::teacher`: the longest teacher name a label can record.

@@ -8,7 +8,7 @@
 //! - [`reward_net`]: the reward-model ensemble both the agent and the predictor evaluate, one
 //!   module per job: `spec` (sizes and errors), `ensemble` (parameters, forward), `clip` (training
 //!   data), `loss` (label targets, minibatches, cross-entropy) and `trainer` (Adam, epochs).
-//! - [`files`]: atomic JSON status files, clock.
+//! - [`files`]: atomic JSON status files, clock; `logging`: the one log set-up (from `rlhps_run`).
 //! - [`mujoco_log`]: MuJoCo's warnings into the log.
 //! - [`fast_tanh`]: a vectorised f32 tanh for candle on CPU (autograd included).
 //! - [`envs`]: Hopper, Walker2d, HalfCheetah, Swimmer and Ant on mujoco-rs, Gymnasium-v5-exact.
@@ -22,4 +22,6 @@ pub mod reward_net;
 pub mod services;
 pub mod wire;
 
-pub use rlhps_run::{config, dir, env_options, objective, schedule, teacher};
+pub use rlhps_run::{
+    config, dir, env_options, logging, metrics, objective, schedule, status, teacher,
+};

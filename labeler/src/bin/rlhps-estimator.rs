@@ -53,12 +53,7 @@ fn write_into(path: &PathBuf, table: &str) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    rlhps_shared::logging::init("warn");
     let result = (|| -> anyhow::Result<()> {
         match Cli::parse().command {
             Command::Mse {

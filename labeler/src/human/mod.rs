@@ -30,7 +30,7 @@ use rlhps_shared::config::{DEFAULT_HUMAN_PORT, RunConfig};
 
 use crate::error::misconfigured;
 use crate::outbox::Outbox;
-use crate::service::Status;
+use crate::status::{LoopFigures, PageFigures, TeacherFigures};
 use crate::teacher::{Context, Pair, PoolSegment, Teacher, Verdict};
 use queue::{Clip, PairQueue, QueueCounts};
 
@@ -426,14 +426,19 @@ impl Teacher for HumanLabeler {
         true
     }
 
-    fn report(&self, status: &mut Status) {
-        self.set_loop_status(status.agent_step, status.skipped_across_reset);
-        status.url = Some(self.url.clone());
-        status.ready_pairs = self.counts().ready;
+    fn figures(&self, known: LoopFigures) -> TeacherFigures {
+        self.set_loop_status(known.agent_step, known.skipped_across_reset);
         let times = self.ready_times();
-        status.rendered_pairs = times.len();
-        status.arrival_to_ready_ms = median_p99(times.iter().map(|t| t.0).collect());
-        status.render_ms = median_p99(times.iter().map(|t| t.1).collect());
+        TeacherFigures {
+            teacher_skipped: None,
+            page: Some(PageFigures {
+                url: self.url.clone(),
+                ready_pairs: self.counts().ready,
+                rendered_pairs: times.len(),
+                arrival_to_ready_ms: median_p99(times.iter().map(|t| t.0).collect()),
+                render_ms: median_p99(times.iter().map(|t| t.1).collect()),
+            }),
+        }
     }
 }
 

@@ -1,0 +1,100 @@
+//! `[predictor]`: the reward ensemble, its loss and its training.
+
+use serde::{Deserialize, Serialize};
+
+/// The loss the reward ensemble is trained with (`[predictor] loss`; the formulas are in
+/// `rlhps_shared::reward_net::LabelLoss`). `d = R_hat_left - R_hat_right`, the difference of the
+/// clips' predicted returns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LabelLossKind {
+    /// Soft-label cross-entropy with targets (z, 1 - z) (the paper).
+    Soft,
+    /// z rounded to a hard label first, as the paper's released code does.
+    Rounded,
+    /// Llama 2's margin loss: hard Bradley-Terry on the side z prefers, with a margin that grows
+    /// with the strength of the answer, `-log sigmoid(d_w - margin_scale * 2 |z - 0.5|)`
+    /// (`d_w` the winner's predicted return less the loser's); a tie (z = 0.5) is the soft loss.
+    Margin,
+    /// The soft loss on the answers the ensemble trusts (in the style of RIME, Cheng et al.
+    /// 2024): each epoch, a pair whose KL(z || P_ensemble) exceeds `robust_bound` is left out.
+    Robust,
+}
+
+impl LabelLossKind {
+    /// Every loss.
+    pub const ALL: [LabelLossKind; 4] = [
+        LabelLossKind::Soft,
+        LabelLossKind::Rounded,
+        LabelLossKind::Margin,
+        LabelLossKind::Robust,
+    ];
+
+    /// The name in the config.
+    pub const fn name(self) -> &'static str {
+        match self {
+            LabelLossKind::Soft => "soft",
+            LabelLossKind::Rounded => "rounded",
+            LabelLossKind::Margin => "margin",
+            LabelLossKind::Robust => "robust",
+        }
+    }
+}
+
+/// The default `[predictor] margin_scale`: a full-strength answer (z = 0 or 1) asks the winner's
+/// predicted return to exceed the loser's by 1 before the loss flattens (P >= 0.73), the size of
+/// Llama 2's small margins (1/3 to 1 on its four-point scale).
+pub const DEFAULT_MARGIN_SCALE: f64 = 1.0;
+
+/// The default `[predictor] robust_bound`: KL(z || P) above ln 10 (for a hard answer: the
+/// ensemble gives the answered side less than 10 %) leaves the pair out of the epoch.
+pub const DEFAULT_ROBUST_BOUND: f64 = std::f64::consts::LN_10;
+
+/// `[predictor]`: the reward ensemble and its training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictorConfig {
+    /// Ensemble members.
+    pub members: usize,
+    /// Hidden units of each member's two hidden layers.
+    pub hidden: usize,
+    /// Adam step size.
+    pub learning_rate: f64,
+    /// Loss: soft, rounded, margin or robust.
+    pub loss: LabelLossKind,
+    /// `loss = "margin"`: the margin of a full-strength answer (z = 0 or 1), >= 0; z's margin is
+    /// margin_scale * 2 |z - 0.5|.
+    pub margin_scale: f64,
+    /// `loss = "robust"`: a pair whose KL(z || P_ensemble) exceeds this (nats, > 0) is left out of
+    /// the epoch.
+    pub robust_bound: f64,
+    /// Preference pairs per minibatch.
+    pub batch_size: usize,
+    /// Epochs over all labels per training round.
+    pub epochs_per_round: usize,
+    /// Share of labels held out for validation accuracy.
+    pub val_fraction: f64,
+    /// Labels needed before the first weights are published.
+    pub min_labels: u64,
+    /// Decoupled weight decay of every member's Adam (AdamW: each step also shrinks every
+    /// parameter by `learning_rate * weight_decay` of itself), >= 0; 0 is plain Adam.
+    pub weight_decay: f64,
+}
+
+impl Default for PredictorConfig {
+    fn default() -> Self {
+        Self {
+            members: 3,
+            hidden: 64,
+            learning_rate: 3e-4,
+            loss: LabelLossKind::Soft,
+            margin_scale: DEFAULT_MARGIN_SCALE,
+            robust_bound: DEFAULT_ROBUST_BOUND,
+            batch_size: 64,
+            epochs_per_round: 4,
+            val_fraction: 0.2,
+            min_labels: 16,
+            weight_decay: 0.0,
+        }
+    }
+}
