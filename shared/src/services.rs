@@ -1,5 +1,6 @@
-//! One builder per iceoryx2 service, so that all three processes open each service the same way
-//! (the first creator fixes its QoS; a later opener asking for more fails).
+//! One builder per iceoryx2 service and one constructor per port, so that all three processes
+//! open each service and each port the same way (the first creator fixes a service's QoS; a later
+//! opener asking for more fails).
 //!
 //! Every run gets its own iceoryx2 domain: the node's `global.prefix` is derived from the run
 //! folder's absolute path ([`domain_prefix`]), so parallel runs and tests never see each other's
@@ -9,6 +10,11 @@
 use std::path::Path;
 use std::time::Duration;
 
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -28,6 +34,23 @@ pub type Acks = PubSubFactory<Ipc, Ack, ()>;
 pub type RewardWeights = PubSubFactory<Ipc, [f32], WeightsHeader>;
 /// An event service beside one of the above.
 pub type Events = EventFactory<Ipc>;
+
+/// The agent's port on `segments`.
+pub type SegmentPublisher = Publisher<Ipc, [f32], SegmentHeader>;
+/// The labeler's port on `segments`.
+pub type SegmentSubscriber = Subscriber<Ipc, [f32], SegmentHeader>;
+/// The labeler's port on `preferences`.
+pub type PreferencePublisher = Publisher<Ipc, [f32], PreferenceHeader>;
+/// The predictor's port on `preferences`.
+pub type PreferenceSubscriber = Subscriber<Ipc, [f32], PreferenceHeader>;
+/// The predictor's port on `acks`.
+pub type AckPublisher = Publisher<Ipc, Ack, ()>;
+/// The labeler's port on `acks`.
+pub type AckSubscriber = Subscriber<Ipc, Ack, ()>;
+/// The predictor's port on `reward-weights`.
+pub type WeightsPublisher = Publisher<Ipc, [f32], WeightsHeader>;
+/// The agent's and the labeler's port on `reward-weights`.
+pub type WeightsSubscriber = Subscriber<Ipc, [f32], WeightsHeader>;
 
 /// Segments a labeler may hold unread: the agent publishes a handful per rollout.
 pub const SEGMENT_BUFFER: usize = 64;
@@ -244,6 +267,158 @@ pub fn events(node: &Node<Ipc>, run_dir: &Path, what: &str) -> Result<Events, Ip
             .max_nodes(MAX_NODES)
             .open_or_create()
     })
+}
+
+/// The agent's segment publisher, for segments of up to `max_slice_len` floats. A full labeler
+/// is retried for [`BACKPRESSURE_TIMEOUT`], then the segment is dropped: a dead or stalled labeler
+/// must never stop training.
+pub fn segment_publisher(
+    node: &Node<Ipc>,
+    run_dir: &Path,
+    max_slice_len: usize,
+) -> Result<SegmentPublisher, IpcError> {
+    segments(node, run_dir)?
+        .publisher_builder()
+        .initial_max_slice_len(max_slice_len)
+        .set_backpressure_handler(|info: &BackpressureInfo| {
+            if info.elapsed_time < BACKPRESSURE_TIMEOUT {
+                BackpressureAction::Retry
+            } else {
+                BackpressureAction::DiscardData
+            }
+        })
+        .create()
+        .map_err(|e| port_err("publisher", "segments", e))
+}
+
+/// The labeler's segment subscriber, holding up to [`SEGMENT_BUFFER`] unread.
+pub fn segment_subscriber(node: &Node<Ipc>, run_dir: &Path) -> Result<SegmentSubscriber, IpcError> {
+    segments(node, run_dir)?
+        .subscriber_builder()
+        .buffer_size(SEGMENT_BUFFER)
+        .create()
+        .map_err(|e| port_err("subscriber", "segments", e))
+}
+
+/// The labeler's preference publisher, for messages of up to `max_slice_len` floats. A full
+/// predictor is retried for [`BACKPRESSURE_TIMEOUT`], then the send fails: a stalled or killed
+/// predictor must not block the labeler, and the label stays in its outbox for a resend.
+pub fn preference_publisher(
+    node: &Node<Ipc>,
+    run_dir: &Path,
+    max_slice_len: usize,
+) -> Result<PreferencePublisher, IpcError> {
+    preferences(node, run_dir)?
+        .publisher_builder()
+        .initial_max_slice_len(max_slice_len)
+        .set_backpressure_handler(|info: &BackpressureInfo| {
+            if info.elapsed_time < BACKPRESSURE_TIMEOUT {
+                BackpressureAction::Retry
+            } else {
+                BackpressureAction::DiscardDataAndFail
+            }
+        })
+        .create()
+        .map_err(|e| port_err("publisher", "preferences", e))
+}
+
+/// The predictor's preference subscriber, holding up to [`PREFERENCE_BUFFER`] unread.
+pub fn preference_subscriber(
+    node: &Node<Ipc>,
+    run_dir: &Path,
+) -> Result<PreferenceSubscriber, IpcError> {
+    preferences(node, run_dir)?
+        .subscriber_builder()
+        .buffer_size(PREFERENCE_BUFFER)
+        .create()
+        .map_err(|e| port_err("subscriber", "preferences", e))
+}
+
+/// The predictor's ack publisher (iceoryx2's defaults: `acks` has safe overflow).
+pub fn ack_publisher(node: &Node<Ipc>, run_dir: &Path) -> Result<AckPublisher, IpcError> {
+    acks(node, run_dir)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| port_err("publisher", "acks", e))
+}
+
+/// The labeler's ack subscriber, holding up to [`ACK_BUFFER`] unread.
+pub fn ack_subscriber(node: &Node<Ipc>, run_dir: &Path) -> Result<AckSubscriber, IpcError> {
+    acks(node, run_dir)?
+        .subscriber_builder()
+        .buffer_size(ACK_BUFFER)
+        .create()
+        .map_err(|e| port_err("subscriber", "acks", e))
+}
+
+/// The predictor's weights publisher, for ensembles of up to `param_count` parameters.
+pub fn weights_publisher(
+    node: &Node<Ipc>,
+    run_dir: &Path,
+    param_count: usize,
+) -> Result<WeightsPublisher, IpcError> {
+    reward_weights(node, run_dir)?
+        .publisher_builder()
+        .initial_max_slice_len(param_count)
+        .create()
+        .map_err(|e| port_err("publisher", "reward-weights", e))
+}
+
+/// A weights subscriber (the service's buffer of one: the latest weights only).
+pub fn weights_subscriber(node: &Node<Ipc>, run_dir: &Path) -> Result<WeightsSubscriber, IpcError> {
+    reward_weights(node, run_dir)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port_err("subscriber", "reward-weights", e))
+}
+
+fn notifier(node: &Node<Ipc>, run_dir: &Path, what: &str) -> Result<Notifier<Ipc>, IpcError> {
+    events(node, run_dir, what)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| port_err("notifier", what, e))
+}
+
+fn listener(node: &Node<Ipc>, run_dir: &Path, what: &str) -> Result<Listener<Ipc>, IpcError> {
+    events(node, run_dir, what)?
+        .listener_builder()
+        .create()
+        .map_err(|e| port_err("listener", what, e))
+}
+
+/// Wakes the labeler after segments were published (the agent).
+pub fn segment_notifier(node: &Node<Ipc>, run_dir: &Path) -> Result<Notifier<Ipc>, IpcError> {
+    notifier(node, run_dir, "segments")
+}
+
+/// Waits for published segments (the labeler).
+pub fn segment_listener(node: &Node<Ipc>, run_dir: &Path) -> Result<Listener<Ipc>, IpcError> {
+    listener(node, run_dir, "segments")
+}
+
+/// Wakes the predictor after a preference was published (the labeler).
+pub fn preference_notifier(node: &Node<Ipc>, run_dir: &Path) -> Result<Notifier<Ipc>, IpcError> {
+    notifier(node, run_dir, "preferences")
+}
+
+/// Waits for published preferences (the predictor).
+pub fn preference_listener(node: &Node<Ipc>, run_dir: &Path) -> Result<Listener<Ipc>, IpcError> {
+    listener(node, run_dir, "preferences")
+}
+
+/// Tells the labeler that acks were published (the predictor).
+pub fn ack_notifier(node: &Node<Ipc>, run_dir: &Path) -> Result<Notifier<Ipc>, IpcError> {
+    notifier(node, run_dir, "acks")
+}
+
+/// Tells subscribers that new weights were published (the predictor).
+pub fn weights_notifier(node: &Node<Ipc>, run_dir: &Path) -> Result<Notifier<Ipc>, IpcError> {
+    notifier(node, run_dir, "reward-weights")
+}
+
+/// Waits for published weights.
+pub fn weights_listener(node: &Node<Ipc>, run_dir: &Path) -> Result<Listener<Ipc>, IpcError> {
+    listener(node, run_dir, "reward-weights")
 }
 
 /// Maps a port-creation error.
