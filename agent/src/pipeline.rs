@@ -3,7 +3,6 @@
 
 use std::path::Path;
 
-use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use rand::Rng;
 use rand::SeedableRng;
@@ -11,15 +10,11 @@ use rand_chacha::ChaCha8Rng;
 use tracing::{info, warn};
 
 use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
-use rlhps_shared::services::{self, BACKPRESSURE_TIMEOUT, Ipc};
+use rlhps_shared::services::{self, Ipc, SegmentPublisher, WeightsSubscriber};
 use rlhps_shared::wire::{self, MAGIC, SegmentHeader, WIRE_VERSION};
 
 use crate::explore::Explorer;
 use crate::ppo::{RawSteps, Trainer};
-
-type SegmentPublisher = iceoryx2::port::publisher::Publisher<Ipc, [f32], SegmentHeader>;
-type WeightsSubscriber =
-    iceoryx2::port::subscriber::Subscriber<Ipc, [f32], rlhps_shared::wire::WeightsHeader>;
 
 /// Ports and counters of the agent's pipeline side.
 pub struct Pipeline {
@@ -44,27 +39,13 @@ impl Pipeline {
         let (obs_dim, act_dim, nq) = trainer.config.dims();
         let len = trainer.config.agent.segment_len;
         let objective = usize::from(trainer.config.objective().is_some());
-        let segments = services::segments(&node, run_dir)?
-            .publisher_builder()
-            .initial_max_slice_len(len * (obs_dim + act_dim + 1 + nq + objective))
-            .set_backpressure_handler(|info: &BackpressureInfo| {
-                // A dead or stalled labeler must never stop training.
-                if info.elapsed_time < BACKPRESSURE_TIMEOUT {
-                    BackpressureAction::Retry
-                } else {
-                    BackpressureAction::DiscardData
-                }
-            })
-            .create()
-            .map_err(|e| services::port_err("publisher", "segments", e))?;
-        let notifier = services::events(&node, run_dir, "segments")?
-            .notifier_builder()
-            .create()
-            .map_err(|e| services::port_err("notifier", "segments", e))?;
-        let weights = services::reward_weights(&node, run_dir)?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| services::port_err("subscriber", "reward-weights", e))?;
+        let segments = services::segment_publisher(
+            &node,
+            run_dir,
+            len * (obs_dim + act_dim + 1 + nq + objective),
+        )?;
+        let notifier = services::segment_notifier(&node, run_dir)?;
+        let weights = services::weights_subscriber(&node, run_dir)?;
         let p = &trainer.config.predictor;
         let start = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)

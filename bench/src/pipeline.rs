@@ -7,7 +7,9 @@
 //! update, so the pipeline's wait for its first weights is not counted.
 //!
 //! Latency: a publisher and a subscriber on two threads, each with its own node, on the real
-//! service builders (`services::segments`, `services::reward_weights`) with their event wake-ups,
+//! ports (`services::segment_publisher` and `segment_subscriber`, `services::weights_publisher`
+//! and `weights_subscriber`, as the agent, labeler and predictor open them) with their event
+//! wake-ups,
 //! Hopper-sized payloads (50-step segments written in place into the loan as the agent does, the
 //! 3-member ensemble copied in from one buffer as the predictor does); the time from before the loan
 //! to after the receive.
@@ -96,10 +98,11 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
     let (sent_rx, ready_rx) = (Arc::clone(&sent), Arc::clone(&ready));
     let receiver = std::thread::spawn(move || -> anyhow::Result<Vec<f64>> {
         let node = services::node(&run_rx, "bench-rx")?;
-        let listener = services::events(&node, &run_rx, what)?
-            .listener_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let listener = if weights {
+            services::weights_listener(&node, &run_rx)?
+        } else {
+            services::segment_listener(&node, &run_rx)?
+        };
         let mut out = Vec::with_capacity(count);
         let deadline = Instant::now() + Duration::from_secs(60);
         macro_rules! drain {
@@ -118,26 +121,20 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
             };
         }
         if weights {
-            let sub = services::reward_weights(&node, &run_rx)?
-                .subscriber_builder()
-                .create()
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let sub = services::weights_subscriber(&node, &run_rx)?;
             drain!(sub);
         } else {
-            let sub = services::segments(&node, &run_rx)?
-                .subscriber_builder()
-                .buffer_size(services::SEGMENT_BUFFER)
-                .create()
-                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let sub = services::segment_subscriber(&node, &run_rx)?;
             drain!(sub);
         }
         Ok(out)
     });
     let node = services::node(run, "bench-tx")?;
-    let notifier = services::events(&node, run, what)?
-        .notifier_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let notifier = if weights {
+        services::weights_notifier(&node, run)?
+    } else {
+        services::segment_notifier(&node, run)?
+    };
     let mut payload: Vec<f32> = vec![0.25; len];
     while ready.load(Ordering::SeqCst) == 0 {
         std::thread::sleep(Duration::from_millis(5));
@@ -145,11 +142,7 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
     std::thread::sleep(Duration::from_millis(100));
     let period = Duration::from_millis(if weights { 5 } else { 1 });
     if weights {
-        let publisher = services::reward_weights(&node, run)?
-            .publisher_builder()
-            .initial_max_slice_len(len)
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let publisher = services::weights_publisher(&node, run, len)?;
         let _ = publisher.update_connections();
         for i in 0..count {
             sent[i].store(base.elapsed().as_nanos() as u64, Ordering::SeqCst);
@@ -172,11 +165,7 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
             std::thread::sleep(period);
         }
     } else {
-        let publisher = services::segments(&node, run)?
-            .publisher_builder()
-            .initial_max_slice_len(len)
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let publisher = services::segment_publisher(&node, run, len)?;
         for i in 0..count {
             sent[i].store(base.elapsed().as_nanos() as u64, Ordering::SeqCst);
             let mut s = publisher

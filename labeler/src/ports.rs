@@ -4,15 +4,17 @@
 
 use std::path::Path;
 
-use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use tracing::warn;
 
 use rlhps_shared::config::RunConfig;
 use rlhps_shared::objective::Objective;
 use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
-use rlhps_shared::services::{self, BACKPRESSURE_TIMEOUT, CONNECTION_REFRESH, Ipc};
-use rlhps_shared::wire::{self, PreferenceHeader, SegmentHeader, WeightsHeader};
+use rlhps_shared::services::{
+    self, AckSubscriber, CONNECTION_REFRESH, Ipc, PreferencePublisher, SegmentSubscriber,
+    WeightsSubscriber,
+};
+use rlhps_shared::wire;
 
 use crate::outbox::Pending;
 use crate::teacher::PoolSegment;
@@ -31,12 +33,12 @@ pub struct Received {
 /// The labeler's ports.
 pub struct Ports {
     _node: Node<Ipc>,
-    segments: iceoryx2::port::subscriber::Subscriber<Ipc, [f32], SegmentHeader>,
+    segments: SegmentSubscriber,
     segment_listener: iceoryx2::port::listener::Listener<Ipc>,
-    acks: iceoryx2::port::subscriber::Subscriber<Ipc, wire::Ack, ()>,
-    preferences: iceoryx2::port::publisher::Publisher<Ipc, [f32], PreferenceHeader>,
+    acks: AckSubscriber,
+    preferences: PreferencePublisher,
     preference_notifier: iceoryx2::port::notifier::Notifier<Ipc>,
-    weights: iceoryx2::port::subscriber::Subscriber<Ipc, [f32], WeightsHeader>,
+    weights: WeightsSubscriber,
     spec: RewardNetSpec,
     /// The objective the teacher answers from (`[labeler.teacher] objective`): a segment's
     /// objective values stand in for its true rewards.
@@ -50,42 +52,16 @@ impl Ports {
     pub fn open(run_dir: &Path, config: &RunConfig, name: &str) -> anyhow::Result<Self> {
         let (obs_dim, act_dim, _) = config.dims();
         let node = services::node(run_dir, name)?;
-        let segments = services::segments(&node, run_dir)?
-            .subscriber_builder()
-            .buffer_size(services::SEGMENT_BUFFER)
-            .create()
-            .map_err(|e| services::port_err("subscriber", "segments", e))?;
-        let segment_listener = services::events(&node, run_dir, "segments")?
-            .listener_builder()
-            .create()
-            .map_err(|e| services::port_err("listener", "segments", e))?;
-        let acks = services::acks(&node, run_dir)?
-            .subscriber_builder()
-            .buffer_size(services::ACK_BUFFER)
-            .create()
-            .map_err(|e| services::port_err("subscriber", "acks", e))?;
-        let preferences = services::preferences(&node, run_dir)?
-            .publisher_builder()
-            .initial_max_slice_len(2 * config.agent.segment_len * (obs_dim + act_dim))
-            .set_backpressure_handler(|info: &BackpressureInfo| {
-                // A stalled or killed predictor must not block the labeler: the label stays in
-                // the outbox and is resent.
-                if info.elapsed_time < BACKPRESSURE_TIMEOUT {
-                    BackpressureAction::Retry
-                } else {
-                    BackpressureAction::DiscardDataAndFail
-                }
-            })
-            .create()
-            .map_err(|e| services::port_err("publisher", "preferences", e))?;
-        let preference_notifier = services::events(&node, run_dir, "preferences")?
-            .notifier_builder()
-            .create()
-            .map_err(|e| services::port_err("notifier", "preferences", e))?;
-        let weights = services::reward_weights(&node, run_dir)?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| services::port_err("subscriber", "reward-weights", e))?;
+        let segments = services::segment_subscriber(&node, run_dir)?;
+        let segment_listener = services::segment_listener(&node, run_dir)?;
+        let acks = services::ack_subscriber(&node, run_dir)?;
+        let preferences = services::preference_publisher(
+            &node,
+            run_dir,
+            2 * config.agent.segment_len * (obs_dim + act_dim),
+        )?;
+        let preference_notifier = services::preference_notifier(&node, run_dir)?;
+        let weights = services::weights_subscriber(&node, run_dir)?;
         Ok(Self {
             _node: node,
             segments,
