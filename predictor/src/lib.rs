@@ -5,7 +5,10 @@
 //!   module per job: `schema` (version, migration, opening), `error` (errors and their hints),
 //!   `preference` (the stored label and its validation), `queries` (insert, counts, loads) and
 //!   `rows` (a row's decoding and its `f32` blobs).
-//! - [`service`]: the process: preferences in, acks out, training thread, weights out.
+//! - [`ports`]: the iceoryx2 ports (preferences in; acks and weights out).
+//! - [`trainer`]: the training thread (labels in over a channel, weights out over another).
+//! - [`weights`]: the latest published weights on disk (safetensors), saved and loaded.
+//! - [`service`]: the process loop: preferences stored and acked, rounds saved and published.
 
 //!
 //! # It cannot train on a true reward
@@ -39,4 +42,7 @@
 //! ```
 
 pub mod db;
+pub mod ports;
 pub mod service;
+pub mod trainer;
+pub mod weights;

@@ -1,0 +1,145 @@
+//! The training thread: every stored label comes in over a channel, split once and for all into
+//! training and validation by its id; a round of epochs runs whenever new labels came, and the
+//! weights go back over a channel to be published.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use tracing::info;
+
+use rlhps_shared::config::RunConfig;
+use rlhps_shared::reward_net::{Clip, EnsembleTrainer, LabelLoss, LabeledPair, RewardEnsemble};
+
+use crate::db::StoredPreference;
+use crate::service::spec;
+
+/// A stored label as training data.
+pub fn to_pair(p: &StoredPreference) -> anyhow::Result<LabeledPair> {
+    let (len, o, a) = (p.len as usize, p.obs_dim as usize, p.act_dim as usize);
+    let left = Clip::new(p.left_obs.clone(), p.left_act.clone(), len, o, a)?;
+    let right = Clip::new(p.right_obs.clone(), p.right_act.clone(), len, o, a)?;
+    Ok(LabeledPair::new(left, right, p.z)?)
+}
+
+fn is_validation(label_id: u64, val_fraction: f64) -> bool {
+    // SplitMix64 of the id: a fixed, uniform split that survives restarts.
+    let mut z = label_id.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    (z % 10_000) < (val_fraction * 10_000.0) as u64
+}
+
+/// Weights ready to publish.
+pub struct Trained {
+    /// Flat parameters.
+    pub flat: Vec<f32>,
+    /// Labels trained on.
+    pub labels: u64,
+    /// Held-out accuracy (NaN: no validation labels yet).
+    pub val_accuracy: f32,
+}
+
+/// What the training thread starts from and the channels it talks over.
+pub struct Training {
+    /// The run's config.
+    pub config: RunConfig,
+    /// The latest saved weights to go on from (none: a fresh ensemble of the run's seed).
+    pub start: Option<Vec<f32>>,
+    /// Every stored label, with its id.
+    pub labels: mpsc::Receiver<(u64, LabeledPair)>,
+    /// Where trained weights go.
+    pub weights: mpsc::Sender<Trained>,
+}
+
+impl Training {
+    /// Gathers labels, trains a round whenever new ones came and sends the weights, until `stop`
+    /// or until the label channel closes.
+    pub fn run(self, stop: &AtomicBool) -> anyhow::Result<()> {
+        let Self {
+            config,
+            start,
+            labels: labels_rx,
+            weights: weights_tx,
+        } = self;
+        let p = &config.predictor;
+        let spec = spec(&config);
+        let loss = LabelLoss::from(p);
+        let mut trainer = match start {
+            Some(flat) => EnsembleTrainer::with_ensemble(
+                RewardEnsemble::from_flat(spec.clone(), &flat)?,
+                p.learning_rate,
+                loss,
+            )?,
+            None => EnsembleTrainer::new(spec.clone(), config.seed, p.learning_rate, loss)?,
+        };
+        trainer.set_weight_decay(p.weight_decay)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7072_6564);
+        let (mut train, mut val): (Vec<LabeledPair>, Vec<LabeledPair>) = (Vec::new(), Vec::new());
+        while !stop.load(Ordering::Relaxed) {
+            let mut new = 0u64;
+            match labels_rx.recv_timeout(Duration::from_millis(100)) {
+                Ok((id, pair)) => {
+                    new += 1;
+                    if is_validation(id, p.val_fraction) {
+                        val.push(pair)
+                    } else {
+                        train.push(pair)
+                    }
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => continue,
+                Err(mpsc::RecvTimeoutError::Disconnected) => break,
+            }
+            while let Ok((id, pair)) = labels_rx.try_recv() {
+                new += 1;
+                if is_validation(id, p.val_fraction) {
+                    val.push(pair)
+                } else {
+                    train.push(pair)
+                }
+            }
+            let total = (train.len() + val.len()) as u64;
+            if total < p.min_labels || train.is_empty() || new == 0 {
+                continue;
+            }
+            let started = Instant::now();
+            let refs: Vec<&LabeledPair> = train.iter().collect();
+            let mut loss_value = f64::NAN;
+            for _ in 0..p.epochs_per_round {
+                loss_value = trainer.train_epoch(&refs, p.batch_size, &mut rng)?;
+            }
+            let val_refs: Vec<&LabeledPair> = val.iter().collect();
+            let acc = if val_refs.is_empty() {
+                f64::NAN
+            } else {
+                trainer.accuracy(&val_refs)?
+            };
+            info!(
+                labels = total,
+                train = train.len(),
+                val = val.len(),
+                loss = format!("{loss_value:.4}"),
+                val_accuracy = format!("{acc:.3}"),
+                trusted = trainer
+                    .trusted_share()
+                    .map_or_else(|| "all".to_string(), |t| format!("{t:.3}")),
+                secs = format!("{:.2}", started.elapsed().as_secs_f64()),
+                "trained a round"
+            );
+            if weights_tx
+                .send(Trained {
+                    flat: trainer.to_flat()?,
+                    labels: total,
+                    val_accuracy: acc as f32,
+                })
+                .is_err()
+            {
+                break;
+            }
+        }
+        Ok(())
+    }
+}
