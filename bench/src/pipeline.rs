@@ -9,10 +9,9 @@
 //! Latency: a publisher and a subscriber on two threads, each with its own node, on the real
 //! ports (`services::segment_publisher` and `segment_subscriber`, `services::weights_publisher`
 //! and `weights_subscriber`, as the agent, labeler and predictor open them) with their event
-//! wake-ups,
-//! Hopper-sized payloads (50-step segments written in place into the loan as the agent does, the
-//! 3-member ensemble copied in from one buffer as the predictor does); the time from before the loan
-//! to after the receive.
+//! wake-ups, Hopper-sized payloads (50-step segments written in place into the loan as the agent
+//! does, the 3-member ensemble copied in from one buffer as the predictor does); the time from
+//! before the loan to after the receive.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -4,7 +4,7 @@
 //! - [`config`], [`teacher`], [`dir`]: the run config, its teacher section and the run folder's
 //!   files, from the light crate `rlhps_run` (re-exported here under the same paths).
 //! - [`wire`]: the messages between the processes (headers, layouts, validation).
-//! - [`services`]: one builder per iceoryx2 service, the run's domain.
+//! - [`services`]: one builder per iceoryx2 service and one constructor per port, the run's domain.
 //! - [`reward_net`]: the reward-model ensemble both the agent and the predictor evaluate, one
 //!   module per job: `spec` (sizes and errors), `ensemble` (parameters, forward), `clip` (training
 //!   data), `loss` (label targets, minibatches, cross-entropy) and `trainer` (Adam, epochs).
