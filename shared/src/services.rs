@@ -452,3 +452,66 @@ pub fn cleanup_dead_nodes(run_dir: &Path) {
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::AckStatus;
+    use iceoryx2::port::update_connections::UpdateConnections;
+
+    /// Every port of the three processes opens on one run's services, and messages pass.
+    #[test]
+    fn every_port_opens_and_messages_pass() {
+        let run = std::env::temp_dir().join(format!("rlhps-services-test-{}", std::process::id()));
+        std::fs::create_dir_all(&run).unwrap();
+        let node = node(&run, "test").unwrap();
+
+        let seg_sub = segment_subscriber(&node, &run).unwrap();
+        let seg_pub = segment_publisher(&node, &run, 16).unwrap();
+        let _ = (
+            segment_notifier(&node, &run).unwrap(),
+            segment_listener(&node, &run).unwrap(),
+        );
+        let sample = seg_pub.loan_slice_uninit(16).unwrap();
+        assert_eq!(sample.write_from_fn(|i| i as f32).send().unwrap(), 1);
+        assert_eq!(seg_sub.receive().unwrap().unwrap().payload()[3], 3.0);
+
+        let pref_sub = preference_subscriber(&node, &run).unwrap();
+        let pref_pub = preference_publisher(&node, &run, 8).unwrap();
+        let _ = (
+            preference_notifier(&node, &run).unwrap(),
+            preference_listener(&node, &run).unwrap(),
+        );
+        let sample = pref_pub.loan_slice_uninit(8).unwrap();
+        assert_eq!(sample.write_from_fn(|_| 0.5).send().unwrap(), 1);
+        assert_eq!(pref_sub.receive().unwrap().unwrap().payload().len(), 8);
+
+        let ack_sub = ack_subscriber(&node, &run).unwrap();
+        let ack_pub = ack_publisher(&node, &run).unwrap();
+        ack_notifier(&node, &run).unwrap();
+        ack_pub.send_copy(Ack::new(7, AckStatus::Stored)).unwrap();
+        let ack = ack_sub.receive().unwrap().unwrap();
+        assert_eq!(ack.payload().decode().unwrap(), (7, AckStatus::Stored));
+
+        // Weights have history: a subscriber that comes later still gets the latest.
+        let w_pub = weights_publisher(&node, &run, 4).unwrap();
+        let _ = (
+            weights_notifier(&node, &run).unwrap(),
+            weights_listener(&node, &run).unwrap(),
+        );
+        let sample = w_pub.loan_slice_uninit(4).unwrap();
+        sample.write_from_fn(|i| i as f32).send().unwrap();
+        let w_sub = weights_subscriber(&node, &run).unwrap();
+        w_pub.update_connections().unwrap();
+        assert_eq!(
+            w_sub.receive().unwrap().unwrap().payload(),
+            [0.0, 1.0, 2.0, 3.0]
+        );
+
+        drop((
+            seg_sub, seg_pub, pref_sub, pref_pub, ack_sub, ack_pub, w_pub, w_sub,
+        ));
+        drop(node);
+        let _ = std::fs::remove_dir_all(&run);
+    }
+}
