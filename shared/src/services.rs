@@ -1,5 +1,6 @@
-//! One builder per iceoryx2 service, so that all three processes open each service the same way
-//! (the first creator fixes its QoS; a later opener asking for more fails).
+//! One builder per iceoryx2 service and one constructor per port, so that all three processes
+//! open each service and each port the same way (the first creator fixes a service's QoS; a later
+//! opener asking for more fails).
 //!
 //! Every run gets its own iceoryx2 domain: the node's `global.prefix` is derived from the run
 //! folder's absolute path ([`domain_prefix`]), so parallel runs and tests never see each other's
@@ -9,6 +10,11 @@
 use std::path::Path;
 use std::time::Duration;
 
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -28,6 +34,23 @@ pub type Acks = PubSubFactory<Ipc, Ack, ()>;
 pub type RewardWeights = PubSubFactory<Ipc, [f32], WeightsHeader>;
 /// An event service beside one of the above.
 pub type Events = EventFactory<Ipc>;
+
+/// The agent's port on `segments`.
+pub type SegmentPublisher = Publisher<Ipc, [f32], SegmentHeader>;
+/// The labeler's port on `segments`.
+pub type SegmentSubscriber = Subscriber<Ipc, [f32], SegmentHeader>;
+/// The labeler's port on `preferences`.
+pub type PreferencePublisher = Publisher<Ipc, [f32], PreferenceHeader>;
+/// The predictor's port on `preferences`.
+pub type PreferenceSubscriber = Subscriber<Ipc, [f32], PreferenceHeader>;
+/// The predictor's port on `acks`.
+pub type AckPublisher = Publisher<Ipc, Ack, ()>;
+/// The labeler's port on `acks`.
+pub type AckSubscriber = Subscriber<Ipc, Ack, ()>;
+/// The predictor's port on `reward-weights`.
+pub type WeightsPublisher = Publisher<Ipc, [f32], WeightsHeader>;
+/// The agent's and the labeler's port on `reward-weights`.
+pub type WeightsSubscriber = Subscriber<Ipc, [f32], WeightsHeader>;
 
 /// Segments a labeler may hold unread: the agent publishes a handful per rollout.
 pub const SEGMENT_BUFFER: usize = 64;
@@ -246,6 +269,158 @@ pub fn events(node: &Node<Ipc>, run_dir: &Path, what: &str) -> Result<Events, Ip
     })
 }
 
+/// The agent's segment publisher, for segments of up to `max_slice_len` floats. A full labeler
+/// is retried for [`BACKPRESSURE_TIMEOUT`], then the segment is dropped: a dead or stalled labeler
+/// must never stop training.
+pub fn segment_publisher(
+    node: &Node<Ipc>,
+    run_dir: &Path,
+    max_slice_len: usize,
+) -> Result<SegmentPublisher, IpcError> {
+    segments(node, run_dir)?
+        .publisher_builder()
+        .initial_max_slice_len(max_slice_len)
+        .set_backpressure_handler(|info: &BackpressureInfo| {
+            if info.elapsed_time < BACKPRESSURE_TIMEOUT {
+                BackpressureAction::Retry
+            } else {
+                BackpressureAction::DiscardData
+            }
+        })
+        .create()
+        .map_err(|e| port_err("publisher", "segments", e))
+}
+
+/// The labeler's segment subscriber, holding up to [`SEGMENT_BUFFER`] unread.
+pub fn segment_subscriber(node: &Node<Ipc>, run_dir: &Path) -> Result<SegmentSubscriber, IpcError> {
+    segments(node, run_dir)?
+        .subscriber_builder()
+        .buffer_size(SEGMENT_BUFFER)
+        .create()
+        .map_err(|e| port_err("subscriber", "segments", e))
+}
+
+/// The labeler's preference publisher, for messages of up to `max_slice_len` floats. A full
+/// predictor is retried for [`BACKPRESSURE_TIMEOUT`], then the send fails: a stalled or killed
+/// predictor must not block the labeler, and the label stays in its outbox for a resend.
+pub fn preference_publisher(
+    node: &Node<Ipc>,
+    run_dir: &Path,
+    max_slice_len: usize,
+) -> Result<PreferencePublisher, IpcError> {
+    preferences(node, run_dir)?
+        .publisher_builder()
+        .initial_max_slice_len(max_slice_len)
+        .set_backpressure_handler(|info: &BackpressureInfo| {
+            if info.elapsed_time < BACKPRESSURE_TIMEOUT {
+                BackpressureAction::Retry
+            } else {
+                BackpressureAction::DiscardDataAndFail
+            }
+        })
+        .create()
+        .map_err(|e| port_err("publisher", "preferences", e))
+}
+
+/// The predictor's preference subscriber, holding up to [`PREFERENCE_BUFFER`] unread.
+pub fn preference_subscriber(
+    node: &Node<Ipc>,
+    run_dir: &Path,
+) -> Result<PreferenceSubscriber, IpcError> {
+    preferences(node, run_dir)?
+        .subscriber_builder()
+        .buffer_size(PREFERENCE_BUFFER)
+        .create()
+        .map_err(|e| port_err("subscriber", "preferences", e))
+}
+
+/// The predictor's ack publisher (iceoryx2's defaults: `acks` has safe overflow).
+pub fn ack_publisher(node: &Node<Ipc>, run_dir: &Path) -> Result<AckPublisher, IpcError> {
+    acks(node, run_dir)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| port_err("publisher", "acks", e))
+}
+
+/// The labeler's ack subscriber, holding up to [`ACK_BUFFER`] unread.
+pub fn ack_subscriber(node: &Node<Ipc>, run_dir: &Path) -> Result<AckSubscriber, IpcError> {
+    acks(node, run_dir)?
+        .subscriber_builder()
+        .buffer_size(ACK_BUFFER)
+        .create()
+        .map_err(|e| port_err("subscriber", "acks", e))
+}
+
+/// The predictor's weights publisher, for ensembles of up to `param_count` parameters.
+pub fn weights_publisher(
+    node: &Node<Ipc>,
+    run_dir: &Path,
+    param_count: usize,
+) -> Result<WeightsPublisher, IpcError> {
+    reward_weights(node, run_dir)?
+        .publisher_builder()
+        .initial_max_slice_len(param_count)
+        .create()
+        .map_err(|e| port_err("publisher", "reward-weights", e))
+}
+
+/// A weights subscriber (the service's buffer of one: the latest weights only).
+pub fn weights_subscriber(node: &Node<Ipc>, run_dir: &Path) -> Result<WeightsSubscriber, IpcError> {
+    reward_weights(node, run_dir)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port_err("subscriber", "reward-weights", e))
+}
+
+fn notifier(node: &Node<Ipc>, run_dir: &Path, what: &str) -> Result<Notifier<Ipc>, IpcError> {
+    events(node, run_dir, what)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| port_err("notifier", what, e))
+}
+
+fn listener(node: &Node<Ipc>, run_dir: &Path, what: &str) -> Result<Listener<Ipc>, IpcError> {
+    events(node, run_dir, what)?
+        .listener_builder()
+        .create()
+        .map_err(|e| port_err("listener", what, e))
+}
+
+/// Wakes the labeler after segments were published (the agent).
+pub fn segment_notifier(node: &Node<Ipc>, run_dir: &Path) -> Result<Notifier<Ipc>, IpcError> {
+    notifier(node, run_dir, "segments")
+}
+
+/// Waits for published segments (the labeler).
+pub fn segment_listener(node: &Node<Ipc>, run_dir: &Path) -> Result<Listener<Ipc>, IpcError> {
+    listener(node, run_dir, "segments")
+}
+
+/// Wakes the predictor after a preference was published (the labeler).
+pub fn preference_notifier(node: &Node<Ipc>, run_dir: &Path) -> Result<Notifier<Ipc>, IpcError> {
+    notifier(node, run_dir, "preferences")
+}
+
+/// Waits for published preferences (the predictor).
+pub fn preference_listener(node: &Node<Ipc>, run_dir: &Path) -> Result<Listener<Ipc>, IpcError> {
+    listener(node, run_dir, "preferences")
+}
+
+/// Tells the labeler that acks were published (the predictor).
+pub fn ack_notifier(node: &Node<Ipc>, run_dir: &Path) -> Result<Notifier<Ipc>, IpcError> {
+    notifier(node, run_dir, "acks")
+}
+
+/// Tells subscribers that new weights were published (the predictor).
+pub fn weights_notifier(node: &Node<Ipc>, run_dir: &Path) -> Result<Notifier<Ipc>, IpcError> {
+    notifier(node, run_dir, "reward-weights")
+}
+
+/// Waits for published weights.
+pub fn weights_listener(node: &Node<Ipc>, run_dir: &Path) -> Result<Listener<Ipc>, IpcError> {
+    listener(node, run_dir, "reward-weights")
+}
+
 /// Maps a port-creation error.
 pub fn port_err(port: &'static str, service: &str, e: impl std::fmt::Debug) -> IpcError {
     IpcError::Port {
@@ -275,5 +450,68 @@ pub fn cleanup_dead_nodes(run_dir: &Path) {
             }
             CallbackProgression::Continue
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::AckStatus;
+    use iceoryx2::port::update_connections::UpdateConnections;
+
+    /// Every port of the three processes opens on one run's services, and messages pass.
+    #[test]
+    fn every_port_opens_and_messages_pass() {
+        let run = std::env::temp_dir().join(format!("rlhps-services-test-{}", std::process::id()));
+        std::fs::create_dir_all(&run).unwrap();
+        let node = node(&run, "test").unwrap();
+
+        let seg_sub = segment_subscriber(&node, &run).unwrap();
+        let seg_pub = segment_publisher(&node, &run, 16).unwrap();
+        let _ = (
+            segment_notifier(&node, &run).unwrap(),
+            segment_listener(&node, &run).unwrap(),
+        );
+        let sample = seg_pub.loan_slice_uninit(16).unwrap();
+        assert_eq!(sample.write_from_fn(|i| i as f32).send().unwrap(), 1);
+        assert_eq!(seg_sub.receive().unwrap().unwrap().payload()[3], 3.0);
+
+        let pref_sub = preference_subscriber(&node, &run).unwrap();
+        let pref_pub = preference_publisher(&node, &run, 8).unwrap();
+        let _ = (
+            preference_notifier(&node, &run).unwrap(),
+            preference_listener(&node, &run).unwrap(),
+        );
+        let sample = pref_pub.loan_slice_uninit(8).unwrap();
+        assert_eq!(sample.write_from_fn(|_| 0.5).send().unwrap(), 1);
+        assert_eq!(pref_sub.receive().unwrap().unwrap().payload().len(), 8);
+
+        let ack_sub = ack_subscriber(&node, &run).unwrap();
+        let ack_pub = ack_publisher(&node, &run).unwrap();
+        ack_notifier(&node, &run).unwrap();
+        ack_pub.send_copy(Ack::new(7, AckStatus::Stored)).unwrap();
+        let ack = ack_sub.receive().unwrap().unwrap();
+        assert_eq!(ack.payload().decode().unwrap(), (7, AckStatus::Stored));
+
+        // Weights have history: a subscriber that comes later still gets the latest.
+        let w_pub = weights_publisher(&node, &run, 4).unwrap();
+        let _ = (
+            weights_notifier(&node, &run).unwrap(),
+            weights_listener(&node, &run).unwrap(),
+        );
+        let sample = w_pub.loan_slice_uninit(4).unwrap();
+        sample.write_from_fn(|i| i as f32).send().unwrap();
+        let w_sub = weights_subscriber(&node, &run).unwrap();
+        w_pub.update_connections().unwrap();
+        assert_eq!(
+            w_sub.receive().unwrap().unwrap().payload(),
+            [0.0, 1.0, 2.0, 3.0]
+        );
+
+        drop((
+            seg_sub, seg_pub, pref_sub, pref_pub, ack_sub, ack_pub, w_pub, w_sub,
+        ));
+        drop(node);
+        let _ = std::fs::remove_dir_all(&run);
     }
 }
