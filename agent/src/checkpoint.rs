@@ -19,7 +19,7 @@ use crate::ppo::{ScalarState, Trainer};
 pub const FORMAT: &str = "rlhps-agent-checkpoint/1";
 
 /// File name inside a run folder.
-pub const FILE: &str = "checkpoint.safetensors";
+pub const FILE: &str = rlhps_shared::dir::CHECKPOINT;
 
 /// Writes `trainer`'s whole state to `path` atomically.
 pub fn save(trainer: &Trainer, path: &Path) -> anyhow::Result<()> {

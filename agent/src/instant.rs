@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 /// File in the run folder.
-pub const FILE: &str = "instant-rewards.json";
+pub const FILE: &str = rlhps_shared::dir::INSTANT_REWARDS;
 
 /// One rollout's per-step true rewards.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -43,7 +43,7 @@ impl Metrics {
     fn open(dir: &Path, append: bool) -> Result<Metrics> {
         let tb_dir = dir.join("tb");
         fs::create_dir_all(&tb_dir).with_context(|| format!("creating {}", tb_dir.display()))?;
-        let csv_path = dir.join("metrics.csv");
+        let csv_path = dir.join(rlhps_shared::dir::METRICS);
         let fresh = !append || !fs::metadata(&csv_path).is_ok_and(|md| md.len() > 0);
         let secs = wall_time() as u64;
         let name = format!("events.out.tfevents.{secs}.{}.rlhps", hostname());

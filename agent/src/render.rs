@@ -68,7 +68,7 @@ pub struct Video {
 /// The poses (qpos, `[steps + 1, nq]`, the reset pose first) and true return of one deterministic
 /// episode of the run's saved policy, at most `max_steps` steps.
 fn episode(run: &Path, max_steps: usize, seed: u64) -> anyhow::Result<(Trainer, Vec<f32>, f64)> {
-    let config_path = run.join("config.toml");
+    let config_path = run.join(rlhps_shared::dir::CONFIG);
     if !config_path.is_file() {
         bail!(
             "{} is not a run folder (no config.toml): give the folder of a run, e.g. runs/<name>",

@@ -94,7 +94,7 @@ fn apply_overrides(
 }
 
 fn init_run(a: &InitArgs) -> anyhow::Result<()> {
-    let path = a.run.join("config.toml");
+    let path = a.run.join(rlhps_shared::dir::CONFIG);
     if path.is_file() {
         let c = RunConfig::load(&path)?;
         println!("{}", c.labeler.kind.name());
@@ -260,7 +260,7 @@ pub fn run_cli(cli: Cli) -> anyhow::Result<Exit> {
 }
 
 fn resolve_config(args: &TrainArgs, run: &Path) -> anyhow::Result<RunConfig> {
-    let saved = run.join("config.toml");
+    let saved = run.join(rlhps_shared::dir::CONFIG);
     let mut config = if args.resume {
         if args.config.is_some() || args.env.is_some() || args.seed.is_some() {
             bail!(
@@ -333,7 +333,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
         dir::clear_done(&run)
             .with_context(|| format!("removing {}", run.join(dir::AGENT_DONE).display()))?;
     }
-    std::fs::write(run.join("config.toml"), config.to_toml())
+    std::fs::write(run.join(rlhps_shared::dir::CONFIG), config.to_toml())
         .with_context(|| format!("writing {}/config.toml", run.display()))?;
     let learned = config.agent.reward == RewardSource::Learned;
     let mut pipeline = if learned {
@@ -568,7 +568,7 @@ pub fn evaluate(
     deterministic: bool,
     seed: u64,
 ) -> anyhow::Result<Vec<f64>> {
-    let config = RunConfig::load(&run.join("config.toml"))?;
+    let config = RunConfig::load(&run.join(rlhps_shared::dir::CONFIG))?;
     let mut trainer = Trainer::new(config)?;
     let loaded = checkpoint::read(&run.join(checkpoint::FILE))?;
     checkpoint::load_policy(&mut trainer, &loaded)?;

@@ -110,7 +110,7 @@ pub enum Condition {
     /// The three-process pipeline with a labeler kind and a label budget.
     Pipeline {
         /// `oracle` (RLHP), `scaled` (RLHPS) or `estimator` (RLHPS with Demo).
-        kind: &'static str,
+        kind: LabelerKind,
         /// Label budget.
         labels: u64,
         /// With `estimator`: the share of the budget the estimator answers (0.3 for demo30).
@@ -161,13 +161,13 @@ impl Condition {
                 Err(bad())
             }
             "rlhp" => Ok(Condition::Pipeline {
-                kind: "oracle",
+                kind: LabelerKind::Oracle,
                 labels,
                 predict_share: None,
                 teacher,
             }),
             "rlhps" => Ok(Condition::Pipeline {
-                kind: "scaled",
+                kind: LabelerKind::Scaled,
                 labels,
                 predict_share: None,
                 teacher,
@@ -181,7 +181,7 @@ impl Condition {
                     return Err(bad());
                 }
                 Ok(Condition::Pipeline {
-                    kind: "estimator",
+                    kind: LabelerKind::Estimator,
                     labels,
                     predict_share: Some(f64::from(pct) / 100.0),
                     teacher,
@@ -205,7 +205,7 @@ impl Condition {
                     set(&mut t, &["labeler", "teacher", "preset"], (*preset).into());
                 }
                 if let Some(share) = predict_share {
-                    set(&mut t, &["labeler", "kind"], (*kind).into());
+                    set(&mut t, &["labeler", "kind"], kind.name().into());
                     set(&mut t, &["labeler", "estimator", "base"], "scaled".into());
                     set(
                         &mut t,
@@ -400,7 +400,7 @@ impl Grid {
         set(&mut t, &["agent", "total_timesteps"], steps.into());
         if let Condition::Pipeline { kind, labels, .. } = spec.parsed() {
             set(&mut t, &["agent", "reward"], "learned".into());
-            set(&mut t, &["labeler", "kind"], kind.into());
+            set(&mut t, &["labeler", "kind"], kind.name().into());
             let labels = i64::try_from(labels).context("the label budget is too large")?;
             set(&mut t, &["labeler", "total_labels"], labels.into());
         }
@@ -468,7 +468,7 @@ mod tests {
         assert_eq!(
             Condition::parse("rlhp-700").unwrap(),
             Condition::Pipeline {
-                kind: "oracle",
+                kind: LabelerKind::Oracle,
                 labels: 700,
                 predict_share: None,
                 teacher: None
@@ -477,7 +477,7 @@ mod tests {
         assert_eq!(
             Condition::parse("rlhps-1400").unwrap(),
             Condition::Pipeline {
-                kind: "scaled",
+                kind: LabelerKind::Scaled,
                 labels: 1400,
                 predict_share: None,
                 teacher: None
@@ -486,7 +486,7 @@ mod tests {
         assert_eq!(
             Condition::parse("demo30-1400").unwrap(),
             Condition::Pipeline {
-                kind: "estimator",
+                kind: LabelerKind::Estimator,
                 labels: 1400,
                 predict_share: Some(0.3),
                 teacher: None
@@ -527,7 +527,7 @@ mod tests {
             assert_eq!(
                 c,
                 Condition::Pipeline {
-                    kind: "scaled",
+                    kind: LabelerKind::Scaled,
                     labels: 1400,
                     predict_share: None,
                     teacher: Some(preset)
@@ -540,7 +540,7 @@ mod tests {
         assert_eq!(
             Condition::parse("rlhp-700-mistake").unwrap(),
             Condition::Pipeline {
-                kind: "oracle",
+                kind: LabelerKind::Oracle,
                 labels: 700,
                 predict_share: None,
                 teacher: Some("mistake")

@@ -163,8 +163,8 @@ fn command(grid: &Grid, spec: &RunSpec, setup: &Setup) -> anyhow::Result<Command
             cmd.args(["--labels", &labels.to_string()]);
             // The estimator's settings travel in the config file (labeler.kind and
             // [labeler.estimator]); oracle and scaled by name.
-            if kind != "estimator" {
-                cmd.args(["--labeler", kind]);
+            if kind != rlhps_run::kind::LabelerKind::Estimator {
+                cmd.args(["--labeler", kind.name()]);
             }
             if let Some(c) = &config {
                 cmd.arg("--config").arg(c);

@@ -11,12 +11,14 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write;
 
+use rlhps_run::kind::LabelerKind;
+
 use crate::grid::{Condition, TEACHER_PRESETS};
 use crate::stats::{self, Estimate, REPS, SEED};
 use crate::summary::Summary;
 
 /// The perfect teacher's row name.
-const PERFECT: &str = "perfect";
+use rlhps_run::teacher::PERFECT;
 
 /// (labeler kind, label budget, teacher) of a label condition; `None` for PPO and the estimator.
 fn parts(condition: &str) -> Option<(&'static str, u64, &'static str)> {
@@ -26,8 +28,8 @@ fn parts(condition: &str) -> Option<(&'static str, u64, &'static str)> {
             labels,
             predict_share: None,
             teacher,
-        } if kind == "oracle" || kind == "scaled" => {
-            Some((kind, labels, teacher.unwrap_or(PERFECT)))
+        } if matches!(kind, LabelerKind::Oracle | LabelerKind::Scaled) => {
+            Some((kind.name(), labels, teacher.unwrap_or(PERFECT)))
         }
         _ => None,
     }

@@ -268,11 +268,12 @@ fn main() -> ExitCode {
     rlhps_shared::logging::init("info");
     let args = Args::parse();
     let result = (|| {
-        let mut config = RunConfig::load(&args.run.join("config.toml")).map_err(|e| {
-            misconfigured(format!(
-                "{e} (the run folder needs its config.toml: deploy/rlhps run writes it)"
-            ))
-        })?;
+        let mut config =
+            RunConfig::load(&args.run.join(rlhps_shared::dir::CONFIG)).map_err(|e| {
+                misconfigured(format!(
+                    "{e} (the run folder needs its config.toml: deploy/rlhps run writes it)"
+                ))
+            })?;
         if let Some(t) = &args.token {
             config.labeler.human.token = t.clone();
         }

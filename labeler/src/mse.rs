@@ -59,7 +59,7 @@ fn floats(b: &[u8]) -> Vec<f32> {
 
 /// Reads the synthetic labels of `run_dir` (outbox joined with the predictor's database).
 pub fn load_run(run_dir: &Path) -> anyhow::Result<RunLabels> {
-    let config = RunConfig::load(&run_dir.join("config.toml"))
+    let config = RunConfig::load(&run_dir.join(rlhps_shared::dir::CONFIG))
         .with_context(|| format!("{} is not a run folder", run_dir.display()))?;
     let outbox = run_dir.join(OUTBOX_FILE);
     let db = run_dir.join("preferences.sqlite");

@@ -9,7 +9,7 @@ use crate::outbox::Outbox;
 use crate::status::{LoopFigures, TeacherFigures};
 
 /// The teacher name of a synthetic kind that never errs.
-pub const PERFECT: &str = "perfect";
+pub use rlhps_shared::teacher::PERFECT;
 
 /// A segment as the pool keeps it.
 #[derive(Debug, Clone, PartialEq)]

@@ -43,7 +43,7 @@ fn main() -> ExitCode {
     rlhps_shared::logging::init("info");
     let result = match Cli::parse().command {
         Command::Run { run } => (|| {
-            let config = RunConfig::load(&run.join("config.toml"))
+            let config = RunConfig::load(&run.join(rlhps_shared::dir::CONFIG))
                 .context("the run folder needs its config.toml (deploy/rlhps run writes it)")?;
             let stop = Arc::new(AtomicBool::new(false));
             for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {

@@ -6,13 +6,11 @@
 //! latest published weights, see [`crate::weights`]) and `predictor-status.json` (counts for
 //! `deploy/rlhps status` and the tests).
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 
 use anyhow::Context;
-use serde::{Deserialize, Serialize};
 use tracing::{info, warn};
 
 use rlhps_shared::config::RunConfig;
@@ -22,47 +20,15 @@ use rlhps_shared::wire::{self, AckStatus, WeightsHeader};
 use crate::db::{DbError, InsertOutcome, PreferenceDb, StoredPreference};
 use crate::ports::{Incoming, Ports};
 use crate::trainer::{Trained, Training, to_pair};
-pub use crate::weights::{SavedWeights, WEIGHTS_FILE, load_weights, save_weights};
+pub use crate::weights::{SavedWeights, WEIGHTS_FILE, load_weights, save_weights, spec};
 
 /// Database file in the run folder.
-pub const DB_FILE: &str = "preferences.sqlite";
+pub const DB_FILE: &str = rlhps_shared::dir::PREFERENCES_DB;
 /// Status file in the run folder.
-pub const STATUS_FILE: &str = "predictor-status.json";
+pub const STATUS_FILE: &str = rlhps_shared::dir::PREDICTOR_STATUS;
 
-/// What the predictor reports in `predictor-status.json`.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-pub struct Status {
-    /// Process id.
-    pub pid: u32,
-    /// Labels in the database.
-    pub labels: u64,
-    /// Labels per labeler kind.
-    pub by_kind: HashMap<String, u64>,
-    /// Labels per teacher (`perfect`, `stoc`, `human`...).
-    #[serde(default)]
-    pub by_teacher: HashMap<String, u64>,
-    /// Messages refused since start (bad version, dimensions, NaN, z out of range...).
-    pub rejected: u64,
-    /// Resends recognised since start.
-    pub duplicates: u64,
-    /// Version of the latest published weights (0: none yet).
-    pub weights_version: u64,
-    /// Labels the latest weights were trained on.
-    pub labels_trained_on: u64,
-    /// Held-out accuracy of the latest weights.
-    pub val_accuracy: Option<f64>,
-}
-
-/// The reward-net sizes for the run's robot.
-pub fn spec(config: &RunConfig) -> RewardNetSpec {
-    let (obs_dim, act_dim, _) = config.dims();
-    RewardNetSpec {
-        obs_dim,
-        act_dim,
-        hidden: config.predictor.hidden,
-        members: config.predictor.members,
-    }
-}
+/// What the predictor reports in `predictor-status.json` (the struct its readers share).
+pub use rlhps_shared::status::PredictorStatus as Status;
 
 /// Runs the predictor of `run_dir` until `stop`.
 pub fn run(run_dir: &Path, config: RunConfig, stop: &AtomicBool) -> anyhow::Result<()> {

@@ -14,7 +14,7 @@ use rlhps_shared::config::RunConfig;
 use rlhps_shared::reward_net::{Clip, EnsembleTrainer, LabelLoss, LabeledPair, RewardEnsemble};
 
 use crate::db::StoredPreference;
-use crate::service::spec;
+use crate::weights::spec;
 
 /// A stored label as training data.
 pub fn to_pair(p: &StoredPreference) -> anyhow::Result<LabeledPair> {

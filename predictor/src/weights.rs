@@ -11,10 +11,22 @@ use anyhow::Context;
 use candle_core::{Device, Tensor};
 use tracing::warn;
 
+use rlhps_shared::config::RunConfig;
 use rlhps_shared::reward_net::RewardNetSpec;
 
+/// The reward-net sizes for the run's robot.
+pub fn spec(config: &RunConfig) -> RewardNetSpec {
+    let (obs_dim, act_dim, _) = config.dims();
+    RewardNetSpec {
+        obs_dim,
+        act_dim,
+        hidden: config.predictor.hidden,
+        members: config.predictor.members,
+    }
+}
+
 /// Latest weights in the run folder.
-pub const WEIGHTS_FILE: &str = "reward_ensemble.safetensors";
+pub const WEIGHTS_FILE: &str = rlhps_shared::dir::REWARD_WEIGHTS;
 
 /// Published weights as saved beside the database.
 pub struct SavedWeights {

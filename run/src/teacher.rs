@@ -44,6 +44,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::ConfigError;
 use crate::kind::LabelerKind;
 
+/// The teacher every label of a synthetic kind that never errs records (`perfect`).
+pub const PERFECT: &str = "perfect";
+
 /// Bytes of the wire's `PreferenceHeader::teacher`: the longest teacher name a label can record.
 pub const TEACHER_LEN: usize = 96;
 
@@ -233,7 +236,7 @@ impl TeacherModel {
     /// e.g. `custom:beta=1,mistake=0.2`.
     pub fn name(&self, preset: Option<TeacherPreset>) -> String {
         if self.is_perfect() {
-            return "perfect".into();
+            return PERFECT.into();
         }
         if let Some(p) = preset
             && p.model() == *self

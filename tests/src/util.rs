@@ -43,19 +43,16 @@ pub struct MetricRow {
     pub value: f64,
 }
 
-/// Reads `metrics.csv` (columns global_step, wall_time, key, value).
+/// Reads `metrics.csv` (columns global_step, wall_time, key, value) through the product's own
+/// reader (`rlhps_run::metrics`): whole lines only.
 pub fn read_metrics(path: &std::path::Path) -> Vec<MetricRow> {
     let text =
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
-    text.lines()
-        .skip(1)
-        .map(|line| {
-            let f: Vec<&str> = line.split(',').collect();
-            MetricRow {
-                step: f[0].parse().expect("step"),
-                key: f[2].to_string(),
-                value: f[3].parse().expect("value"),
-            }
+    rlhps_shared::metrics::rows(&text)
+        .map(|r| MetricRow {
+            step: r.step,
+            key: r.key.to_string(),
+            value: r.value,
         })
         .collect()
 }

@@ -12,17 +12,20 @@
 //! once with the reason. Safe by default (issue 21): the run's random token is in the printed
 //! URL (which Chromium labels through) and in no log; requests naming a foreign Host, changes
 //! from a foreign Origin and requests without the token are refused; two labelers on the
-//! default port both start, the second on the next free one.
+//! default port both start, the second on the next free one (`human_safety.rs`).
 //!
 //! `RLHPS_SCREENSHOTS=DIR` saves the page's screenshots there (docs/ has the committed ones).
 
-use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
+use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fantoccini::{Client, ClientBuilder, Locator};
+use fantoccini::Locator;
+use rlhps_tests::http::get as http_get;
+use rlhps_tests::page::{
+    browser, chromedriver, config, js, page_post, screenshot, shown_pair, wait_js,
+};
 use rlhps_tests::run::{Labels, db_labels, made_labels};
 use rlhps_tests::util::{bin, test_dir};
 use serde_json::{Value, json};
@@ -37,16 +40,6 @@ fn deploy(args: &[&str]) -> std::process::Output {
         .env("RLHPS_BIN_DIR", bin("rlhps-agent").parent().unwrap())
         .output()
         .expect("running deploy/rlhps")
-}
-
-fn config(kind: &str, port: u16, extra: &str) -> String {
-    format!(
-        "env = \"hopper\"\nseed = 5\n[agent]\ntotal_timesteps = 400000\ncheckpoint_every = 50\nsegment_len = 25\nsegments_per_rollout = 8\n\
-         [agent.ppo]\nnum_steps = 1024\nnum_minibatches = 16\nupdate_epochs = 2\n\
-         [labeler]\nkind = \"{kind}\"\ntotal_labels = 40\ninitial_fraction = 0.1\nresend_after_ms = 300\n\
-         [labeler.human]\nport = {port}\n{extra}\n\
-         [predictor]\nmin_labels = 2\nepochs_per_round = 1\n"
-    )
 }
 
 /// A run under `deploy/rlhps run --detach`, stopped when dropped.
@@ -148,165 +141,6 @@ impl Drop for Run {
 fn tail(s: &str) -> String {
     let lines: Vec<&str> = s.lines().collect();
     lines[lines.len().saturating_sub(15)..].join("\n")
-}
-
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-/// chromedriver on a free port, killed when dropped.
-struct Driver {
-    child: Child,
-    port: u16,
-    _profile: PathBuf,
-}
-
-impl Drop for Driver {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-        // A failed test never closes its session: the browser would outlive chromedriver.
-        let _ = Command::new("pkill")
-            .arg("-f")
-            .arg(format!("user-data-dir={}", self._profile.display()))
-            .status();
-    }
-}
-
-fn chromedriver() -> Driver {
-    for exe in ["/usr/bin/chromium", "/usr/bin/chromedriver"] {
-        assert!(
-            Path::new(exe).is_file(),
-            "{exe} is missing: run deploy/rlhps setup (it installs Debian's chromium and chromium-driver)"
-        );
-    }
-    let port = free_port();
-    let child = Command::new("/usr/bin/chromedriver")
-        .arg(format!("--port={port}"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting chromedriver");
-    let start = Instant::now();
-    while TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "chromedriver did not listen"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    Driver {
-        child,
-        port,
-        _profile: test_dir("chromium-profile"),
-    }
-}
-
-async fn browser(driver: &Driver) -> Client {
-    let mut caps = serde_json::Map::new();
-    caps.insert(
-        "goog:chromeOptions".into(),
-        json!({
-            "binary": "/usr/bin/chromium",
-            "args": [
-                "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                "--disable-background-networking", "--disable-component-update", "--no-first-run",
-                "--window-size=1000,900",
-                format!("--user-data-dir={}", driver._profile.display()),
-            ],
-        }),
-    );
-    ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-        .capabilities(caps)
-        .connect(&format!("http://127.0.0.1:{}", driver.port))
-        .await
-        .expect("a Chromium session over WebDriver")
-}
-
-async fn js(c: &Client, script: &str) -> Value {
-    c.execute(script, vec![])
-        .await
-        .unwrap_or_else(|e| panic!("script failed: {e}\n{script}"))
-}
-
-async fn wait_js(c: &Client, what: &str, secs: u64, script: &str) -> Value {
-    let start = Instant::now();
-    loop {
-        let v = js(c, script).await;
-        if !v.is_null() && v != json!(false) {
-            return v;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(secs),
-            "timed out after {secs} s waiting for {what}"
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
-/// The id of the pair the page shows, once both clips are loaded and drawing.
-async fn shown_pair(c: &Client) -> String {
-    wait_js(
-        c,
-        "a pair on the page",
-        90,
-        "const s = window.rlhps && window.rlhps.state; return s && s.pair && s.left && s.framesDrawn > 2 ? s.pair.id : null;",
-    )
-    .await
-    .as_str()
-    .unwrap()
-    .to_string()
-}
-
-async fn screenshot(c: &Client, name: &str) {
-    if let Ok(dir) = std::env::var("RLHPS_SCREENSHOTS") {
-        let png = c.screenshot().await.expect("screenshot");
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::write(Path::new(&dir).join(name), png).unwrap();
-    }
-}
-
-/// POSTs from the page (its cookies, its error display) and returns `[status, message shown]`.
-async fn page_post(c: &Client, path: &str, body: &str, content_type: &str) -> (u64, String) {
-    let script = format!(
-        "return window.rlhps.post({}, {}, {}).then(r => [r.status, document.getElementById('error').textContent]);",
-        json!(path),
-        json!(body),
-        json!(content_type)
-    );
-    let v = js(c, &script).await;
-    (
-        v[0].as_u64().unwrap_or(0),
-        v[1].as_str().unwrap_or("").to_string(),
-    )
-}
-
-/// A raw HTTP/1.1 GET: (status, body).
-fn http_get(url_base: &str, path: &str, header: &str) -> (u16, String) {
-    let hostport = url_base
-        .trim_start_matches("http://")
-        .split('/')
-        .next()
-        .unwrap();
-    let mut s = TcpStream::connect(hostport).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(
-        s,
-        "GET {path} HTTP/1.1\r\nHost: {hostport}\r\n{header}Connection: close\r\n\r\n"
-    )
-    .unwrap();
-    let mut out = String::new();
-    let _ = s.read_to_string(&mut out);
-    let status = out
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    (status, out)
 }
 
 #[tokio::test(flavor = "current_thread")]
@@ -857,196 +691,5 @@ fn misconfigured_human_labeler_stops_the_run_with_the_reason() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(78), "{err}");
         assert!(err.contains(want), "{err}");
-    }
-}
-
-/// A raw HTTP/1.1 request to `addr` (`127.0.0.1:PORT`) with its own request line and headers
-/// (`Host` included): (status, whole response).
-fn http_raw(addr: &str, head: &str, body: &str) -> (u16, String) {
-    let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(
-        s,
-        "{head}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut out = String::new();
-    let _ = s.read_to_string(&mut out);
-    let status = out
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    (status, out)
-}
-
-/// A labeler of kind human alone on a run directory with `toml`: (process, URL, stderr file).
-/// The caller kills and waits for it.
-#[allow(clippy::zombie_processes)]
-fn lone_labeler(name: &str, toml: &str) -> (Child, String, PathBuf) {
-    let dir = test_dir(name).join("run");
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("config.toml"), toml).unwrap();
-    let log = dir.join("labeler.stderr");
-    let mut child = Command::new(bin("rlhps-labeler"))
-        .args(["--run", dir.to_str().unwrap()])
-        .env("RAYON_NUM_THREADS", "1")
-        .stderr(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    loop {
-        let s: Value = std::fs::read_to_string(dir.join("labeler-status.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or(Value::Null);
-        if let Some(u) = s["url"].as_str() {
-            return (child, u.to_string(), log);
-        }
-        if start.elapsed() > Duration::from_secs(30) {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!(
-                "labeler {name} never reported its page:\n{}",
-                std::fs::read_to_string(&log).unwrap_or_default()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
-
-/// Safe by default (issue 21): with nothing configured, the page takes a random token (in the
-/// URL only) and the default port, or the next free one above it; it answers only requests
-/// that name its own host, changes nothing for a foreign Origin, and needs its token.
-#[test]
-fn the_page_is_safe_by_default() {
-    let defaults = config("human", 0, "").replace("port = 0\n", "");
-    let (mut a, url_a, log_a) = lone_labeler("human-safe-a", &defaults);
-    let (mut b, url_b, log_b) = lone_labeler("human-safe-b", &defaults);
-    let port_of = |u: &str| -> u16 {
-        u.trim_start_matches("http://127.0.0.1:")
-            .split('/')
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap()
-    };
-    let (pa, pb) = (port_of(&url_a), port_of(&url_b));
-    assert!(
-        (8750..8770).contains(&pa) && (8750..8770).contains(&pb) && pb > pa,
-        "two labelers on the default port both start, the second above the first: {url_a} {url_b}"
-    );
-    let token = url_a.split("/?token=").nth(1).unwrap().to_string();
-    assert_eq!(token.len(), 32, "{url_a}");
-    assert_ne!(
-        Some(token.as_str()),
-        url_b.split("/?token=").nth(1),
-        "a token per run"
-    );
-    let addr = format!("127.0.0.1:{pa}");
-    let bearer = format!("Authorization: Bearer {token}\r\n");
-    let get = |path: &str, host: &str, extra: &str| {
-        http_raw(
-            &addr,
-            &format!("GET {path} HTTP/1.1\r\nHost: {host}\r\n{extra}"),
-            "",
-        )
-    };
-    let own = addr.clone();
-
-    // The token: none or a wrong one is refused, the right one (header, cookie) accepted.
-    for (what, extra) in [
-        ("no token", String::new()),
-        (
-            "a wrong token",
-            "Authorization: Bearer 0123456789abcdef0123456789abcdef\r\n".into(),
-        ),
-        (
-            "the other run's cookie",
-            format!(
-                "Cookie: rlhps_token_{pa}={}\r\n",
-                url_b.split("/?token=").nth(1).unwrap()
-            ),
-        ),
-    ] {
-        let (status, text) = get("/api/progress", &own, &extra);
-        assert_eq!(status, 401, "{what}: {text}");
-        assert!(text.contains("needs its token"), "{what}: {text}");
-    }
-    let (status, text) = get(&format!("/?token={token}"), &own, "");
-    assert_eq!(status, 200, "{text}");
-    assert!(
-        text.contains(&format!(
-            "rlhps_token_{pa}={token}; HttpOnly; SameSite=Strict"
-        )),
-        "the tokened GET sets the page's cookie: {text}"
-    );
-    let cookie = format!("Cookie: rlhps_token_{pa}={token}\r\n");
-    for (host, extra) in [
-        (own.as_str(), bearer.as_str()),
-        (&format!("localhost:{pa}"), cookie.as_str()),
-    ] {
-        let (status, text) = get("/api/progress?session=abcdefgh", host, extra);
-        assert_eq!(status, 200, "{host}: {text}");
-    }
-
-    // Host: only the run's own names, even with the token.
-    for host in [
-        "evil.example".to_string(),
-        format!("evil.example:{pa}"),
-        format!("127.0.0.1:{}", pa + 1000),
-    ] {
-        let (status, text) = get("/api/progress", &host, &bearer);
-        assert_eq!(status, 403, "Host {host}: {text}");
-        assert!(text.contains("answers only to its own names"), "{text}");
-    }
-
-    // Origin: a foreign one changes nothing, even with the token; the page's own passes.
-    let answer = r#"{"session": "abcdefgh", "pair": "12345", "z": 0.8}"#;
-    let post = |extra: &str| {
-        http_raw(
-            &addr,
-            &format!(
-                "POST /api/answer HTTP/1.1\r\nHost: {own}\r\nContent-Type: application/json\r\n{cookie}{extra}"
-            ),
-            answer,
-        )
-    };
-    for extra in [
-        "Origin: http://evil.example\r\n",
-        "Origin: null\r\n",
-        "Sec-Fetch-Site: cross-site\r\n",
-    ] {
-        let (status, text) = post(extra);
-        assert_eq!(status, 403, "{extra}: {text}");
-        assert!(text.contains("another site"), "{text}");
-    }
-    let (status, text) = post(&format!("Origin: http://127.0.0.1:{pa}\r\n"));
-    assert_eq!(
-        status, 404,
-        "the page's own origin reaches the answer path: {text}"
-    );
-
-    for c in [&mut a, &mut b] {
-        let _ = c.kill();
-        let _ = c.wait();
-    }
-    let (la, lb) = (
-        std::fs::read_to_string(&log_a).unwrap(),
-        std::fs::read_to_string(&log_b).unwrap(),
-    );
-    assert!(
-        lb.contains(&format!(
-            "port 8750 is taken: the labeling page listens on {pb}"
-        )),
-        "{lb}"
-    );
-    for (log, url) in [(&la, &url_a), (&lb, &url_b)] {
-        let t = url.split("/?token=").nth(1).unwrap();
-        assert!(
-            log.contains("labeling page ready") && !log.contains(t),
-            "the log names the page, never its token:\n{log}"
-        );
     }
 }

@@ -4,12 +4,11 @@
 //! of the budget is made before the agent ends, and its waits are recorded; a swap to a synthetic
 //! kind stops the waiting at once.
 
-use std::io::{Read, Write};
-use std::net::TcpStream;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+use rlhps_tests::http::call as http;
 use rlhps_tests::run::Run;
 
 /// A Hopper run a person labels: 16 updates of 1024 steps, `labels` labels, half up front.
@@ -50,42 +49,6 @@ fn made(run: &Run) -> Vec<(i64, String)> {
 fn tail(s: &str) -> String {
     let lines: Vec<&str> = s.lines().collect();
     lines[lines.len().saturating_sub(12)..].join("\n")
-}
-
-/// One HTTP/1.1 request to the page, with the run's token from its URL (`...?token=T`, the
-/// default since the page is safe by default); (status, body).
-fn http(url: &str, method: &str, path: &str, body: Option<&str>) -> (u16, String) {
-    let hostport = url
-        .trim_start_matches("http://")
-        .split('/')
-        .next()
-        .unwrap()
-        .to_string();
-    let auth = url
-        .split_once("token=")
-        .map(|(_, t)| format!("Authorization: Bearer {t}\r\n"))
-        .unwrap_or_default();
-    let mut s = TcpStream::connect(&hostport).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let body = body.unwrap_or("");
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {hostport}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut out = String::new();
-    let _ = s.read_to_string(&mut out);
-    let status = out
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = out
-        .split_once("\r\n\r\n")
-        .map_or("", |(_, b)| b)
-        .to_string();
-    (status, body)
 }
 
 /// The scripted person: answers the open pair, one label every `every`, until `n` are saved or

@@ -146,7 +146,7 @@ impl HumanLabeler {
             total_timesteps: config.agent.total_timesteps,
             agent_step: Mutex::new(0),
             skipped_across_reset: Default::default(),
-            predictor_status: run_dir.join("predictor-status.json"),
+            predictor_status: run_dir.join(rlhps_shared::dir::PREDICTOR_STATUS),
             run_dir: run_dir.to_path_buf(),
             dt: render.dt,
             size: (h.width, h.height),

@@ -1,0 +1,87 @@
+//! The trainer's unit tests: the learned-reward transforms, the first policy std, explained
+//! variance.
+
+use super::*;
+
+#[test]
+fn learned_reward_transforms_use_running_or_rollout_statistics() {
+    let early: Vec<f32> = (0..100).map(|i| (i as f32 * 0.37).sin()).collect();
+    // A later rollout whose predictions all lie far above the early ones.
+    let late: Vec<f32> = early.iter().map(|x| x + 5.0).collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let spread = |v: &[f64]| {
+        v.iter().copied().fold(f64::MIN, f64::max) - v.iter().copied().fold(f64::MAX, f64::min)
+    };
+    let mut running = RunningMeanStd::new(1);
+    // A long history of early predictions (as a run's first rollouts), then the late ones.
+    for _ in 0..30 {
+        learned_rewards(&early, &mut running, LearnedRewardTransform::Sigmoid);
+    }
+    let squashed = learned_rewards(&late, &mut running, LearnedRewardTransform::Sigmoid);
+    // Against the running statistics the late states all sit on the sigmoid's flat top.
+    assert!(
+        mean(&squashed) > 0.95 && spread(&squashed) < 0.1,
+        "{squashed:?}"
+    );
+    let mut rollout = RunningMeanStd::new(1);
+    for _ in 0..30 {
+        learned_rewards(&early, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+    }
+    let spread_out = learned_rewards(&late, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+    // Against their own rollout they spread over the steep part, around 0.5, in (0, 1).
+    assert!((mean(&spread_out) - 0.5).abs() < 0.05, "{spread_out:?}");
+    assert!(spread(&spread_out) > 0.5);
+    assert!(spread_out.iter().all(|&x| x > 0.0 && x < 1.0));
+    // ... and a constant shift of every prediction changes nothing.
+    let again = learned_rewards(&early, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+    for (a, b) in again.iter().zip(&spread_out) {
+        assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+    }
+    // Both kept the running statistics up to date.
+    assert!((rollout.count - running.count - 100.0).abs() < 1e-6);
+    let z = learned_rewards(&late, &mut running, LearnedRewardTransform::Standardize);
+    assert!(z.iter().any(|&x| x > 1.0), "standardize is not squashed");
+    let cfg = RunConfig::parse("[agent]\nlearned_reward = \"sigmoid-rollout\"\n", "test")
+        .expect("sigmoid-rollout parses");
+    assert_eq!(
+        cfg.agent.learned_reward,
+        LearnedRewardTransform::SigmoidRollout
+    );
+}
+
+#[test]
+fn init_logstd_sets_the_first_policy_std_and_bad_values_are_refused() {
+    let std_of = |text: &str| {
+        let cfg = RunConfig::parse(text, "test").expect("parses");
+        let t = Trainer::new(cfg).expect("hopper trainer");
+        let l: Vec<f32> = t
+            .policy
+            .logstd
+            .flatten_all()
+            .and_then(|l| l.to_vec1())
+            .expect("logstd");
+        l.iter().map(|x| x.exp()).collect::<Vec<f32>>()
+    };
+    assert!(std_of("").iter().all(|&s| s == 1.0));
+    let std = std_of("[agent.ppo]\ninit_logstd = -1.0\n");
+    assert_eq!(std.len(), 3);
+    assert!(
+        std.iter().all(|&s| (s - (-1f32).exp()).abs() < 1e-6),
+        "{std:?}"
+    );
+    let e = RunConfig::parse("[agent.ppo]\ninit_logstd = -9.0\n", "test")
+        .expect_err("out of range")
+        .to_string();
+    assert!(
+        e.contains("agent.ppo.init_logstd") && e.contains("[-5, 2]"),
+        "{e}"
+    );
+}
+
+#[test]
+fn explained_variance_of_perfect_and_useless_critics() {
+    let r = [1.0f32, 2.0, 3.0, 4.0];
+    assert!((explained_variance(&r, &r) - 1.0).abs() < 1e-12);
+    assert!(explained_variance(&[0.0; 4], &r).abs() < 1e-12);
+    assert!(explained_variance(&[0.0; 4], &[2.0; 4]).is_nan());
+}
