@@ -11,7 +11,7 @@
 //! - [`kernels`]: the matrix product and elementwise loops of the update (CPU-dispatched).
 //! - [`minibatch`]: one PPO minibatch of both networks, forward and backward, in plain Rust.
 //! - [`optim`]: Adam with global gradient-norm clipping.
-//! - [`ppo`]: the PPO learner ([`ppo::Trainer`]).
+//! - [`ppo`]: the PPO learner ([`ppo::Trainer`]; its update in `ppo/update.rs`).
 //! - [`checkpoint`]: safetensors checkpoints that resume exactly.
 //! - [`instant`]: the first and the last rollout's per-step true rewards, for the report.
 //! - [`metrics`]: CSV and TensorBoard scalars.
