@@ -101,12 +101,7 @@ impl Explorer {
                 before.clear();
                 before.extend_from_slice(self.env.qpos());
             }
-            self.raw
-                .obs
-                .extend(self.next_obs_raw.iter().map(|&x| x as f32));
-            self.raw
-                .qpos
-                .extend(self.env.qpos().iter().map(|&x| x as f32));
+            self.raw.push_state(&self.next_obs_raw, self.env.qpos());
             trainer.obs_norm.normalize(&self.next_obs_raw, &mut norm);
             actor.mean(&norm, &mut mean);
             for (k, c) in clipped.iter_mut().enumerate() {

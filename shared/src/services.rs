@@ -269,6 +269,19 @@ pub fn events(node: &Node<Ipc>, run_dir: &Path, what: &str) -> Result<Events, Ip
     })
 }
 
+/// A backpressure handler: retry a full receiver for [`BACKPRESSURE_TIMEOUT`], then `fallback`.
+fn retry_then(
+    fallback: BackpressureAction,
+) -> impl Fn(&BackpressureInfo) -> BackpressureAction + Send + 'static {
+    move |info: &BackpressureInfo| {
+        if info.elapsed_time < BACKPRESSURE_TIMEOUT {
+            BackpressureAction::Retry
+        } else {
+            fallback
+        }
+    }
+}
+
 /// The agent's segment publisher, for segments of up to `max_slice_len` floats. A full labeler
 /// is retried for [`BACKPRESSURE_TIMEOUT`], then the segment is dropped: a dead or stalled labeler
 /// must never stop training.
@@ -280,13 +293,7 @@ pub fn segment_publisher(
     segments(node, run_dir)?
         .publisher_builder()
         .initial_max_slice_len(max_slice_len)
-        .set_backpressure_handler(|info: &BackpressureInfo| {
-            if info.elapsed_time < BACKPRESSURE_TIMEOUT {
-                BackpressureAction::Retry
-            } else {
-                BackpressureAction::DiscardData
-            }
-        })
+        .set_backpressure_handler(retry_then(BackpressureAction::DiscardData))
         .create()
         .map_err(|e| port_err("publisher", "segments", e))
 }
@@ -311,13 +318,7 @@ pub fn preference_publisher(
     preferences(node, run_dir)?
         .publisher_builder()
         .initial_max_slice_len(max_slice_len)
-        .set_backpressure_handler(|info: &BackpressureInfo| {
-            if info.elapsed_time < BACKPRESSURE_TIMEOUT {
-                BackpressureAction::Retry
-            } else {
-                BackpressureAction::DiscardDataAndFail
-            }
-        })
+        .set_backpressure_handler(retry_then(BackpressureAction::DiscardDataAndFail))
         .create()
         .map_err(|e| port_err("publisher", "preferences", e))
 }

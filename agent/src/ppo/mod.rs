@@ -120,6 +120,12 @@ impl RawSteps {
         self.done.clear();
         self.agent_step.clear();
     }
+
+    /// Records the state a step starts from: its raw observation and qpos.
+    pub(crate) fn push_state(&mut self, obs_raw: &[f64], qpos: &[f64]) {
+        self.obs.extend(obs_raw.iter().map(|&x| x as f32));
+        self.qpos.extend(qpos.iter().map(|&x| x as f32));
+    }
 }
 
 /// Scalar state saved in a checkpoint beside the tensors.
@@ -375,12 +381,7 @@ impl Trainer {
         self.buffer.clear();
         self.raw.clear();
         for step in 0..ppo.num_steps {
-            self.raw
-                .obs
-                .extend(self.next_obs_raw.iter().map(|&x| x as f32));
-            self.raw
-                .qpos
-                .extend(self.env.qpos().iter().map(|&x| x as f32));
+            self.raw.push_state(&self.next_obs_raw, self.env.qpos());
             if objective.is_some() {
                 self.qpos_before.clear();
                 self.qpos_before.extend_from_slice(self.env.qpos());
