@@ -398,30 +398,16 @@ mod tests {
             .iter()
             .map(|s| final_return * *s as f64 / 10_000.0)
             .collect();
+        // A 10,000-step run of 50 curve points (the plots' tests), over the tables' builder.
         Summary {
-            format: 1,
-            grid: "t".into(),
-            name: format!("{robot}__{condition}__s{seed}"),
-            robot: robot.into(),
-            condition: condition.into(),
-            seed,
             total_timesteps: 10_000,
             steps: 10_240,
             updates: Some(5),
             episodes: 50,
-            final_return,
             final_episodes: 5,
-            recent_return: Some(final_return),
-            objective: None,
-            final_objective_return: None,
-            final_forward_velocity: None,
-            labels: BTreeMap::new(),
-            labels_by_teacher: BTreeMap::new(),
-            wall_secs: 60.0,
             commit: Some("0123456789abcdef".into()),
             curve: Curve { steps, returns },
-            config: String::new(),
-            instant_rewards: None,
+            ..crate::summary::test_run("t", robot, condition, seed, final_return)
         }
     }
 

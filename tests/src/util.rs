@@ -56,3 +56,23 @@ pub fn read_metrics(path: &std::path::Path) -> Vec<MetricRow> {
         })
         .collect()
 }
+
+/// Runs the real `rlhps-agent` with `args` (one candle thread), waiting for it.
+pub fn agent(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(bin("rlhps-agent"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .expect("running rlhps-agent")
+}
+
+/// `out`, after asserting that its process succeeded (its stderr in the failure).
+pub fn ok(out: std::process::Output) -> std::process::Output {
+    assert!(
+        out.status.success(),
+        "rlhps-agent failed: {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}

@@ -3,28 +3,10 @@
 //! gets an error that names the fix.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-use rlhps_tests::util::{MetricRow, bin, read_metrics, test_dir};
-
-fn agent(args: &[&str]) -> Output {
-    Command::new(bin("rlhps-agent"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .expect("running rlhps-agent")
-}
-
-fn ok(out: Output) -> Output {
-    assert!(
-        out.status.success(),
-        "rlhps-agent failed: {}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use rlhps_tests::util::{MetricRow, agent, bin, ok, read_metrics, test_dir};
 
 /// A small config: 256-step rollouts, 4 minibatches, 2 epochs.
 fn small_config(dir: &Path, env: &str) -> String {

@@ -4,27 +4,8 @@
 //! fix.
 
 use std::io::Cursor;
-use std::process::{Command, Output};
 
-use rlhps_tests::util::{bin, test_dir};
-
-fn agent(args: &[&str]) -> Output {
-    Command::new(bin("rlhps-agent"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .expect("running rlhps-agent")
-}
-
-fn ok(out: Output) -> Output {
-    assert!(
-        out.status.success(),
-        "rlhps-agent failed: {}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use rlhps_tests::util::{agent, ok, test_dir};
 
 #[test]
 fn render_writes_an_animated_webp_of_the_trained_policy() {
