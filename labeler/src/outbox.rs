@@ -290,6 +290,22 @@ impl Outbox {
         Ok(rows.collect::<Result<_, _>>()?)
     }
 
+    /// (left segment id, right segment id, z) of every label of `kind`, oldest first (a person's
+    /// repeated pairs are scored for agreement from these: `rlhps_run::agreement`).
+    pub fn answers_of(&self, kind: &str) -> anyhow::Result<Vec<(u64, u64, f64)>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT left_segment_id, right_segment_id, z FROM made WHERE kind = ?1 ORDER BY rowid",
+        )?;
+        let rows = stmt.query_map(params![kind], |r| {
+            Ok((
+                r.get::<_, i64>(0)? as u64,
+                r.get::<_, i64>(1)? as u64,
+                r.get(2)?,
+            ))
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
     /// Labels not yet acknowledged.
     pub fn pending_count(&self) -> anyhow::Result<u64> {
         Ok(self

@@ -46,6 +46,8 @@ pub struct PageFigures {
     pub arrival_to_ready_ms: [f64; 2],
     /// Median and p99 ms from a pair's hand-over to the renderer to both clips ready.
     pub render_ms: [f64; 2],
+    /// The agreement of answers to pairs shown again.
+    pub agreement: Option<rlhps_shared::agreement::Agreement>,
 }
 
 /// Writes a teacher's figures into the status; what it does not report stays as it was.
@@ -59,6 +61,7 @@ pub fn merge(status: &mut Status, figures: TeacherFigures) {
         status.rendered_pairs = p.rendered_pairs;
         status.arrival_to_ready_ms = p.arrival_to_ready_ms;
         status.render_ms = p.render_ms;
+        status.agreement = p.agreement;
     }
 }
 
@@ -88,6 +91,7 @@ mod tests {
                     rendered_pairs: 9,
                     arrival_to_ready_ms: [10.0, 40.0],
                     render_ms: [8.0, 30.0],
+                    agreement: None,
                 }),
             },
         );

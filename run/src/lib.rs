@@ -4,6 +4,7 @@
 //!
 //! # Layout
 //! - [`config`]: the run config (TOML) all processes read, with its validation.
+//! - [`agreement`]: how much two answers to the same pair agree (a person's repeated pairs).
 //! - [`error`]: the error of a config that cannot be used, with what to change.
 //! - [`teacher`]: `[labeler.teacher]`, synthetic teachers that err like people (B-Pref).
 //! - [`robot`]: the five robots and their Gymnasium v5 constants.
@@ -19,6 +20,7 @@
 //! - `logging` (feature `logging`): the one log set-up of every binary.
 #![deny(missing_docs)]
 
+pub mod agreement;
 pub mod config;
 pub mod dir;
 pub mod env_options;

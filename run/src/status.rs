@@ -61,6 +61,10 @@ pub struct LabelerStatus {
     /// Median and p99 ms from a pair's hand-over to the renderer to both clips ready.
     #[serde(default)]
     pub render_ms: [f64; 2],
+    /// How much a person's answers to pairs shown again agree (kind human; none before a pair
+    /// is answered twice).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub agreement: Option<crate::agreement::Agreement>,
 }
 
 /// What the predictor reports in `predictor-status.json`.

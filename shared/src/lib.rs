@@ -23,5 +23,5 @@ pub mod services;
 pub mod wire;
 
 pub use rlhps_run::{
-    config, dir, env_options, logging, metrics, objective, schedule, status, teacher,
+    agreement, config, dir, env_options, logging, metrics, objective, schedule, status, teacher,
 };

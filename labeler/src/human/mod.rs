@@ -36,6 +36,8 @@ use queue::{Clip, PairQueue, QueueCounts};
 
 /// The teacher every label of a person records.
 pub const HUMAN_TEACHER: &str = "human";
+/// A named person's labels record `human:<name>` (the page asks for the name once).
+pub const PERSON_PREFIX: &str = "human:";
 use render::{ReadyTimes, RenderJob, RenderThread};
 use rlhps_shared::wire::LabelerKind;
 use server::Shared;
@@ -150,6 +152,7 @@ impl HumanLabeler {
             run_dir: run_dir.to_path_buf(),
             dt: render.dt,
             size: (h.width, h.height),
+            repeat_share: h.repeat_share,
         });
         let host = if ip.is_unspecified() {
             "127.0.0.1".to_string()
@@ -437,6 +440,13 @@ impl Teacher for HumanLabeler {
                 rendered_pairs: times.len(),
                 arrival_to_ready_ms: median_p99(times.iter().map(|t| t.0).collect()),
                 render_ms: median_p99(times.iter().map(|t| t.1).collect()),
+                agreement: self
+                    .shared
+                    .outbox
+                    .lock()
+                    .ok()
+                    .and_then(|o| o.answers_of("human").ok())
+                    .and_then(rlhps_shared::agreement::of),
             }),
         }
     }

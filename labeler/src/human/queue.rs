@@ -54,6 +54,11 @@ pub struct Pair {
     pub offered_at: Instant,
     /// When both clips were rendered.
     pub ready_at: Instant,
+    /// A pair shown again to measure agreement: the label id of its first answer.
+    pub repeat_of: Option<u64>,
+    /// The page (session) that gave the first answer: a repeat goes to another page while one
+    /// is open.
+    pub answered_by: Option<String>,
 }
 
 #[derive(Debug)]
@@ -140,6 +145,25 @@ impl PairQueue {
         self.order.push_back(id);
     }
 
+    /// An answered pair shown again (see [`Pair::repeat_of`]) joins the end of the queue.
+    pub fn push_repeat(&mut self, pair: Pair) {
+        let id = pair.id;
+        self.pairs.insert(id, (pair, State::Ready));
+        self.order.push_back(id);
+    }
+
+    /// The first ready pair `session` may open: any but a repeat of its own answer while
+    /// another page is open (that one gets it; alone, a person sees it again later).
+    fn next_for(&mut self, session: &str) -> Option<u64> {
+        let others = self.sessions.keys().any(|k| k != session);
+        let pos = self.order.iter().position(|id| {
+            self.pairs
+                .get(id)
+                .is_none_or(|(p, _)| !others || p.answered_by.as_deref() != Some(session))
+        })?;
+        self.order.remove(pos)
+    }
+
     /// Gives back open pairs of pages not seen for `timeout`.
     pub fn expire_sessions(&mut self, now: Instant, timeout: Duration) {
         let gone: Vec<String> = self
@@ -181,7 +205,7 @@ impl PairQueue {
         let id = if still_open {
             current
         } else {
-            let next = self.order.pop_front();
+            let next = self.next_for(session);
             if let Some(id) = next
                 && let Some((_, state)) = self.pairs.get_mut(&id)
             {
@@ -277,6 +301,8 @@ mod tests {
             right: clip(2 * id + 1),
             offered_at: now,
             ready_at: now,
+            repeat_of: None,
+            answered_by: None,
         }
     }
 
@@ -347,5 +373,36 @@ mod tests {
         q.expire_sessions(now + Duration::from_secs(200), SESSION_TIMEOUT);
         assert_eq!(q.counts().ready, 2, "gone pages give their pairs back");
         assert_eq!(q.counts().open, 0);
+    }
+
+    #[test]
+    fn a_repeat_goes_to_another_page_while_one_is_open_else_back_to_the_same() {
+        let now = Instant::now();
+        let mut q = PairQueue::new();
+        q.push_ready(pair(1));
+        q.push_ready(pair(2));
+        // Alice answers pair 1; it comes back as pair 11, a repeat of her answer.
+        assert_eq!(q.open_for("alice-page", now).map(|p| p.id), Some(1));
+        q.claim(1, "alice-page").unwrap();
+        q.finish(1, "alice-page", true);
+        let mut again = pair(1);
+        again.id = 11;
+        again.repeat_of = Some(1);
+        again.answered_by = Some("alice-page".into());
+        q.push_repeat(again);
+        // Bob's page is open: Alice gets pair 2, not her own repeat; Bob gets the repeat.
+        assert_eq!(q.open_for("bob-page-1", now).map(|p| p.id), Some(2));
+        q.skip(2, "bob-page-1").unwrap();
+        assert_eq!(q.open_for("alice-page", now).map(|p| p.id), Some(2));
+        assert_eq!(q.open_for("bob-page-1", now).map(|p| p.id), Some(11));
+        assert_eq!(q.get(11).and_then(|p| p.repeat_of), Some(1));
+        // Alone, a person sees their own repeat later.
+        let mut alone = PairQueue::new();
+        alone.open_for("alice-page", now);
+        let mut again = pair(1);
+        again.id = 12;
+        again.answered_by = Some("alice-page".into());
+        alone.push_repeat(again);
+        assert_eq!(alone.open_for("alice-page", now).map(|p| p.id), Some(12));
     }
 }

@@ -138,6 +138,8 @@ fn render_loop(
             right,
             offered_at: job.offered_at,
             ready_at: now,
+            repeat_of: None,
+            answered_by: None,
         });
         drop(q);
         if let Ok(mut t) = ready_times.lock() {

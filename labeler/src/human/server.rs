@@ -36,6 +36,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
+use rand::Rng;
 use serde::Deserialize;
 use serde_json::{Value, json};
 use subtle::ConstantTimeEq;
@@ -44,6 +45,7 @@ use tracing::{info, warn};
 use rlhps_shared::wire::{self, LabelerKind, MAGIC, PreferenceHeader, WIRE_VERSION};
 
 use super::queue::{PairQueue, QueueError, SESSION_TIMEOUT};
+use super::{HUMAN_TEACHER, PERSON_PREFIX};
 use crate::outbox::{Outbox, Pending};
 
 /// Largest request body accepted (an answer is ~100 bytes).
@@ -84,6 +86,8 @@ pub struct Shared {
     pub dt: f64,
     /// Frame width and height.
     pub size: (usize, usize),
+    /// Share of answered pairs shown again (`[labeler.human] repeat_share`).
+    pub repeat_share: f64,
 }
 
 /// A refusal: status and the message the page shows.
@@ -426,6 +430,27 @@ fn progress_json(s: &Shared) -> Value {
         .and_then(|o| o.recent_times_ms("human", PACE_WINDOW).ok())
         .unwrap_or_default();
     let secs_per_label = secs_per_label(&times);
+    // Labels per person (their teacher records, `human:<name>`) and their agreement on pairs
+    // shown again.
+    let (people, agreement) = s
+        .outbox
+        .lock()
+        .ok()
+        .map(|o| {
+            let people: serde_json::Map<String, Value> = o
+                .teachers()
+                .unwrap_or_default()
+                .into_iter()
+                .filter(|(t, _)| t == HUMAN_TEACHER || t.starts_with(PERSON_PREFIX))
+                .map(|(t, n)| (t, json!(n)))
+                .collect();
+            let agreement = o
+                .answers_of("human")
+                .ok()
+                .and_then(rlhps_shared::agreement::of);
+            (people, agreement)
+        })
+        .unwrap_or_default();
     let eta_secs = secs_per_label.map(|t| t * s.total_labels.saturating_sub(made) as f64);
     json!({
         "labels": made,
@@ -434,6 +459,8 @@ fn progress_json(s: &Shared) -> Value {
         "due": pace.as_ref().map(|p| p.due),
         "secs_per_label": secs_per_label,
         "eta_secs": eta_secs,
+        "people": people,
+        "agreement": agreement,
         "budget": s.total_labels,
         "agent_step": s.agent_step.lock().map(|v| *v).unwrap_or(0),
         "total_timesteps": s.total_timesteps,
@@ -605,8 +632,9 @@ async fn answer(
             ));
         }
     };
+    let teacher = person_teacher(m.get("name"))?;
     let s2 = Arc::clone(&s);
-    let saved = tokio::task::spawn_blocking(move || commit(&s2, id, &session, z))
+    let saved = tokio::task::spawn_blocking(move || commit(&s2, id, &session, z, &teacher))
         .await
         .map_err(internal)??;
     Ok(axum::Json(
@@ -615,9 +643,40 @@ async fn answer(
     .into_response())
 }
 
+/// What a label of the person named `name` records as its teacher: `human:<name>`, or `human`
+/// when the page sends no name. A name is 1 to 40 letters, digits, spaces, '.', '-' or '_'.
+fn person_teacher(name: Option<&Value>) -> Result<String, Refusal> {
+    let bad = || {
+        Refusal(
+            StatusCode::BAD_REQUEST,
+            "your name must be 1 to 40 letters, digits, spaces, '.', '-' or '_' (it is kept with \
+             each of your labels)"
+                .into(),
+        )
+    };
+    match name {
+        None | Some(Value::Null) => Ok(HUMAN_TEACHER.to_string()),
+        Some(Value::String(n)) => {
+            let n = n.trim();
+            let fits = (1..=40).contains(&n.chars().count())
+                && n.chars()
+                    .all(|c| c.is_alphanumeric() || matches!(c, ' ' | '.' | '-' | '_'));
+            let teacher = format!("{PERSON_PREFIX}{n}");
+            // The wire carries printable ASCII only: a name beyond it is refused too.
+            if fits && wire::teacher_field(&teacher).is_some() {
+                Ok(teacher)
+            } else {
+                Err(bad())
+            }
+        }
+        Some(_) => Err(bad()),
+    }
+}
+
 /// Claims the pair, commits the label to the outbox (durable: SQLite `synchronous = FULL`),
-/// then releases the claim; the page hears "saved" only after the commit.
-fn commit(s: &Shared, id: u64, session: &str, z: f64) -> Result<u64, Refusal> {
+/// then releases the claim; the page hears "saved" only after the commit. A share of saved
+/// pairs (`repeat_share`) comes back as a new pair, to score the agreement of two answers.
+fn commit(s: &Shared, id: u64, session: &str, z: f64, teacher: &str) -> Result<u64, Refusal> {
     let pair = s.queue.lock().map_err(internal)?.claim(id, session)?;
     let result = (|| {
         let mut outbox = s.outbox.lock().map_err(internal)?;
@@ -653,8 +712,7 @@ fn commit(s: &Shared, id: u64, session: &str, z: f64) -> Result<u64, Refusal> {
                 len: pair.left.len as u32,
                 obs_dim: obs_dim as u32,
                 act_dim: act_dim as u32,
-                teacher: wire::teacher_field(super::HUMAN_TEACHER)
-                    .unwrap_or([0; wire::TEACHER_LEN]),
+                teacher: wire::teacher_field(teacher).unwrap_or([0; wire::TEACHER_LEN]),
             },
             payload,
         };
@@ -670,9 +728,28 @@ fn commit(s: &Shared, id: u64, session: &str, z: f64) -> Result<u64, Refusal> {
     })();
     if let Ok(mut q) = s.queue.lock() {
         q.finish(id, session, result.is_ok());
+        if result.is_ok()
+            && pair.repeat_of.is_none()
+            && rand::rng().random::<f64>() < s.repeat_share
+        {
+            let now = Instant::now();
+            q.push_repeat(super::queue::Pair {
+                id: rand::rng().random(),
+                repeat_of: Some(id),
+                answered_by: Some(session.to_string()),
+                offered_at: now,
+                ready_at: now,
+                ..pair.clone()
+            });
+        }
     }
     result?;
-    info!(pair = id, z, "human label saved");
+    info!(
+        pair = id,
+        z,
+        repeat_of = pair.repeat_of,
+        "human label saved"
+    );
     Ok(id)
 }
 

@@ -194,6 +194,9 @@ impl Default for EstimatorConfig {
 /// are tried in turn when it is taken).
 pub const DEFAULT_HUMAN_PORT: u16 = 8750;
 
+/// The default `[labeler.human] repeat_share`: one answered pair in twenty is shown again.
+pub const DEFAULT_REPEAT_SHARE: f64 = 0.05;
+
 /// `[labeler.human]`: the page a person labels on (served by the labeler).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -218,6 +221,9 @@ pub struct HumanConfig {
     pub height: usize,
     /// Pairs rendered ahead of the person (3 s an answer needs 1; more absorbs a busy CPU).
     pub ready_ahead: usize,
+    /// Share of answered pairs shown again, in [0, 0.5]: to another person when one is labelling,
+    /// else to the same one later; the two answers' agreement is in the status (0: none).
+    pub repeat_share: f64,
 }
 
 impl Default for HumanConfig {
@@ -230,6 +236,7 @@ impl Default for HumanConfig {
             width: 320,
             height: 240,
             ready_ahead: 3,
+            repeat_share: DEFAULT_REPEAT_SHARE,
         }
     }
 }

@@ -410,6 +410,13 @@ impl RunConfig {
                 "true returns exist only for a synthetic base: use features = \"clip\" with a person",
             );
         }
+        if !(0.0..=0.5).contains(&l.human.repeat_share) {
+            return invalid(
+                "labeler.human.repeat_share",
+                l.human.repeat_share.to_string(),
+                "must be a share in [0, 0.5] of the pairs shown again to measure agreement (default 0.05; 0: none)",
+            );
+        }
         if !(l.scaled_tau > 0.0 && l.scaled_tau.is_finite()) {
             return invalid(
                 "labeler.scaled_tau",

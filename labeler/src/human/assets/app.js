@@ -14,6 +14,15 @@
   let session = sessionStorage.getItem("rlhps-session");
   if (!session) { session = newSession(); sessionStorage.setItem("rlhps-session", session); }
 
+  // localStorage: the person's name is asked once per browser, every tab labels under it.
+  const nameInput = $("name");
+  nameInput.value = localStorage.getItem("rlhps-name") || "";
+  nameInput.addEventListener("change", () => {
+    nameInput.value = nameInput.value.trim();
+    localStorage.setItem("rlhps-name", nameInput.value);
+  });
+  function personName() { return nameInput.value.trim(); }
+
   const state = {
     pair: null, left: null, right: null, frames: 0, fps: 25, seconds: 0,
     speed: 1, t0: performance.now(), clockBase: 0, framesDrawn: 0, lastIndex: -1, busy: false,
@@ -40,7 +49,11 @@
       ? ` · the agent is waiting for you: ${p.labels} of ${p.due} due` : "";
     const left = (p.eta_secs === null || p.eta_secs === undefined) ? ""
       : ` · about ${fmtDuration(p.eta_secs)} of labelling left at your pace (${Number(p.secs_per_label).toFixed(1)} s a label)`;
-    return `labels ${p.labels} of ${p.budget} (yours: ${p.human_labels})${waiting}${left} · agent timestep ${p.agent_step} of ${p.total_timesteps}` +
+    const who = personName();
+    const mine = who && p.people ? ` · yours (${who}): ${p.people["human:" + who] || 0}` : "";
+    const a = p.agreement;
+    const agree = a ? ` · agreement on ${a.pairs} pairs shown again: ${Math.round(100 * a.same_side)} % same side, mean |dz| ${Number(a.mean_abs_dz).toFixed(2)}` : "";
+    return `labels ${p.labels} of ${p.budget} (people: ${p.human_labels})${mine}${agree}${waiting}${left} · agent timestep ${p.agent_step} of ${p.total_timesteps}` +
       ` · predictor validation accuracy ${acc} · pairs ready ahead ${p.ready}`;
   }
   function showProgress(p) { $("progress").textContent = fmtProgress(p); }
@@ -143,7 +156,9 @@
     state.busy = true;
     clearError();
     try {
-      const r = await post("api/answer", JSON.stringify({ session, pair: state.pair.id, z }));
+      const body = { session, pair: state.pair.id, z };
+      if (personName()) body.name = personName();
+      const r = await post("api/answer", JSON.stringify(body));
       if (r.status === 200) {
         saved(`saved: z = ${Number(z).toFixed(2)} for pair ${state.pair.id}`);
         showProgress(r.data.progress);
@@ -185,6 +200,7 @@
     b.addEventListener("click", () => setSpeed(Number(b.dataset.speed)));
   }
   document.addEventListener("keydown", (e) => {
+    if (e.target === nameInput) return; // typing a name answers nothing
     if (e.target && e.target.tagName === "INPUT" && (e.key === "ArrowLeft" || e.key === "ArrowRight")) return;
     if (e.key === "1" || e.key === "ArrowLeft") answer(1);
     else if (e.key === "2" || e.key === "ArrowDown") answer(0.5);
