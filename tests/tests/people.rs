@@ -141,8 +141,10 @@ fn two_named_people_label_one_run_and_their_repeated_pairs_are_scored() {
         );
     }
     // The agreement: every comparison Alice 0.8 against Bob 0.7, on the same side, |dz| 0.1.
+    // (The status is rewritten every 200 ms: it may lag the outbox read above.)
     run.wait("the agreement in the labeler's status", 30, |r| {
-        r.status("labeler-status.json")["agreement"].is_object()
+        r.status("labeler-status.json")["agreement"]["pairs"].as_u64()
+            == Some(repeated.len() as u64)
     });
     let a = &run.status("labeler-status.json")["agreement"];
     assert_eq!(a["pairs"].as_u64(), Some(repeated.len() as u64), "{a}");

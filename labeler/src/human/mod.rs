@@ -1,6 +1,7 @@
 //! The `human` labeler kind: a person answers in the browser, on a page this process serves.
 //!
 //! # Layout
+//! - [`guard`]: who may call the page (the run's host names, the token).
 //! - [`queue`]: the pairs rendered ahead, open on pages, answered or skipped.
 //! - [`render`]: the render thread (MuJoCo offscreen, `rlhps_render`).
 //! - [`server`]: the HTTP server (axum on a tokio thread), the page and the answer path.
@@ -11,6 +12,7 @@
 //! answer is committed to the outbox by the HTTP handler before the page hears "saved"; the
 //! loop's resend path then delivers it to the predictor, at least once, like every other label.
 
+pub mod guard;
 pub mod queue;
 pub mod render;
 pub mod server;
@@ -111,7 +113,7 @@ impl HumanLabeler {
         if let Some(bad) = h
             .public_names
             .iter()
-            .find(|n| server::split_authority(n).is_none())
+            .find(|n| guard::split_authority(n).is_none())
         {
             return Err(misconfigured(format!(
                 "labeler.human.public_names: '{bad}' is not a host name or host:port"
@@ -142,7 +144,7 @@ impl HumanLabeler {
             queue,
             outbox: Mutex::new(Outbox::open(outbox_path)?),
             token: token.clone(),
-            names: server::HostNames::new(ip, addr.port(), &h.public_names),
+            names: guard::HostNames::new(ip, addr.port(), &h.public_names),
             robot: config.env,
             total_labels: limit,
             total_timesteps: config.agent.total_timesteps,
