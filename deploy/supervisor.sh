@@ -43,7 +43,13 @@ start() {
         cmd=("$bin/rlhps-agent" train --run "$run" --quiet)
       fi ;;
   esac
-  RAYON_NUM_THREADS=1 "${cmd[@]}" >> "$run/logs/$name.log" 2>&1 &
+  # RLHPS_HELPER_NICE=N (1-19) runs the predictor and the labeler at that niceness, so that on a
+  # machine with fewer cores than threads the agent's steps come first (bench pipeline, 2 cores:
+  # ratio 0.79 -> 0.87 at N = 10; off by default: the reward model's rounds may come later).
+  local nice_n=0
+  if [ "$name" != agent ]; then nice_n="${RLHPS_HELPER_NICE:-0}"; fi
+  case "$nice_n" in ''|*[!0-9]*) nice_n=0 ;; esac
+  RAYON_NUM_THREADS=1 nice -n "$nice_n" "${cmd[@]}" >> "$run/logs/$name.log" 2>&1 &
   pid[$name]=$!
   since[$name]=$SECONDS
   echo "${pid[$name]}" > "$run/pids/$name.pid"
