@@ -1,7 +1,8 @@
 //! A person labels in the browser: a real short run (`deploy/rlhps run --labeler human`) and
 //! real headless Chromium (Debian's `chromium` + `chromium-driver`, over WebDriver with
 //! fantoccini). The page plays two clips whose frames change; the slider at 0.8 and Submit put a
-//! label with z = 0.8 and kind `human` into the predictor's `preferences.sqlite`; each bad input
+//! label with z = 0.8, kind `human` and the name typed once on the page (kept in the browser) into
+//! the predictor's `preferences.sqlite`; each bad input
 //! is refused with a 4xx that the page shows and changes nothing; a reload keeps the open pair,
 //! two pages get two pairs; a kill -9 of the predictor and of the labeler loses no answer (the
 //! answers by label id, z and kind, in the outbox and the database);
@@ -238,9 +239,32 @@ async fn a_person_labels_in_chromium_while_training_runs() {
     assert!(playback.contains("0.25× real time"), "{playback}");
     screenshot(&c, "human-page.png").await;
 
-    // Reload: the open pair stays.
+    // The person's name, typed once (the "1" in it answers nothing), is kept in the browser.
+    c.find(Locator::Id("name"))
+        .await
+        .unwrap()
+        .send_keys("Ada 1")
+        .await
+        .unwrap();
+    let kept = js(
+        &c,
+        "const n = document.getElementById('name'); n.blur(); return localStorage.getItem('rlhps-name');",
+    )
+    .await;
+    assert_eq!(kept, json!("Ada 1"));
+    assert_eq!(
+        shown_pair(&c).await,
+        first,
+        "typing a name answered the pair"
+    );
+
+    // Reload: the open pair stays, and so does the name.
     c.refresh().await.unwrap();
     assert_eq!(shown_pair(&c).await, first, "a reload shows the open pair");
+    assert_eq!(
+        js(&c, "return document.getElementById('name').value;").await,
+        json!("Ada 1")
+    );
 
     // Slider to 0.8, Submit: saved, and the predictor stores z = 0.8, kind human.
     js(
@@ -281,6 +305,16 @@ async fn a_person_labels_in_chromium_while_training_runs() {
             .iter()
             .any(|(z, k)| k == "human" && (z - 0.8).abs() < 1e-6)
     });
+    // It records its annotator, the name the page keeps.
+    let teacher: String = rusqlite::Connection::open(run.dir.join("preferences.sqlite"))
+        .unwrap()
+        .query_row(
+            "SELECT teacher FROM preferences WHERE labeler_kind = 'human' AND abs(z - 0.8) < 1e-6",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert_eq!(teacher, "human:Ada_1", "a space is kept as '_'");
     let second = shown_pair(&c).await;
     assert_ne!(second, first, "the next pair after an answer");
 

@@ -85,6 +85,7 @@ fn two_named_people_label_one_run_and_their_repeated_pairs_are_scored() {
         "\"\"",
         "\"a;b\"",
         "\"x\\u0001\"",
+        "\"Zoë\"",
         "42",
         &format!("\"{}\"", "n".repeat(41)),
     ] {

@@ -488,13 +488,14 @@ async fn answer(
 }
 
 /// What a label of the person named `name` records as its teacher: `human:<name>`, or `human`
-/// when the page sends no name. A name is 1 to 40 letters, digits, spaces, '.', '-' or '_'.
+/// when the page sends no name. A name is 1 to 40 ASCII letters, digits, spaces, '.', '-' or '_';
+/// a space is kept as '_' (the wire's teacher field holds printable ASCII without spaces).
 fn person_teacher(name: Option<&Value>) -> Result<String, Refusal> {
     let bad = || {
         Refusal(
             StatusCode::BAD_REQUEST,
-            "your name must be 1 to 40 letters, digits, spaces, '.', '-' or '_' (it is kept with \
-             each of your labels)"
+            "your name must be 1 to 40 ASCII letters, digits, spaces, '.', '-' or '_' (it is \
+             kept with each of your labels, spaces as '_')"
                 .into(),
         )
     };
@@ -502,11 +503,10 @@ fn person_teacher(name: Option<&Value>) -> Result<String, Refusal> {
         None | Some(Value::Null) => Ok(HUMAN_TEACHER.to_string()),
         Some(Value::String(n)) => {
             let n = n.trim();
-            let fits = (1..=40).contains(&n.chars().count())
+            let fits = (1..=40).contains(&n.len())
                 && n.chars()
-                    .all(|c| c.is_alphanumeric() || matches!(c, ' ' | '.' | '-' | '_'));
-            let teacher = format!("{PERSON_PREFIX}{n}");
-            // The wire carries printable ASCII only: a name beyond it is refused too.
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, ' ' | '.' | '-' | '_'));
+            let teacher = format!("{PERSON_PREFIX}{}", n.replace(' ', "_"));
             if fits && wire::teacher_field(&teacher).is_some() {
                 Ok(teacher)
             } else {

@@ -50,7 +50,7 @@
     const left = (p.eta_secs === null || p.eta_secs === undefined) ? ""
       : ` · about ${fmtDuration(p.eta_secs)} of labelling left at your pace (${Number(p.secs_per_label).toFixed(1)} s a label)`;
     const who = personName();
-    const mine = who && p.people ? ` · yours (${who}): ${p.people["human:" + who] || 0}` : "";
+    const mine = who && p.people ? ` · yours (${who}): ${p.people["human:" + who.replace(/ /g, "_")] || 0}` : "";
     const a = p.agreement;
     const agree = a ? ` · agreement on ${a.pairs} pairs shown again: ${Math.round(100 * a.same_side)} % same side, mean |dz| ${Number(a.mean_abs_dz).toFixed(2)}` : "";
     return `labels ${p.labels} of ${p.budget} (people: ${p.human_labels})${mine}${agree}${waiting}${left} · agent timestep ${p.agent_step} of ${p.total_timesteps}` +
