@@ -162,6 +162,33 @@ pub fn write(summaries: &[Summary], out: &Path, source: &str) -> anyhow::Result<
 
 /// Runs whose teacher answered from an objective (`[labeler.teacher] objective`): the
 /// objective's final return beside the environment's, and the forward velocity, per condition.
+/// The people's agreement on pairs shown again, per run a person labelled (none: no table).
+fn agreement_table(md: &mut String, conds: &BTreeMap<(usize, String), Vec<&Summary>>) {
+    let runs: Vec<&Summary> = conds
+        .values()
+        .flatten()
+        .copied()
+        .filter(|s| s.agreement.is_some())
+        .collect();
+    if runs.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "People's agreement on pairs shown again (`[labeler.human] repeat_share`): the share of two answers on the same side of 0.5, and their mean |dz|.\n\n| run | pairs answered twice or more | comparisons | same side | mean abs dz |\n|---|---|---|---|---|"
+    );
+    for s in runs {
+        if let Some(a) = s.agreement {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {:.2} | {:.3} |",
+                s.name, a.pairs, a.comparisons, a.same_side, a.mean_abs_dz
+            );
+        }
+    }
+    let _ = writeln!(md);
+}
+
 fn objective_table(md: &mut String, conds: &BTreeMap<(usize, String), Vec<&Summary>>) {
     if !conds.values().flatten().any(|s| s.objective.is_some()) {
         return;
@@ -262,6 +289,7 @@ fn write_grid(md: &mut String, out: &Path, grid: &str, runs: &[&Summary]) -> any
         }
         let _ = writeln!(md);
         objective_table(md, conds);
+        agreement_table(md, conds);
         let comp = comparisons(&[conds]);
         if !comp.is_empty() {
             let _ = writeln!(md, "| X | Y | P(X > Y) [95 % CI] |\n|---|---|---|\n{comp}");
@@ -455,6 +483,31 @@ mod tests {
         assert!(
             a.iter().all(|x| (-1.0..=1.0).contains(x)) && b.iter().all(|x| (2.0..=4.0).contains(x))
         );
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    #[test]
+    fn the_peoples_agreement_is_a_table_of_the_runs_a_person_labelled() {
+        let out = std::env::temp_dir().join(format!("rlhps-exp-agree-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        std::fs::create_dir_all(&out).unwrap();
+        let mut labelled = summary("hopper", "rlhps-1400", 1, 2000.0);
+        labelled.agreement =
+            rlhps_run::agreement::of([(1, 2, 0.8), (1, 2, 0.7), (3, 4, 0.9), (4, 3, 0.6)]);
+        let md = write_from(
+            &[labelled, summary("hopper", "rlhps-1400", 2, 1900.0)],
+            &out,
+            &out,
+            "fixture",
+        )
+        .unwrap();
+        let text = std::fs::read_to_string(md).unwrap();
+        // Pair (1, 2): 0.8 and 0.7 agree, |dz| 0.1; pair (3, 4): 0.9 and 1 - 0.6 = 0.4 do not, |dz| 0.5.
+        assert!(
+            text.contains("| hopper__rlhps-1400__s1 | 2 | 2 | 0.50 | 0.300 |"),
+            "{text}"
+        );
+        assert!(!text.contains("hopper__rlhps-1400__s2 |"), "{text}");
         let _ = std::fs::remove_dir_all(&out);
     }
 

@@ -85,6 +85,10 @@ pub struct Summary {
     /// predate `instant-rewards.json`, or whose first attempt predates it, lack one or both).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub instant_rewards: Option<InstantRewards>,
+    /// How much people's answers to pairs shown again agree (runs a person labelled; none when
+    /// no pair was answered twice).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub agreement: Option<rlhps_run::agreement::Agreement>,
 }
 
 /// Quantiles (0 %, 1 %, ..., 100 %) of the per-step true rewards of a rollout.
@@ -318,6 +322,32 @@ fn label_counts(
     }
 }
 
+/// The agreement of the human labels of the run's preference database (pairs answered more
+/// than once: `rlhps_run::agreement`); None without such pairs or a database.
+fn human_agreement(run: &Path) -> Option<rlhps_run::agreement::Agreement> {
+    let db = run.join(dir::PREFERENCES_DB);
+    let c = rusqlite::Connection::open_with_flags(&db, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+        .ok()?;
+    let mut st = c
+        .prepare(
+            "SELECT left_segment_id, right_segment_id, z FROM preferences \
+             WHERE labeler_kind = 'human'",
+        )
+        .ok()?;
+    let rows: Vec<(u64, u64, f64)> = st
+        .query_map([], |r| {
+            Ok((
+                r.get::<_, i64>(0)? as u64,
+                r.get::<_, i64>(1)? as u64,
+                r.get(2)?,
+            ))
+        })
+        .ok()?
+        .filter_map(Result::ok)
+        .collect();
+    rlhps_run::agreement::of(rows)
+}
+
 /// Builds the summary of a finished run folder. `grid` names the results subfolder; `attempts`
 /// (the runner's record, if any) gives the commit and the wall time.
 pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Result<Summary> {
@@ -403,6 +433,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
         final_forward_velocity: final_mean(&m.forward_velocity),
         labels: labels_by_kind(run),
         labels_by_teacher: labels_by_teacher(run),
+        agreement: human_agreement(run),
         wall_secs: (wall_secs * 10.0).round() / 10.0,
         commit,
         curve: bin_curve(&m.episodes, total, CURVE_POINTS),
@@ -491,6 +522,7 @@ pub(crate) fn test_run(
         },
         config: String::new(),
         instant_rewards: None,
+        agreement: None,
     }
 }
 
@@ -510,6 +542,28 @@ mod tests {
         assert_eq!(*c.steps.last().unwrap(), 9975);
         let few = bin_curve(&[(5, 1.0), (9000, 3.0)], 10_000, 200);
         assert_eq!(few.steps, vec![5, 9000]);
+    }
+
+    #[test]
+    fn the_agreement_is_read_from_the_human_labels_of_the_database() {
+        let run = std::env::temp_dir().join(format!("rlhps-exp-agreement-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&run);
+        std::fs::create_dir_all(&run).unwrap();
+        assert_eq!(human_agreement(&run), None);
+        let c = rusqlite::Connection::open(run.join(dir::PREFERENCES_DB)).unwrap();
+        c.execute_batch(
+            "CREATE TABLE preferences (label_id INTEGER PRIMARY KEY, z REAL, labeler_kind TEXT,
+                 left_segment_id INTEGER, right_segment_id INTEGER);
+             INSERT INTO preferences VALUES (1, 0.8, 'human', 10, 11), (2, 0.6, 'human', 10, 11),
+                 (3, 0.2, 'scaled', 10, 11), (4, 0.9, 'human', 12, 13);",
+        )
+        .unwrap();
+        // Only the person's two answers to (10, 11) compare: same side, |dz| 0.2.
+        let a = human_agreement(&run).unwrap();
+        assert_eq!((a.pairs, a.comparisons), (1, 1));
+        assert_eq!(a.same_side, 1.0);
+        assert!((a.mean_abs_dz - 0.2).abs() < 1e-12);
+        let _ = std::fs::remove_dir_all(&run);
     }
 
     #[test]
