@@ -12,13 +12,11 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write;
 
 use rlhps_run::kind::LabelerKind;
+use rlhps_run::teacher::PERFECT;
 
 use crate::grid::{Condition, TEACHER_PRESETS};
 use crate::stats::{self, Estimate, REPS, SEED};
 use crate::summary::Summary;
-
-/// The perfect teacher's row name.
-use rlhps_run::teacher::PERFECT;
 
 /// (labeler kind, label budget, teacher) of a label condition; `None` for PPO and the estimator.
 fn parts(condition: &str) -> Option<(&'static str, u64, &'static str)> {

@@ -30,6 +30,17 @@ fn url(run: &Run) -> String {
         .to_string()
 }
 
+/// The page's progress as the scripted person's page asks for it: (JSON, the body as sent).
+fn progress(run: &Run) -> (Value, String) {
+    let (_, body) = http(
+        &url(run),
+        "GET",
+        "/api/progress?session=script-person-1",
+        None,
+    );
+    (serde_json::from_str(&body).unwrap_or(Value::Null), body)
+}
+
 /// (creation ms, kind) of every label made, from the labeler's outbox.
 fn made(run: &Run) -> Vec<(i64, String)> {
     let path = run.dir.join("labeler-outbox.sqlite");
@@ -122,13 +133,7 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
     let st = String::from_utf8_lossy(&st.stdout).to_string();
     assert!(st.contains("agent waiting for labels:"), "{st}");
     // The page says so too: the agent waits, the labels due.
-    let (_, body) = http(
-        &url(&run),
-        "GET",
-        "/api/progress?session=script-person-1",
-        None,
-    );
-    let p: Value = serde_json::from_str(&body).unwrap_or(Value::Null);
+    let (p, body) = progress(&run);
     assert_eq!(p["agent_waiting"], Value::Bool(true), "{body}");
     assert!(p["due"].as_u64().is_some_and(|d| d >= 12), "{body}");
 
@@ -139,13 +144,7 @@ fn a_paced_agent_waits_for_its_person_and_ends_with_every_label() {
     let done = |r: &Run| r.dir.join("agent-done.json").exists();
     let slow = person(&run, 10, Duration::from_millis(900), done);
     assert_eq!(slow, 10);
-    let (_, body) = http(
-        &url(&run),
-        "GET",
-        "/api/progress?session=script-person-1",
-        None,
-    );
-    let p: Value = serde_json::from_str(&body).unwrap_or(Value::Null);
+    let (p, body) = progress(&run);
     let pace = p["secs_per_label"].as_f64().unwrap_or(f64::NAN);
     assert!((0.85..10.0).contains(&pace), "{body}");
     let left = 24 - p["labels"].as_u64().unwrap_or(0);
