@@ -4,7 +4,6 @@
 use std::path::Path;
 
 use iceoryx2::prelude::*;
-use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tracing::{info, warn};
@@ -26,6 +25,11 @@ pub struct Pipeline {
     id_base: u64,
     next_id: u64,
     rng: ChaCha8Rng,
+    /// The rollout the windows in `sent_windows` were cut from (its last agent step) and the
+    /// window starts already published from it: a window goes out once, so no two segments
+    /// (distinct ids) carry the same steps and no pair compares a clip with itself.
+    sent_from: Option<u64>,
+    sent_windows: std::collections::HashSet<usize>,
     /// Segments published.
     pub published: u64,
     /// Weight messages refused (wrong version, dims, NaN).
@@ -65,6 +69,8 @@ impl Pipeline {
             id_base: (start & 0xff_ffff_ffff) << 24,
             next_id: 0,
             rng: ChaCha8Rng::seed_from_u64(trainer.config.seed ^ start),
+            sent_from: None,
+            sent_windows: std::collections::HashSet::new(),
             published: 0,
             rejected_weights: 0,
         })
@@ -121,45 +127,39 @@ impl Pipeline {
         changed
     }
 
-    /// Cuts `segments_per_rollout` random windows of `segment_len` steps (inside one episode
-    /// where the rollout has such windows) from the last rollout and publishes them with their true returns and qpos.
-    pub fn publish_segments(&mut self, trainer: &Trainer) -> anyhow::Result<()> {
+    /// Cuts up to `segments_per_rollout` random windows of `segment_len` steps (inside one
+    /// episode where the rollout has such windows) from the last rollout and publishes them with
+    /// their true returns and qpos. A window goes out once per rollout, however often this is
+    /// called for it (the agent republishes while it waits for weights or for its person):
+    /// returns how many went out, 0 once every window of the rollout has.
+    pub fn publish_segments(&mut self, trainer: &Trainer) -> anyhow::Result<usize> {
         let raw = trainer.raw();
         let cfg = &trainer.config.agent;
         let len = cfg.segment_len;
         let n = raw.true_rewards.len();
         if n < len {
-            return Ok(());
+            return Ok(0);
         }
-        // dones: step t ended an episode -> no window may contain t and t + 1. next_end[s] is
-        // the first t >= s that ended an episode, so the window at s lies inside one episode
-        // iff next_end[s] >= s + len - 1 (an episode may end on its last step).
-        let mut next_end = vec![usize::MAX; n + 1];
-        for t in (0..n).rev() {
-            next_end[t] = if raw.done[t] { t } else { next_end[t + 1] };
+        let rollout = raw.agent_step.last().copied();
+        if self.sent_from != rollout {
+            self.sent_from = rollout;
+            self.sent_windows.clear();
         }
-        let inside: Vec<usize> = (0..=n - len)
-            .filter(|&s| next_end[s] >= s + len - 1)
-            .collect();
-        let mut sent = 0;
-        while sent < cfg.segments_per_rollout {
-            // Uniform over the windows inside one episode (a person may only see those). Early
-            // on (a falling Hopper lives ~20 steps) there may be none, and a window across a
-            // reset is still a valid clip of scored steps for the reward model and the oracle:
-            // it is flagged, and the human labeler never shows it.
-            let (s, flags) = if inside.is_empty() {
-                (
-                    self.rng.random_range(0..=n - len),
-                    wire::SEGMENT_CROSSES_RESET,
-                )
-            } else {
-                (inside[self.rng.random_range(0..inside.len())], 0)
-            };
+        let (open, flags) = open_windows(&raw.done, len, &self.sent_windows);
+        let picked = rand::seq::index::sample(
+            &mut self.rng,
+            open.len(),
+            cfg.segments_per_rollout.min(open.len()),
+        );
+        for k in picked.iter() {
+            let s = open[k];
             self.publish_window(raw, s, len, flags, trainer)?;
-            sent += 1;
+            self.sent_windows.insert(s);
         }
-        let _ = self.notifier.notify();
-        Ok(())
+        if !picked.is_empty() {
+            let _ = self.notifier.notify();
+        }
+        Ok(picked.len())
     }
 
     /// Plays `agent.explore_segments` labelling-only segments with `explorer` and publishes
@@ -265,5 +265,88 @@ impl Pipeline {
             Err(e) => warn!("publishing a segment: {e:?}"),
         }
         Ok(())
+    }
+}
+
+/// The starts of the windows of `len` steps in a rollout whose episode ends are `done` that may
+/// still go out (not in `sent`), and the flags they carry: the windows inside one episode where
+/// the rollout has any (a person may only see those), else every window, flagged
+/// [`wire::SEGMENT_CROSSES_RESET`] (early on a falling Hopper lives ~20 steps; a window across a
+/// reset is still a valid clip of scored steps for the reward model and the oracle, and the human
+/// labeler never shows it).
+fn open_windows(
+    done: &[bool],
+    len: usize,
+    sent: &std::collections::HashSet<usize>,
+) -> (Vec<usize>, u32) {
+    let n = done.len();
+    if len == 0 || n < len {
+        return (Vec::new(), 0);
+    }
+    // done[t]: step t ended an episode -> no window may contain t and t + 1. next_end[s] is the
+    // first t >= s that ended an episode, so the window at s lies inside one episode iff
+    // next_end[s] >= s + len - 1 (an episode may end on its last step).
+    let mut next_end = vec![usize::MAX; n + 1];
+    for t in (0..n).rev() {
+        next_end[t] = if done[t] { t } else { next_end[t + 1] };
+    }
+    let inside: Vec<usize> = (0..=n - len)
+        .filter(|&s| next_end[s] >= s + len - 1)
+        .collect();
+    let (candidates, flags) = if inside.is_empty() {
+        ((0..=n - len).collect(), wire::SEGMENT_CROSSES_RESET)
+    } else {
+        (inside, 0)
+    };
+    let open = candidates
+        .into_iter()
+        .filter(|s| !sent.contains(s))
+        .collect();
+    (open, flags)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::HashSet;
+
+    use super::*;
+
+    #[test]
+    fn windows_lie_inside_one_episode_where_the_rollout_has_any() {
+        // Episodes: steps 0..=3 (ends at 3), 4..=9 (ends at 9), 10..=11 (running).
+        let mut done = vec![false; 12];
+        done[3] = true;
+        done[9] = true;
+        let (open, flags) = open_windows(&done, 3, &HashSet::new());
+        assert_eq!(open, [0, 1, 4, 5, 6, 7]);
+        assert_eq!(flags, 0);
+        // No episode as long as a window: every window, flagged as crossing a reset.
+        let (open, flags) = open_windows(&done, 7, &HashSet::new());
+        assert_eq!(open, [0, 1, 2, 3, 4, 5]);
+        assert_eq!(flags, wire::SEGMENT_CROSSES_RESET);
+        assert_eq!(
+            open_windows(&done, 13, &HashSet::new()).0,
+            Vec::<usize>::new()
+        );
+    }
+
+    #[test]
+    fn a_window_goes_out_once_however_often_the_rollout_is_sampled() {
+        let done = vec![false; 40];
+        let mut sent = HashSet::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut rounds = 0;
+        loop {
+            let (open, _) = open_windows(&done, 10, &sent);
+            if open.is_empty() {
+                break;
+            }
+            for k in rand::seq::index::sample(&mut rng, open.len(), 4.min(open.len())).iter() {
+                assert!(sent.insert(open[k]), "window {} went out twice", open[k]);
+            }
+            rounds += 1;
+        }
+        assert_eq!(sent.len(), 31, "every window of the rollout went out");
+        assert_eq!(rounds, 8);
     }
 }

@@ -55,6 +55,16 @@ fn a_run_with_preset_mistake_records_the_teacher_of_every_label() {
         .collect::<Result<_, _>>()
         .unwrap();
     assert_eq!(teachers, ["mistake"]);
+    // A window of a rollout goes out once, however often the agent republishes while it waits
+    // for its first weights: no pair compares a clip with itself (a tie that would hide a flip).
+    let same: i64 = db
+        .query_row(
+            "SELECT COUNT(*) FROM preferences WHERE left_obs = right_obs",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert_eq!(same, 0, "pairs of one clip with itself");
 
     let outbox = rusqlite::Connection::open(run.dir.join("labeler-outbox.sqlite")).unwrap();
     let mut stmt = outbox
