@@ -8,7 +8,6 @@
 //! - [`policy`]: the actor-critic and its plain-Rust rollout copy.
 //! - [`rollout`]: the rollout buffer and GAE.
 //! - [`loss`]: PPO's policy and value losses (plain-slice terms, and as fused candle ops).
-//! - [`kernels`]: the matrix product and elementwise loops of the update (CPU-dispatched).
 //! - [`minibatch`]: one PPO minibatch of both networks, forward and backward, in plain Rust.
 //! - [`optim`]: Adam with global gradient-norm clipping.
 //! - [`ppo`]: the PPO learner ([`ppo::Trainer`]; its update in `ppo/update.rs`).
@@ -21,7 +20,7 @@
 pub mod checkpoint;
 pub mod explore;
 pub mod instant;
-pub mod kernels;
+
 pub mod loss;
 pub mod metrics;
 pub mod minibatch;

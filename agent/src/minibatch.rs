@@ -6,14 +6,14 @@
 //! `loss::value_loss`, autograd); the tests check losses and every gradient against it. What
 //! changes is the cost: candle spends most of a minibatch on dispatch, allocation and graph
 //! bookkeeping around a few hundred thousand multiply-adds; here every buffer is allocated once
-//! ([`Workspace`]) and the products run in [`crate::kernels`].
+//! ([`Workspace`]) and the products run in [`rlhps_shared::kernels`].
 //!
 //! Parameters are read from the optimiser's flat copy, in `ActorCritic::named_vars` order: the
 //! actor's `fc1`, `fc2`, `out` (weight, bias each, PyTorch's `[out, in]`), the critic's, then
 //! `logstd`.
 
-use crate::kernels::{self, Gemm};
 use crate::loss::{PolicyTerms, RatioStats, ValueTerms};
+use rlhps_shared::kernels::{self, Gemm};
 
 /// Index of the first critic parameter and of `logstd` in the flat list.
 const CRITIC: usize = 6;

@@ -98,7 +98,7 @@ impl Adam {
         );
         let grad_norm = grads
             .iter()
-            .map(|g| crate::kernels::sum_squares(g))
+            .map(|g| rlhps_shared::kernels::sum_squares(g))
             .sum::<f64>()
             .sqrt();
         let clip = (max_norm / (grad_norm + 1e-6)).min(1.0) as f32;
@@ -106,7 +106,7 @@ impl Adam {
         let (b1, b2) = self.betas;
         let bc1 = 1.0 - b1.powi(self.t as i32);
         let bc2_sqrt = (1.0 - b2.powi(self.t as i32)).sqrt();
-        let c = crate::kernels::AdamStep {
+        let c = rlhps_shared::kernels::AdamStep {
             clip,
             b1: b1 as f32,
             b2: b2 as f32,
@@ -115,7 +115,13 @@ impl Adam {
             eps: self.eps as f32,
         };
         for (i, g) in grads.iter().enumerate() {
-            crate::kernels::adam_update(&mut self.params[i], g, &mut self.m[i], &mut self.v[i], c);
+            rlhps_shared::kernels::adam_update(
+                &mut self.params[i],
+                g,
+                &mut self.m[i],
+                &mut self.v[i],
+                c,
+            );
         }
         StepStats { grad_norm }
     }

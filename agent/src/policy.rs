@@ -232,7 +232,7 @@ impl ActorSnapshot {
         for (i, (w, bias, inp, out)) in self.layers.iter().enumerate() {
             debug_assert_eq!(a.len(), *inp);
             b.resize(*out, 0.0);
-            crate::kernels::matvec(w, a, bias, b);
+            rlhps_shared::kernels::matvec(w, a, bias, b);
             if i < last {
                 for x in b.iter_mut() {
                     *x = fast_tanh::tanh_f32(*x);

@@ -370,7 +370,7 @@ fn bench_ppo(json: bool, robots: &[Robot], iterations: u64) -> anyhow::Result<()
             "{}",
             serde_json::to_string_pretty(&json!({
                 "benchmark": "ppo",
-                "kernels": rlhps_agent::kernels::isa_name(),
+                "kernels": rlhps_shared::kernels::isa_name(),
                 "iterations": iterations,
                 "rows": rows,
             }))?
@@ -402,7 +402,7 @@ fn bench_ppo(json: bool, robots: &[Robot], iterations: u64) -> anyhow::Result<()
         }
         println!(
             "kernels: {}; target ratio >= 0.75 (plain); candle is the update before issue 18",
-            rlhps_agent::kernels::isa_name()
+            rlhps_shared::kernels::isa_name()
         );
     }
     Ok(())
@@ -431,6 +431,12 @@ fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
         println!(
             "{:<16} {:>12.1} {:>12.1}",
             "reward weights", r.weights_latency_us_median, r.weights_latency_us_p99
+        );
+        println!(
+            "reward forward of a rollout (2048 steps, 3 members): plain {:.2} ms, candle graph {:.2} ms ({:.1}x)",
+            r.reward_forward_ms_plain,
+            r.reward_forward_ms_candle,
+            r.reward_forward_ms_candle / r.reward_forward_ms_plain
         );
     }
     Ok(())

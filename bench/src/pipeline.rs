@@ -12,6 +12,10 @@
 //! wake-ups, Hopper-sized payloads (50-step segments written in place into the loan as the agent
 //! does, the 3-member ensemble copied in from one buffer as the predictor does); the time from
 //! before the loan to after the receive.
+//!
+//! Reward forward: the agent's per-rollout evaluation of the learned reward (2048 Hopper steps
+//! through the 3-member ensemble, `RewardEnsemble::member_step_rewards`), the plain forward
+//! against candle's graph (as before issue 18), interleaved, median of each.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -45,8 +49,47 @@ pub struct PipelineReport {
     pub weights_latency_us_median: f64,
     /// Weights one-way latency, 99th percentile.
     pub weights_latency_us_p99: f64,
+    /// One rollout's learned rewards (2048 Hopper steps, 3 members), plain forward, median ms.
+    pub reward_forward_ms_plain: f64,
+    /// The same through candle's graph, median ms.
+    pub reward_forward_ms_candle: f64,
     /// PPO updates timed per run.
     pub iterations: usize,
+}
+
+/// Median milliseconds of one rollout's learned rewards, plain forward and candle graph,
+/// `rounds` of each interleaved after one warm-up of each.
+pub fn reward_forward(rounds: usize) -> anyhow::Result<(f64, f64)> {
+    use rlhps_shared::reward_net::RewardEnsemble;
+    let spec = RewardNetSpec {
+        obs_dim: 11,
+        act_dim: 3,
+        hidden: 64,
+        members: 3,
+    };
+    let net = RewardEnsemble::new(spec, 1)?;
+    let n = 2048;
+    // Deterministic inputs of a plausible scale (observations and actions of order 1).
+    let obs: Vec<f32> = (0..n * 11)
+        .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+        .collect();
+    let act: Vec<f32> = (0..n * 3)
+        .map(|i| ((i * 53 % 97) as f32 / 48.0) - 1.0)
+        .collect();
+    let (mut plain, mut graph) = (Vec::new(), Vec::new());
+    for round in 0..=rounds {
+        let t = Instant::now();
+        std::hint::black_box(net.member_step_rewards(&obs, &act, n)?);
+        let p = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        std::hint::black_box(net.member_step_rewards_graph(&obs, &act, n)?);
+        let g = t.elapsed().as_secs_f64() * 1e3;
+        if round > 0 {
+            plain.push(p);
+            graph.push(g);
+        }
+    }
+    Ok((percentile(&mut plain, 0.5), percentile(&mut graph, 0.5)))
 }
 
 fn sps_from_metrics(run: &Path) -> anyhow::Result<(f64, usize)> {
@@ -287,6 +330,7 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
     std::fs::create_dir_all(&lat_run)?;
     let (seg_med, seg_p99) = latency(&lat_run, false, 2000)?;
     let (w_med, w_p99) = latency(&lat_run, true, 300)?;
+    let (fwd_plain, fwd_candle) = reward_forward(30)?;
     let _ = std::fs::remove_dir_all(&tmp);
     Ok(PipelineReport {
         ppo_alone_sps: alone_sps,
@@ -296,6 +340,8 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
         segment_latency_us_p99: seg_p99,
         weights_latency_us_median: w_med,
         weights_latency_us_p99: w_p99,
+        reward_forward_ms_plain: fwd_plain,
+        reward_forward_ms_candle: fwd_candle,
         iterations: timed,
     })
 }

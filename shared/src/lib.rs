@@ -11,12 +11,15 @@
 //! - [`files`]: atomic JSON status files, clock; `logging`: the one log set-up (from `rlhps_run`).
 //! - [`mujoco_log`]: MuJoCo's warnings into the log.
 //! - [`fast_tanh`]: a vectorised f32 tanh for candle on CPU (autograd included).
+//! - [`kernels`]: the matrix product and elementwise loops of the small MLPs in plain Rust
+//!   (CPU-dispatched): the agent's PPO update and rollout, every process's reward forward.
 //! - [`envs`]: Hopper, Walker2d, HalfCheetah, Swimmer and Ant on mujoco-rs, Gymnasium-v5-exact.
 #![deny(missing_docs)]
 
 pub mod envs;
 pub mod fast_tanh;
 pub mod files;
+pub mod kernels;
 pub mod mujoco_log;
 pub mod reward_net;
 pub mod services;

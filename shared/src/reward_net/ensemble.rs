@@ -157,16 +157,23 @@ impl RewardEnsemble {
             return Ok(vec![Vec::new(); self.members.len()]);
         }
         let input = spec.input_dim();
-        let mut x = Vec::with_capacity(n_steps * input);
-        for t in 0..n_steps {
-            x.extend_from_slice(&obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
-            x.extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
-        }
-        let x = Tensor::from_vec(x, (n_steps, input), &Device::Cpu)?;
         let mut out = Vec::with_capacity(self.members.len());
+        let mut net = PlainForward::default();
         for member in &self.members {
-            let params = detached(member);
-            let r = forward(&params, &x)?.flatten_all()?.to_vec1::<f32>()?;
+            net.load(member, spec)?;
+            let mut r = vec![0f32; n_steps];
+            // In blocks of rows, so that the activations stay in cache.
+            for start in (0..n_steps).step_by(PLAIN_BLOCK) {
+                let rows = PLAIN_BLOCK.min(n_steps - start);
+                net.x.clear();
+                for t in start..start + rows {
+                    net.x
+                        .extend_from_slice(&obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
+                    net.x
+                        .extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
+                }
+                net.run(spec.hidden, input, rows, &mut r[start..start + rows]);
+            }
             if let Some(&bad) = r.iter().find(|v| !v.is_finite()) {
                 return Err(RewardNetError::NonFiniteResult {
                     what: "step reward",
@@ -176,6 +183,29 @@ impl RewardEnsemble {
             out.push(r);
         }
         Ok(out)
+    }
+
+    /// [`Self::member_step_rewards`] through candle's graph (the forward the trainer
+    /// differentiates), as every process evaluated it before the plain forward: kept for the
+    /// benchmark (`rlhps-bench pipeline` times both) and the tests. No input checks beyond
+    /// candle's shapes.
+    pub fn member_step_rewards_graph(
+        &self,
+        obs: &[f32],
+        act: &[f32],
+        n_steps: usize,
+    ) -> Result<Vec<Vec<f32>>, RewardNetError> {
+        let spec = &self.spec;
+        let mut x = Vec::with_capacity(n_steps * spec.input_dim());
+        for t in 0..n_steps {
+            x.extend_from_slice(&obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
+            x.extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
+        }
+        let x = Tensor::from_vec(x, (n_steps, spec.input_dim()), &Device::Cpu)?;
+        self.members
+            .iter()
+            .map(|m| Ok(forward(&detached(m), &x)?.flatten_all()?.to_vec1::<f32>()?))
+            .collect()
     }
 
     /// Per member, `[n_pairs, 2]` summed returns `[R_left, R_right]` of a batch;
@@ -206,6 +236,78 @@ impl RewardEnsemble {
             None => r,
         };
         Ok(r.sum(1)?.reshape((batch.n_pairs, 2))?)
+    }
+}
+
+/// Rows a block of [`RewardEnsemble::member_step_rewards`]' plain forward holds.
+const PLAIN_BLOCK: usize = 256;
+
+/// One member's forward without autograd, in plain Rust ([`crate::kernels`]): the same function as
+/// [`forward`] (the products' sums differ by float rounding only), without candle's per-op
+/// dispatch and allocation, which cost the agent several times the arithmetic on a rollout.
+#[derive(Default)]
+struct PlainForward {
+    /// The member's parameters: `fc1.weight` and `fc2.weight` transposed (`[in, hidden]`,
+    /// `[hidden, hidden]`), the biases and the output row as they are.
+    w1t: Vec<f32>,
+    b1: Vec<f32>,
+    w2t: Vec<f32>,
+    b2: Vec<f32>,
+    w3: Vec<f32>,
+    b3: f32,
+    /// A block's inputs (`[rows, in]`) and activations.
+    x: Vec<f32>,
+    h1: Vec<f32>,
+    h2: Vec<f32>,
+}
+
+impl PlainForward {
+    /// Takes member `vars`' parameters.
+    fn load(&mut self, vars: &[Var; 6], spec: &RewardNetSpec) -> Result<(), RewardNetError> {
+        let (hidden, input) = (spec.hidden, spec.input_dim());
+        let flat = |i: usize| -> Result<Vec<f32>, RewardNetError> {
+            Ok(vars[i].as_tensor().flatten_all()?.to_vec1::<f32>()?)
+        };
+        self.w1t.resize(input * hidden, 0.0);
+        crate::kernels::transpose(&flat(0)?, hidden, input, &mut self.w1t);
+        self.b1 = flat(1)?;
+        self.w2t.resize(hidden * hidden, 0.0);
+        crate::kernels::transpose(&flat(2)?, hidden, hidden, &mut self.w2t);
+        self.b2 = flat(3)?;
+        self.w3 = flat(4)?;
+        self.b3 = flat(5)?.first().copied().unwrap_or(0.0);
+        Ok(())
+    }
+
+    /// `r[t]` for the `rows` inputs in `self.x`.
+    fn run(&mut self, hidden: usize, input: usize, rows: usize, r: &mut [f32]) {
+        use crate::kernels::{Gemm, dot};
+        let leaky = |h: &mut [f32]| {
+            for v in h {
+                if *v < 0.0 {
+                    *v *= LEAKY_SLOPE;
+                }
+            }
+        };
+        self.h1.clear();
+        for _ in 0..rows {
+            self.h1.extend_from_slice(&self.b1);
+        }
+        Gemm::rows(rows, input, hidden)
+            .accumulate()
+            .run(&mut self.h1, &self.x, &self.w1t);
+        leaky(&mut self.h1);
+        self.h2.clear();
+        for _ in 0..rows {
+            self.h2.extend_from_slice(&self.b2);
+        }
+        Gemm::rows(rows, hidden, hidden)
+            .accumulate()
+            .run(&mut self.h2, &self.h1, &self.w2t);
+        leaky(&mut self.h2);
+        for (t, y) in r.iter_mut().enumerate().take(rows) {
+            *y = self.b3 + dot(&self.h2[t * hidden..(t + 1) * hidden], &self.w3);
+        }
     }
 }
 
@@ -288,6 +390,37 @@ mod tests {
             assert!((f64::from(per[0][t]) - r0).abs() < 1e-5);
             assert!((f64::from(per[1][t]) - r1).abs() < 1e-5);
             assert!((f64::from(mean[t]) - (r0 + r1) / 2.0).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn plain_step_rewards_equal_the_candle_graph_at_every_robot_size() {
+        // The robots' (obs, act) sizes, the default width and two others, row counts around the
+        // plain forward's block (256) and a rollout's 2048.
+        for (obs_dim, act_dim, hidden, n) in [
+            (11, 3, 64, 2048),
+            (17, 6, 64, 257),
+            (8, 2, 64, 1),
+            (105, 8, 64, 300),
+            (11, 3, 32, 255),
+            (17, 6, 96, 513),
+        ] {
+            let s = spec(obs_dim, act_dim, hidden, 3);
+            let net = RewardEnsemble::new(s.clone(), 9).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(obs_dim as u64);
+            let obs = normal_vec(&mut rng, n * obs_dim);
+            let act = normal_vec(&mut rng, n * act_dim);
+            let plain = net.member_step_rewards(&obs, &act, n).unwrap();
+            let graph = net.member_step_rewards_graph(&obs, &act, n).unwrap();
+            for (m, graph) in graph.iter().enumerate() {
+                assert_eq!(plain[m].len(), n);
+                for (t, (p, g)) in plain[m].iter().zip(graph).enumerate() {
+                    assert!(
+                        (p - g).abs() <= 1e-5 + 1e-5 * g.abs(),
+                        "{obs_dim}x{act_dim}, hidden {hidden}, member {m}, row {t}: plain {p} graph {g}"
+                    );
+                }
+            }
         }
     }
 

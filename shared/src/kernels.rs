@@ -293,8 +293,9 @@ fn matvec_body(w: &[f32], x: &[f32], bias: &[f32], y: &mut [f32]) {
 pub struct AdamStep {
     /// Gradient scale of the norm clipping.
     pub clip: f32,
-    /// beta1, beta2.
+    /// beta1.
     pub b1: f32,
+    /// beta2.
     pub b2: f32,
     /// `lr / (1 - beta1^t)`.
     pub step_size: f32,
@@ -422,7 +423,7 @@ unsafe fn tanh_avx2(x: &mut [f32]) {
 #[inline(always)]
 fn tanh_body(x: &mut [f32]) {
     for v in x.iter_mut() {
-        *v = rlhps_shared::fast_tanh::tanh_f32(*v);
+        *v = crate::fast_tanh::tanh_f32(*v);
     }
 }
 
@@ -533,10 +534,7 @@ mod tests {
     #[test]
     fn tanh_in_place_is_the_shared_fast_tanh() {
         let mut x: Vec<f32> = (-50..50).map(|i| i as f32 * 0.173).collect();
-        let want: Vec<f32> = x
-            .iter()
-            .map(|&v| rlhps_shared::fast_tanh::tanh_f32(v))
-            .collect();
+        let want: Vec<f32> = x.iter().map(|&v| crate::fast_tanh::tanh_f32(v)).collect();
         tanh_in_place(&mut x);
         for (a, b) in x.iter().zip(&want) {
             // One rounding apart at most where the FMA path fuses the polynomial's steps.
