@@ -26,6 +26,7 @@ use rlhps_shared::envs::{self, Env, Robot};
 use serde::Serialize;
 use serde_json::json;
 
+mod person;
 mod pipeline;
 mod render;
 
@@ -70,6 +71,29 @@ enum What {
         /// PPO updates to time in each run.
         #[arg(long, default_value_t = 15)]
         iterations: usize,
+    },
+    /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
+    /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
+    /// and the figures into `--out`.
+    Person {
+        /// Print the figures as one JSON object instead of a line.
+        #[arg(long)]
+        json: bool,
+        /// Seconds the scripted person takes per answer.
+        #[arg(long, default_value_t = 1.0)]
+        every: f64,
+        /// Label budget.
+        #[arg(long, default_value_t = 1400)]
+        labels: u64,
+        /// Agent steps.
+        #[arg(long, default_value_t = 1_000_000)]
+        steps: u64,
+        /// The robot.
+        #[arg(long, default_value = "hopper")]
+        robot: Robot,
+        /// Folder for timeline.csv, timeline.png and person.json.
+        #[arg(long)]
+        out: std::path::PathBuf,
     },
     /// PPO training steps per second against the bare physics ceiling.
     Ppo {
@@ -442,6 +466,46 @@ fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn bench_person(
+    json: bool,
+    every: f64,
+    labels: u64,
+    steps: u64,
+    robot: Robot,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
+    if !(every.is_finite() && every >= 0.0) {
+        anyhow::bail!("--every {every}: give the seconds per answer, 0 or more");
+    }
+    let exe = std::env::current_exe()?;
+    let bin_dir = exe.parent().context("binary folder")?.to_path_buf();
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let r = person::run(&repo, &bin_dir, robot, labels, steps, every, out)?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({"benchmark": "person", "report": r}))?
+        );
+    } else {
+        println!(
+            "{}: {} labels at {} s each, {} steps: {:.1} min of wall time, {} labels made when the agent ended, agent waited {:.1} min ({:.0} %, {} waits; its step still for {:.1} min), {} times no pair ready; {}",
+            r.robot,
+            r.labels,
+            r.every_s,
+            r.steps,
+            r.wall_s / 60.0,
+            r.labels_made,
+            r.agent_waited_s / 60.0,
+            100.0 * r.agent_waited_share,
+            r.agent_waits,
+            r.agent_stalled_s / 60.0,
+            r.times_no_pair_ready,
+            out.join("timeline.png").display()
+        );
+    }
+    Ok(())
+}
+
 #[allow(clippy::too_many_arguments)]
 fn bench_render(
     json: bool,
@@ -514,6 +578,14 @@ fn main() -> anyhow::Result<()> {
             robots,
         } => bench_render(json, frames, width, height, minutes, answer_every, robots),
         What::Pipeline { json, iterations } => bench_pipeline(json, iterations),
+        What::Person {
+            json,
+            every,
+            labels,
+            steps,
+            robot,
+            out,
+        } => bench_person(json, every, labels, steps, robot, &out),
         What::Ppo {
             json,
             robots,

@@ -109,7 +109,7 @@ pub struct PairsReport {
 
 /// The page's `host:port` and its token, from the URL the labeler prints
 /// (`http://HOST:PORT/?token=T`, or without the query when the run has no token).
-fn page(url: &str) -> (String, Option<String>) {
+pub(crate) fn page(url: &str) -> (String, Option<String>) {
     let rest = url.trim_start_matches("http://");
     let (hostport, query) = rest.split_once('/').unwrap_or((rest, ""));
     let token = query
@@ -120,7 +120,7 @@ fn page(url: &str) -> (String, Option<String>) {
     (hostport.to_string(), token)
 }
 
-fn http(
+pub(crate) fn http(
     (base, token): &(String, Option<String>),
     method: &str,
     path: &str,

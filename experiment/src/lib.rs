@@ -14,7 +14,8 @@
 //! - [`summary`]: `summary.json` of a finished run;
 //! - [`stats`]: IQM, stratified bootstrap, probability of improvement (rliable);
 //! - [`report`]: the report's markdown tables and sections;
-//! - `plot`: its PNGs (learning curves, instant rewards); `cells`: how a table writes a figure;
+//! - `plot`: its PNGs (learning curves, instant rewards; [`plot_lines`] for other figures);
+//!   `cells`: how a table writes a figure;
 //! - [`teachers`]: the report's weak-teacher table (RLHP vs RLHPS under each teacher preset).
 //! - [`levers`]: the report's lever table (a `lever-*` grid against the paper grid's defaults and PPO).
 #![deny(missing_docs)]
@@ -32,3 +33,5 @@ pub mod stats;
 pub mod status;
 pub mod summary;
 pub mod teachers;
+
+pub use plot::plot_lines;

@@ -284,3 +284,64 @@ pub(crate) fn plot_instant(
     };
     draw().map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
 }
+
+/// Lines `series` (name, points) on one chart into a PNG: a plot for figures other than learning
+/// curves (`rlhps-bench person`'s timeline).
+pub fn plot_lines(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    series: &[(String, Vec<(f64, f64)>)],
+) -> anyhow::Result<()> {
+    register_font()?;
+    let pts = series.iter().flat_map(|(_, p)| p.iter());
+    let (mut xmax, mut ymin, mut ymax) = (1e-9f64, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in pts {
+        xmax = xmax.max(x);
+        ymin = ymin.min(y);
+        ymax = ymax.max(y);
+    }
+    if !ymin.is_finite() || !ymax.is_finite() {
+        bail!("no point to plot for {title}");
+    }
+    let pad = ((ymax - ymin) * 0.05).max(1e-3);
+    let (ymin, ymax) = (ymin - pad, ymax + pad);
+    let draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 24))
+            .margin(16)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..xmax, ymin..ymax)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc(y_desc)
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 18))
+            .light_line_style(RGBColor(246, 246, 246))
+            .draw()?;
+        for (i, (name, pts)) in series.iter().enumerate() {
+            let col = color(name, i);
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(3)))?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(3))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(180, 180, 180))
+            .label_font(("sans-serif", 16))
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
+}
