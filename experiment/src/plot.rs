@@ -1,5 +1,5 @@
 //! The report's PNGs: one robot's learning curves (mean over seeds with a 95 % bootstrap band, a
-//! line per condition) and the instant-reward histograms at the start and the end of training.
+//! line per condition), the same as one panel per comparison the report states, and the instant-reward histograms at the start and the end of training.
 //! The font is embedded, so no system font is needed.
 
 use std::collections::BTreeMap;
@@ -94,15 +94,11 @@ fn register_font() -> anyhow::Result<()> {
     res
 }
 
-/// Draws one robot's learning curves into a PNG.
-pub(crate) fn plot_robot(
-    path: &Path,
-    title: &str,
-    conds: &BTreeMap<(usize, String), Vec<&Summary>>,
-    seed: u64,
-) -> anyhow::Result<()> {
-    register_font()?;
-    let curves: Vec<(String, usize, Band)> = conds
+/// Conditions' aggregated curves: (condition, runs, band).
+type Curves = Vec<(String, usize, Band)>;
+
+fn curves_of(conds: &BTreeMap<(usize, String), Vec<&Summary>>, seed: u64) -> Curves {
+    conds
         .iter()
         .enumerate()
         .map(|(i, ((_, c), runs))| {
@@ -112,7 +108,20 @@ pub(crate) fn plot_robot(
                 aggregate_curve(runs, seed.wrapping_add(i as u64)),
             )
         })
-        .collect();
+        .collect()
+}
+
+/// Draws `curves` (mean lines and their bands) on `area` with `title`, sizes scaled by `scale`
+/// (1 for a full chart).
+fn draw_curves<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    curves: &Curves,
+    scale: f64,
+) -> Result<(), Box<dyn std::error::Error>>
+where
+    DB::ErrorType: 'static,
+{
     let pts = curves.iter().flat_map(|(_, _, v)| v.iter());
     let (mut xmax, mut ymin, mut ymax) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
     for &(x, _, lo, hi) in pts {
@@ -121,59 +130,106 @@ pub(crate) fn plot_robot(
         ymax = ymax.max(hi);
     }
     if !ymin.is_finite() || !ymax.is_finite() {
-        bail!("no curve to plot for {title}");
+        return Err(format!("no curve to plot for {title}").into());
     }
     let pad = ((ymax - ymin) * 0.05).max(1.0);
     let (ymin, ymax) = (ymin - pad, ymax + pad);
+    let px = |v: f64| (v * scale).round().max(8.0) as i32;
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", px(26.0)))
+        .margin(px(16.0))
+        .x_label_area_size(px(50.0))
+        .y_label_area_size(px(80.0))
+        .build_cartesian_2d(0.0..xmax, ymin..ymax)?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .y_desc("true episodic return")
+        .x_label_formatter(&|x| {
+            if xmax >= 1e5 {
+                format!("{:.1}M", x / 1e6)
+            } else {
+                format!("{x:.0}")
+            }
+        })
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .label_style(("sans-serif", px(16.0)))
+        .axis_desc_style(("sans-serif", px(18.0)))
+        .light_line_style(RGBColor(246, 246, 246))
+        .draw()?;
+    for (i, (c, n, pts)) in curves.iter().enumerate() {
+        let col = color(c, i);
+        if pts.len() > 1 {
+            let mut band: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.3)).collect();
+            band.extend(pts.iter().rev().map(|p| (p.0, p.2)));
+            chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled())))?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.1)),
+                col.stroke_width(3),
+            ))?
+            .label(format!("{c} (n={n})"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(180, 180, 180))
+        .label_font(("sans-serif", px(16.0)))
+        .draw()?;
+    Ok(())
+}
+
+/// Draws one robot's learning curves into a PNG.
+pub(crate) fn plot_robot(
+    path: &Path,
+    title: &str,
+    conds: &BTreeMap<(usize, String), Vec<&Summary>>,
+    seed: u64,
+) -> anyhow::Result<()> {
+    register_font()?;
+    let curves = curves_of(conds, seed);
+    if curves.iter().all(|(_, _, b)| b.is_empty()) {
+        bail!("no curve to plot for {title}");
+    }
     let draw = || -> Result<(), Box<dyn std::error::Error>> {
         let root = BitMapBackend::new(path, (960, 600)).into_drawing_area();
         root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 26))
-            .margin(16)
-            .x_label_area_size(50)
-            .y_label_area_size(80)
-            .build_cartesian_2d(0.0..xmax, ymin..ymax)?;
-        chart
-            .configure_mesh()
-            .x_desc("environment steps")
-            .y_desc("true episodic return")
-            .x_label_formatter(&|x| {
-                if xmax >= 1e5 {
-                    format!("{:.1}M", x / 1e6)
-                } else {
-                    format!("{x:.0}")
-                }
-            })
-            .y_label_formatter(&|y| format!("{y:.0}"))
-            .label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .light_line_style(RGBColor(246, 246, 246))
-            .draw()?;
-        for (i, (c, n, pts)) in curves.iter().enumerate() {
-            let col = color(c, i);
-            if pts.len() > 1 {
-                let mut band: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.3)).collect();
-                band.extend(pts.iter().rev().map(|p| (p.0, p.2)));
-                chart.draw_series(std::iter::once(Polygon::new(band, col.mix(0.18).filled())))?;
-            }
-            chart
-                .draw_series(LineSeries::new(
-                    pts.iter().map(|p| (p.0, p.1)),
-                    col.stroke_width(3),
-                ))?
-                .label(format!("{c} (n={n})"))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 24, y)], col.stroke_width(3))
-                });
+        draw_curves(&root, title, &curves, 1.0)?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("drawing {}: {e}", path.display()))
+}
+
+/// Panels of one robot, each a comparison the report states (its title and its conditions' runs),
+/// drawn side by side into one PNG, three to a row: two curves a panel, so no band hides another.
+pub(crate) fn plot_panels(
+    path: &Path,
+    panels: &[(String, BTreeMap<(usize, String), Vec<&Summary>>)],
+    seed: u64,
+) -> anyhow::Result<()> {
+    register_font()?;
+    if panels.is_empty() {
+        bail!("no panel to draw into {}", path.display());
+    }
+    let cols = panels.len().min(3);
+    let rows = panels.len().div_ceil(cols);
+    let (w, h) = (560u32, 380u32);
+    let curves: Vec<(String, Curves)> = panels
+        .iter()
+        .enumerate()
+        .map(|(i, (t, c))| (t.clone(), curves_of(c, seed.wrapping_add(100 * i as u64))))
+        .collect();
+    let draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(path, (w * cols as u32, h * rows as u32)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let areas = root.split_evenly((rows, cols));
+        for ((title, c), area) in curves.iter().zip(&areas) {
+            draw_curves(area, title, c, 0.62)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(180, 180, 180))
-            .label_font(("sans-serif", 16))
-            .draw()?;
         root.present()?;
         Ok(())
     };

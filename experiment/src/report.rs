@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 
 use crate::cells::{fmt_est, order_key, robot_key, robot_title};
-use crate::plot::{InstantPanel, instant_points, plot_instant, plot_robot};
+use crate::plot::{InstantPanel, instant_points, plot_instant, plot_panels, plot_robot};
 use crate::stats::{self, REPS, SEED};
 use crate::summary::Summary;
 
@@ -261,6 +261,21 @@ fn write_grid(md: &mut String, out: &Path, grid: &str, runs: &[&Summary]) -> any
         let title = format!("{} ({grid})", robot_title(robot));
         plot_robot(&out.join(&png), &title, conds, SEED + ri as u64 * 1000)?;
         let _ = writeln!(md, "### {}\n\n![{}]({png})\n", robot_title(robot), title);
+        let panels = comparison_panels(conds);
+        if !panels.is_empty() {
+            let png = format!("{grid}-{robot}-comparisons.png");
+            plot_panels(&out.join(&png), &panels, SEED + ri as u64 * 1000)?;
+            let _ = writeln!(
+                md,
+                "Each comparison on its own ({}):\n\n![{} comparisons]({png})\n",
+                panels
+                    .iter()
+                    .map(|(t, _)| t.as_str())
+                    .collect::<Vec<_>>()
+                    .join("; "),
+                robot_title(robot)
+            );
+        }
         let _ = writeln!(
             md,
             "| condition | seeds | IQM final return [95 % CI] | mean | per seed | labels (per run) | wall (min, mean) |\n|---|---|---|---|---|---|---|"
@@ -375,6 +390,40 @@ fn write_grid(md: &mut String, out: &Path, grid: &str, runs: &[&Summary]) -> any
         }
     }
     Ok(())
+}
+
+/// The comparisons the report states for one robot's conditions, as panels of two conditions
+/// each: the fixed ones ([`COMPARISONS`]) and RLHPS against RLHP at each label budget and teacher
+/// (`rlhps-N[-T]` against `rlhp-N[-T]`). None where the robot has two conditions or fewer (its
+/// plot is already that comparison).
+fn comparison_panels<'a>(
+    conds: &BTreeMap<(usize, String), Vec<&'a Summary>>,
+) -> Vec<(String, BTreeMap<(usize, String), Vec<&'a Summary>>)> {
+    if conds.len() <= 2 {
+        return Vec::new();
+    }
+    let names: BTreeSet<&str> = conds.keys().map(|(_, c)| c.as_str()).collect();
+    let mut pairs: Vec<(String, String)> = COMPARISONS
+        .iter()
+        .map(|(x, y)| (x.to_string(), y.to_string()))
+        .collect();
+    for c in &names {
+        if let Some(rest) = c.strip_prefix("rlhps-") {
+            let pair = (c.to_string(), format!("rlhp-{rest}"));
+            if !pairs.contains(&pair) {
+                pairs.push(pair);
+            }
+        }
+    }
+    pairs
+        .into_iter()
+        .filter_map(|(x, y)| {
+            let kx = conds.get_key_value(&order_key(&x))?;
+            let ky = conds.get_key_value(&order_key(&y))?;
+            let sub = BTreeMap::from([(kx.0.clone(), kx.1.clone()), (ky.0.clone(), ky.1.clone())]);
+            Some((format!("{x} vs {y}"), sub))
+        })
+        .collect()
 }
 
 fn pairs_for(
@@ -524,6 +573,38 @@ mod tests {
     }
 
     #[test]
+    fn every_rlhps_condition_is_a_panel_against_its_rlhp_twin() {
+        let mut all = Vec::new();
+        for c in [
+            "ppo",
+            "rlhp-1400",
+            "rlhps-1400",
+            "rlhp-700-mistake",
+            "rlhps-700-mistake",
+            "rlhps-700-stoc",
+        ] {
+            all.push(summary("hopper", c, 1, 100.0));
+        }
+        let runs: Vec<&Summary> = all.iter().collect();
+        let t = table(&runs);
+        let panels = comparison_panels(&t[&robot_key("hopper")]);
+        let got: Vec<&str> = panels.iter().map(|(t, _)| t.as_str()).collect();
+        // rlhps-700-stoc has no RLHP twin in the grid: no panel.
+        assert_eq!(
+            got,
+            [
+                "rlhps-1400 vs rlhp-1400",
+                "rlhps-1400 vs ppo",
+                "rlhp-1400 vs ppo",
+                "rlhps-700-mistake vs rlhp-700-mistake"
+            ]
+        );
+        for (_, p) in &panels {
+            assert_eq!(p.len(), 2);
+        }
+    }
+
+    #[test]
     fn writes_tables_and_plots() {
         let out = std::env::temp_dir().join(format!("rlhps-exp-report-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&out);
@@ -551,7 +632,26 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("### All robots"));
-        for png in ["t-hopper.png", "t-swimmer.png"] {
+        // Three conditions a robot: each stated comparison gets its own panel too.
+        assert!(
+            text.contains("Each comparison on its own (rlhps-700 vs rlhp-700):"),
+            "{text}"
+        );
+        let panels =
+            comparison_panels(&table(&all.iter().collect::<Vec<_>>())[&robot_key("hopper")]);
+        assert_eq!(
+            panels
+                .iter()
+                .map(|(t, p)| (t.as_str(), p.len()))
+                .collect::<Vec<_>>(),
+            [("rlhps-700 vs rlhp-700", 2)]
+        );
+        for png in [
+            "t-hopper.png",
+            "t-swimmer.png",
+            "t-hopper-comparisons.png",
+            "t-swimmer-comparisons.png",
+        ] {
             let bytes = std::fs::read(out.join(png)).unwrap();
             assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         }
