@@ -94,6 +94,9 @@ fn register_font() -> anyhow::Result<()> {
     res
 }
 
+/// A panel of [`plot_panels`]: its title and its conditions' runs.
+pub(crate) type Panel<'a> = (String, BTreeMap<(usize, String), Vec<&'a Summary>>);
+
 /// Conditions' aggregated curves: (condition, runs, band).
 type Curves = Vec<(String, usize, Band)>;
 
@@ -206,11 +209,7 @@ pub(crate) fn plot_robot(
 
 /// Panels of one robot, each a comparison the report states (its title and its conditions' runs),
 /// drawn side by side into one PNG, three to a row: two curves a panel, so no band hides another.
-pub(crate) fn plot_panels(
-    path: &Path,
-    panels: &[(String, BTreeMap<(usize, String), Vec<&Summary>>)],
-    seed: u64,
-) -> anyhow::Result<()> {
+pub(crate) fn plot_panels(path: &Path, panels: &[Panel<'_>], seed: u64) -> anyhow::Result<()> {
     register_font()?;
     if panels.is_empty() {
         bail!("no panel to draw into {}", path.display());

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 
 use crate::cells::{fmt_est, order_key, robot_key, robot_title};
-use crate::plot::{InstantPanel, instant_points, plot_instant, plot_panels, plot_robot};
+use crate::plot::{InstantPanel, Panel, instant_points, plot_instant, plot_panels, plot_robot};
 use crate::stats::{self, REPS, SEED};
 use crate::summary::Summary;
 
@@ -396,9 +396,7 @@ fn write_grid(md: &mut String, out: &Path, grid: &str, runs: &[&Summary]) -> any
 /// each: the fixed ones ([`COMPARISONS`]) and RLHPS against RLHP at each label budget and teacher
 /// (`rlhps-N[-T]` against `rlhp-N[-T]`). None where the robot has two conditions or fewer (its
 /// plot is already that comparison).
-fn comparison_panels<'a>(
-    conds: &BTreeMap<(usize, String), Vec<&'a Summary>>,
-) -> Vec<(String, BTreeMap<(usize, String), Vec<&'a Summary>>)> {
+fn comparison_panels<'a>(conds: &BTreeMap<(usize, String), Vec<&'a Summary>>) -> Vec<Panel<'a>> {
     if conds.len() <= 2 {
         return Vec::new();
     }
