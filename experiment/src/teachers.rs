@@ -4,9 +4,12 @@
 //! probability that RLHPS beats RLHP under that teacher: where scaled preferences keep their
 //! advantage and where they lose it.
 //!
-//! The perfect teacher's row comes from the grid itself when it has `rlhp-N` / `rlhps-N` runs;
-//! otherwise from another grid's runs of the same conditions, robots, seeds and step budget (the
-//! paper grid runs them already: the teachers grid does not run them twice).
+//! A cell the grid did not run (the perfect teacher's, or every RLHP cell of a grid that runs
+//! scaled answers only, as `scaled-bt-robust` against its control `rlhp-robust`) comes from another
+//! grid's runs of the same condition, robot, seeds and step budget **and the same config apart
+//! from what the condition sets** ([`comparable`]): the paper grid runs the perfect teacher on the
+//! defaults already, so the teachers grid does not run it twice; a grid of another objective, query
+//! selection or loss never stands in.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write;
@@ -30,6 +33,57 @@ fn parts(condition: &str) -> Option<(&'static str, u64, &'static str)> {
             Some((kind.name(), labels, teacher.unwrap_or(PERFECT)))
         }
         _ => None,
+    }
+}
+
+/// Config keys a run's condition, robot and seed set (or that only the other labeler kind
+/// reads), left out when two runs' configs are compared: everything else must agree.
+const CONDITION_KEYS: [&str; 9] = [
+    "env",
+    "seed",
+    "agent.total_timesteps",
+    "agent.reward",
+    "labeler.kind",
+    "labeler.total_labels",
+    "labeler.teacher",
+    "labeler.scaled_rule",
+    "labeler.scaled_tau",
+];
+
+/// The config's values by dotted key (tables flattened), without [`CONDITION_KEYS`] and what
+/// lies under them; `None` where the text is not TOML.
+fn settings(config: &str) -> Option<BTreeMap<String, toml::Value>> {
+    fn walk(prefix: &str, t: &toml::Table, out: &mut BTreeMap<String, toml::Value>) {
+        for (k, v) in t {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            if CONDITION_KEYS.contains(&key.as_str()) {
+                continue;
+            }
+            match v {
+                toml::Value::Table(inner) => walk(&key, inner, out),
+                other => {
+                    out.insert(key, other.clone());
+                }
+            }
+        }
+    }
+    let table: toml::Table = config.parse().ok()?;
+    let mut out = BTreeMap::new();
+    walk("", &table, &mut out);
+    Some(out)
+}
+
+/// Whether runs of configs `a` and `b` may stand in for each other in one table: every setting
+/// both configs name, apart from what the condition sets, is equal (a setting only one of them
+/// names is one a later commit added with its default, which the other ran under unnamed).
+pub(crate) fn comparable(a: &str, b: &str) -> bool {
+    match (settings(a), settings(b)) {
+        (Some(a), Some(b)) => a.iter().all(|(k, v)| b.get(k).is_none_or(|w| w == v)),
+        _ => false,
     }
 }
 
@@ -71,9 +125,12 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
 /// runs were taken from (when not this one).
 fn cells(grid: &str, runs: &[&Summary], all: &[Summary], budget: u64) -> (Cells, BTreeSet<String>) {
     let mut cells: Cells = BTreeMap::new();
-    // The seeds and step budget of this grid's teacher runs, per robot: a borrowed perfect run
-    // must match them, so every row compares like with like.
+    // The seeds and step budget of this grid's teacher runs, per robot, and its seeds per robot
+    // and teacher: a borrowed cell must match the seeds its row ran here (the perfect row of a grid
+    // that ran no perfect teacher: those of the other teachers), so every row compares like with
+    // like.
     let mut seeds: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
+    let mut row_seeds: BTreeMap<(&str, &str), BTreeSet<u64>> = BTreeMap::new();
     let mut steps: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
     for s in runs {
         if let Some((kind, labels, teacher)) = parts(&s.condition)
@@ -85,38 +142,59 @@ fn cells(grid: &str, runs: &[&Summary], all: &[Summary], budget: u64) -> (Cells,
                 .entry((kind, teacher))
                 .or_default()
                 .push(s.final_return);
+            row_seeds
+                .entry((&s.robot, teacher))
+                .or_default()
+                .insert(s.seed);
             if teacher != PERFECT {
                 seeds.entry(&s.robot).or_default().insert(s.seed);
                 steps.entry(&s.robot).or_default().insert(s.total_timesteps);
             }
         }
     }
+    // One config of this grid's runs per robot: a borrowed run must be comparable to it.
+    let mut reference: BTreeMap<&str, &str> = BTreeMap::new();
+    for s in runs {
+        if parts(&s.condition).is_some_and(|(_, l, _)| l == budget) {
+            reference.entry(&s.robot).or_insert(&s.config);
+        }
+    }
     let mut borrowed = BTreeSet::new();
     for (robot, by) in cells.iter_mut() {
+        let (Some(seeds), Some(steps), Some(config)) = (
+            seeds.get(robot.as_str()),
+            steps.get(robot.as_str()),
+            reference.get(robot.as_str()),
+        ) else {
+            continue;
+        };
+        let wanted: BTreeSet<&'static str> = std::iter::once(PERFECT)
+            .chain(by.keys().map(|(_, t)| *t))
+            .collect();
         for kind in ["oracle", "scaled"] {
-            if by.contains_key(&(kind, PERFECT)) {
-                continue;
-            }
-            let (Some(seeds), Some(steps)) = (seeds.get(robot.as_str()), steps.get(robot.as_str()))
-            else {
-                continue;
-            };
-            let mut found: BTreeMap<u64, (&str, f64)> = BTreeMap::new();
-            for s in all.iter().filter(|s| {
-                s.grid != grid
-                    && s.robot == *robot
-                    && seeds.contains(&s.seed)
-                    && steps.contains(&s.total_timesteps)
-                    && parts(&s.condition) == Some((kind, budget, PERFECT))
-            }) {
-                // One run per seed (the first grid by name when several ran it).
-                found
-                    .entry(s.seed)
-                    .or_insert((s.grid.as_str(), s.final_return));
-            }
-            if !found.is_empty() {
-                borrowed.extend(found.values().map(|(g, _)| g.to_string()));
-                by.insert((kind, PERFECT), found.values().map(|(_, v)| *v).collect());
+            for &teacher in &wanted {
+                if by.contains_key(&(kind, teacher)) {
+                    continue;
+                }
+                let seeds = row_seeds.get(&(robot.as_str(), teacher)).unwrap_or(seeds);
+                let mut found: BTreeMap<u64, (&str, f64)> = BTreeMap::new();
+                for s in all.iter().filter(|s| {
+                    s.grid != grid
+                        && s.robot == *robot
+                        && seeds.contains(&s.seed)
+                        && steps.contains(&s.total_timesteps)
+                        && parts(&s.condition) == Some((kind, budget, teacher))
+                        && comparable(&s.config, config)
+                }) {
+                    // One run per seed (the first grid by name when several ran it).
+                    found
+                        .entry(s.seed)
+                        .or_insert((s.grid.as_str(), s.final_return));
+                }
+                if !found.is_empty() {
+                    borrowed.extend(found.values().map(|(g, _)| g.to_string()));
+                    by.insert((kind, teacher), found.values().map(|(_, v)| *v).collect());
+                }
             }
         }
     }
@@ -202,7 +280,7 @@ fn write_budget(
             String::new()
         } else {
             format!(
-                " The perfect teacher's runs are those of grid {} (same conditions, seeds and step budget).",
+                " The cells this grid did not run are those of grid {} (same conditions, seeds, step budget and config apart from the condition).",
                 borrowed
                     .iter()
                     .map(|g| format!("`{g}`"))
@@ -322,6 +400,12 @@ mod tests {
             }
             // A seed the teachers grid did not run, far off: it must not be taken.
             all.push(run("paper", robot, "rlhp-1400", 4, 1e6));
+            // The same seeds of a grid of another config (sorts before `paper`): never taken.
+            for seed in 1..=3 {
+                let mut s = run("other-objective", robot, "rlhp-1400", seed, -1e6);
+                s.config = "[agent]\nobjective = \"backflip\"\n".into();
+                all.push(s);
+            }
             all.push(run("paper", robot, "ppo", 1, 5.0));
         }
         let refs: Vec<&Summary> = all.iter().filter(|s| s.grid == "teachers").collect();
@@ -331,6 +415,7 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("are those of grid `paper`"), "{md}");
+        assert!(!md.contains("`other-objective`"), "{md}");
         // Perfect: RLHP 201..203, RLHPS 401..403 -> IQM (mean of 3) 202 and 402; RLHPS always wins.
         assert!(
             md.contains(
@@ -358,5 +443,67 @@ mod tests {
         let m = md.find("| mistake |").unwrap();
         let n = md.find("| noisy-slider |").unwrap();
         assert!(p < m && m < n);
+    }
+
+    #[test]
+    fn configs_compare_apart_from_what_the_condition_sets() {
+        let a = "env = \"hopper\"\nseed = 1\n[labeler]\nkind = \"scaled\"\ntotal_labels = 700\nscaled_rule = \"bradley-terry\"\n[labeler.teacher]\npreset = \"mistake\"\n[predictor]\nloss = \"robust\"\n";
+        let b = "env = \"hopper\"\nseed = 2\n[labeler]\nkind = \"oracle\"\ntotal_labels = 1400\n[predictor]\nloss = \"robust\"\n";
+        assert!(comparable(a, b) && comparable(b, a));
+        // Another loss, or a setting a condition does not set: not comparable.
+        let c = b.replace("robust", "soft");
+        assert!(!comparable(a, &c));
+        let d = format!("{b}[agent]\nobjective = \"backflip\"\n");
+        let e = format!("{b}[agent]\nobjective = \"forward\"\n");
+        assert!(!comparable(&d, &e));
+        // A setting one side does not name (added later, with its default): no objection.
+        assert!(comparable(&d, b));
+        assert!(!comparable("not toml [", b));
+    }
+
+    #[test]
+    fn a_scaled_only_grid_takes_every_rlhp_cell_from_its_comparable_control() {
+        let robust = "[labeler]\nscaled_rule = \"bradley-terry\"\n[predictor]\nloss = \"robust\"\n";
+        let control = "[predictor]\nloss = \"robust\"\n";
+        let mut all = Vec::new();
+        for seed in 1..=2 {
+            let s = seed as f64;
+            for (grid, cond, v, config) in [
+                ("scaled-bt-robust", "rlhps-700", 300.0, robust),
+                ("scaled-bt-robust", "rlhps-700-mistake", 250.0, robust),
+                ("rlhp-robust", "rlhp-700", 200.0, control),
+                ("rlhp-robust", "rlhp-700-mistake", 100.0, control),
+                // The paper grid's RLHP (soft loss, the defaults): not this grid's control.
+                ("paper", "rlhp-700", 1e6, ""),
+            ] {
+                // The mistake teacher on seed 1 only: the perfect row keeps both seeds.
+                if cond.ends_with("-mistake") && seed == 2 {
+                    continue;
+                }
+                let mut r = run(grid, "hopper", cond, seed, v + s);
+                r.config = config.into();
+                all.push(r);
+            }
+        }
+        let refs: Vec<&Summary> = all
+            .iter()
+            .filter(|s| s.grid == "scaled-bt-robust")
+            .collect();
+        let md = section("scaled-bt-robust", &refs, &all).unwrap();
+        assert!(md.contains("are those of grid `rlhp-robust`"), "{md}");
+        assert!(!md.contains("`paper`"), "{md}");
+        // Perfect: RLHP 201, 202 (the control's), RLHPS 301, 302; RLHPS wins on every pair.
+        let perfect = md.lines().find(|l| l.starts_with("| perfect |")).unwrap();
+        assert!(perfect.starts_with("| perfect | 20"), "{perfect}");
+        assert!(perfect.contains("| 30"), "{perfect}");
+        assert_eq!(perfect.matches("(n=2)").count(), 2, "{perfect}");
+        assert!(perfect.ends_with("| 1.00 [1.00, 1.00] |"), "{perfect}");
+        // The mistake row has its own RLHP now (not the perfect one standing in).
+        let mistake = md.lines().find(|l| l.starts_with("| mistake |")).unwrap();
+        assert!(mistake.starts_with("| mistake | 101 (n=1)"), "{mistake}");
+        assert!(
+            !mistake.ends_with('*') && !mistake.ends_with("* |"),
+            "{mistake}"
+        );
     }
 }
