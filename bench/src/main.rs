@@ -71,6 +71,10 @@ enum What {
         /// PPO updates to time in each run.
         #[arg(long, default_value_t = 15)]
         iterations: usize,
+        /// Only time the learned reward's forward of a rollout (plain against candle's graph), no
+        /// runs.
+        #[arg(long)]
+        forward_only: bool,
     },
     /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
     /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
@@ -577,7 +581,30 @@ fn main() -> anyhow::Result<()> {
             answer_every,
             robots,
         } => bench_render(json, frames, width, height, minutes, answer_every, robots),
-        What::Pipeline { json, iterations } => bench_pipeline(json, iterations),
+        What::Pipeline {
+            json,
+            iterations,
+            forward_only: true,
+        } => {
+            let (plain, candle) = pipeline::reward_forward(iterations.max(5))?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&json!({"benchmark": "reward-forward",
+                        "reward_forward_ms_plain": plain, "reward_forward_ms_candle": candle,
+                        "ratio": candle / plain}))?
+                );
+            } else {
+                println!(
+                    "reward forward of a rollout (2048 steps, 3 members): plain {plain:.2} ms, candle graph {candle:.2} ms ({:.1}x)",
+                    candle / plain
+                );
+            }
+            Ok(())
+        }
+        What::Pipeline {
+            json, iterations, ..
+        } => bench_pipeline(json, iterations),
         What::Person {
             json,
             every,
