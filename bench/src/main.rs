@@ -448,8 +448,13 @@ fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "agent SPS: PPO alone {:.0}, inside the pipeline {:.0}, ratio {:.3} (target >= 0.85; {} updates each)",
-            r.ppo_alone_sps, r.pipeline_sps, r.sps_ratio, r.iterations
+            "agent SPS: PPO alone {:.0}, inside the pipeline {:.0}, ratio {:.3} (target >= 0.95; {} updates each); with the human kind rendering {:.0}, ratio {:.3}",
+            r.ppo_alone_sps,
+            r.pipeline_sps,
+            r.sps_ratio,
+            r.iterations,
+            r.pipeline_human_sps,
+            r.human_sps_ratio
         );
         println!("{:<16} {:>12} {:>12}", "latency (us)", "median", "p99");
         println!(

@@ -168,37 +168,7 @@ fn person_until_done(
     let done = Arc::new(AtomicBool::new(false));
     let person = {
         let done = Arc::clone(&done);
-        let base = page(&url);
-        std::thread::spawn(move || -> anyhow::Result<(usize, usize, Vec<usize>, f64)> {
-            let session = "benchscriptedperson";
-            let mut rng = ChaCha8Rng::seed_from_u64(3);
-            let (mut answers, mut zero, mut ready_seen) = (0usize, 0usize, Vec::new());
-            let mut first_pair_s = f64::NAN;
-            while !done.load(Ordering::Relaxed) && (answers as u64) < labels {
-                let d = http(&base, "GET", &format!("/api/pair?session={session}"), None)?;
-                let Some(id) = d["pair"]["id"].as_str().map(str::to_string) else {
-                    if answers > 0 {
-                        zero += 1;
-                    }
-                    std::thread::sleep(Duration::from_millis(200));
-                    continue;
-                };
-                if answers == 0 {
-                    first_pair_s = start.elapsed().as_secs_f64();
-                } else {
-                    ready_seen.push(d["progress"]["ready"].as_u64().unwrap_or(0) as usize);
-                }
-                std::thread::sleep(Duration::from_secs_f64(every));
-                let body =
-                    json!({"session": session, "pair": id, "z": rng.random_range(0.0..=1.0)});
-                let r = http(&base, "POST", "/api/answer", Some(&body.to_string()))?;
-                if r["saved"] != json!(true) {
-                    bail!("answer refused: {r}");
-                }
-                answers += 1;
-            }
-            Ok((answers, zero, ready_seen, first_pair_s))
-        })
+        std::thread::spawn(move || answer_until(&url, every, labels, &done, start))
     };
     let mut samples = Vec::new();
     let finished = loop {
@@ -215,7 +185,12 @@ fn person_until_done(
     };
     done.store(true, Ordering::Relaxed);
     let last = samples.last().cloned();
-    let (answers, zero, mut ready_seen, first_pair_s) = person
+    let Answered {
+        answers,
+        no_pair_ready: zero,
+        mut ready_seen,
+        first_pair_s,
+    } = person
         .join()
         .map_err(|_| anyhow::anyhow!("the scripted person panicked"))??;
     if !finished {
@@ -257,6 +232,62 @@ fn person_until_done(
         first_pair_s,
     };
     Ok((samples, report))
+}
+
+/// What the scripted person did.
+pub(crate) struct Answered {
+    /// Answers given.
+    pub answers: usize,
+    /// Times it asked and no pair was ready (after the first pair).
+    pub no_pair_ready: usize,
+    /// Pairs ready behind the one shown, each time it asked (after the first pair).
+    pub ready_seen: Vec<usize>,
+    /// Seconds from `start` to the first pair shown (NaN: none).
+    pub first_pair_s: f64,
+}
+
+/// The scripted person on the page at `url`: asks for a pair, answers it (z uniform in [0, 1])
+/// after `every` seconds, and asks again, until `done` or `limit` answers.
+pub(crate) fn answer_until(
+    url: &str,
+    every: f64,
+    limit: u64,
+    done: &AtomicBool,
+    start: Instant,
+) -> anyhow::Result<Answered> {
+    let base = page(url);
+    let session = "benchscriptedperson";
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut a = Answered {
+        answers: 0,
+        no_pair_ready: 0,
+        ready_seen: Vec::new(),
+        first_pair_s: f64::NAN,
+    };
+    while !done.load(Ordering::Relaxed) && (a.answers as u64) < limit {
+        let d = http(&base, "GET", &format!("/api/pair?session={session}"), None)?;
+        let Some(id) = d["pair"]["id"].as_str().map(str::to_string) else {
+            if a.answers > 0 {
+                a.no_pair_ready += 1;
+            }
+            std::thread::sleep(Duration::from_millis(200));
+            continue;
+        };
+        if a.answers == 0 {
+            a.first_pair_s = start.elapsed().as_secs_f64();
+        } else {
+            a.ready_seen
+                .push(d["progress"]["ready"].as_u64().unwrap_or(0) as usize);
+        }
+        std::thread::sleep(Duration::from_secs_f64(every));
+        let body = json!({"session": session, "pair": id, "z": rng.random_range(0.0..=1.0)});
+        let r = http(&base, "POST", "/api/answer", Some(&body.to_string()))?;
+        if r["saved"] != json!(true) {
+            bail!("answer refused: {r}");
+        }
+        a.answers += 1;
+    }
+    Ok(a)
 }
 
 /// Whether the run's agent process still lives.

@@ -13,6 +13,10 @@
 //! does, the 3-member ensemble copied in from one buffer as the predictor does); the time from
 //! before the loan to after the receive.
 //!
+//! Human row: the same agent with the `human` labeler kind, its page's renderer drawing clips on
+//! the second core for a scripted person who answers each pair as soon as it is shown (`pace =
+//! "free"`: the agent's speed, not the person's).
+//!
 //! Reward forward: the agent's per-rollout evaluation of the learned reward (2048 Hopper steps
 //! through the 3-member ensemble, `RewardEnsemble::member_step_rewards`), the plain forward
 //! against candle's graph (as before issue 18), interleaved, median of each.
@@ -39,8 +43,13 @@ pub struct PipelineReport {
     pub ppo_alone_sps: f64,
     /// The agent inside the three-process run (learned reward), steps per second.
     pub pipeline_sps: f64,
-    /// pipeline / alone; target >= 0.85.
+    /// pipeline / alone; target >= 0.95.
     pub sps_ratio: f64,
+    /// The agent in the three-process run with the `human` kind (the page rendering clips for a
+    /// scripted person who answers at once, `pace = "free"`), steps per second.
+    pub pipeline_human_sps: f64,
+    /// pipeline with the human kind / alone.
+    pub human_sps_ratio: f64,
     /// Segment one-way latency, median, microseconds.
     pub segment_latency_us_median: f64,
     /// Segment one-way latency, 99th percentile.
@@ -264,6 +273,72 @@ fn wait_updates(run: &Path, n: usize, timeout: Duration) -> anyhow::Result<()> {
     }
 }
 
+/// The agent's SPS in a three-process run of `config` in `run` (`deploy/rlhps run --detach`) over
+/// `iterations` updates; with `person`, a scripted person answers on the run's page meanwhile.
+fn pipeline_sps(
+    repo: &Path,
+    bin_dir: &Path,
+    run: &Path,
+    config: &Path,
+    iterations: usize,
+    person: bool,
+) -> anyhow::Result<(f64, usize)> {
+    let out = Command::new(repo.join("deploy/rlhps"))
+        .args([
+            "run",
+            "--run",
+            run.to_str().unwrap_or_default(),
+            "--config",
+            config.to_str().unwrap_or_default(),
+            "--detach",
+        ])
+        .env("RLHPS_BIN_DIR", bin_dir)
+        .output()?;
+    if !out.status.success() {
+        bail!(
+            "deploy/rlhps run failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let answering = person.then(|| {
+        let (run, done) = (run.to_path_buf(), Arc::clone(&done));
+        std::thread::spawn(move || -> anyhow::Result<usize> {
+            let dir = rlhps_shared::dir::RunDir::new(&run);
+            let start = Instant::now();
+            let url = loop {
+                if let Some(u) = dir.read_labeler_status().and_then(|s| s.url) {
+                    break u;
+                }
+                if done.load(Ordering::Relaxed) || start.elapsed() > Duration::from_secs(120) {
+                    bail!("no page address in {}", run.display());
+                }
+                std::thread::sleep(Duration::from_millis(200));
+            };
+            Ok(crate::person::answer_until(&url, 0.0, u64::MAX, &done, start)?.answers)
+        })
+    });
+    let waited = wait_updates(run, iterations + 1, Duration::from_secs(600));
+    // The person stops first (its last request finishes while the page is up), then the run.
+    done.store(true, Ordering::Relaxed);
+    let answered = answering.map(|h| {
+        h.join()
+            .map_err(|_| anyhow::anyhow!("the scripted person panicked"))
+    });
+    let _ = Command::new(repo.join("deploy/rlhps"))
+        .args(["stop", run.to_str().unwrap_or_default()])
+        .env("RLHPS_BIN_DIR", bin_dir)
+        .output();
+    if let Some(answers) = answered {
+        eprintln!(
+            "scripted person: {} answers on the human run's page",
+            answers??
+        );
+    }
+    waited?;
+    sps_from_metrics(run)
+}
+
 /// Runs the benchmark; `bin_dir` holds the release binaries, `repo` the checkout.
 pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<PipelineReport> {
     let tmp: PathBuf =
@@ -300,31 +375,24 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
     let (alone_sps, _) = sps_from_metrics(&alone)?;
 
     // The same agent in the three-process run.
-    let pipe = tmp.join("pipe");
-    let out = Command::new(repo.join("deploy/rlhps"))
-        .args([
-            "run",
-            "--run",
-            pipe.to_str().unwrap_or_default(),
-            "--config",
-            config.to_str().unwrap_or_default(),
-            "--detach",
-        ])
-        .env("RLHPS_BIN_DIR", bin_dir)
-        .output()?;
-    if !out.status.success() {
-        bail!(
-            "deploy/rlhps run failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    let waited = wait_updates(&pipe, iterations + 1, Duration::from_secs(600));
-    let _ = Command::new(repo.join("deploy/rlhps"))
-        .args(["stop", pipe.to_str().unwrap_or_default()])
-        .env("RLHPS_BIN_DIR", bin_dir)
-        .output();
-    waited?;
-    let (pipe_sps, timed) = sps_from_metrics(&pipe)?;
+    let (pipe_sps, timed) =
+        pipeline_sps(repo, bin_dir, &tmp.join("pipe"), &config, iterations, false)?;
+    // And with a person's labeler: the page's renderer drawing clips on the second core for a
+    // scripted person who answers each pair as soon as it is shown; `pace = "free"`, so that
+    // the agent's speed is measured, not the person's.
+    let human_config = tmp.join("human.toml");
+    std::fs::write(
+        &human_config,
+        "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\npace = \"free\"\n[labeler]\nkind = \"human\"\ntotal_labels = 1400\n[labeler.human]\nport = 0\n",
+    )?;
+    let (human_sps, _) = pipeline_sps(
+        repo,
+        bin_dir,
+        &tmp.join("human"),
+        &human_config,
+        iterations,
+        true,
+    )?;
 
     let lat_run = tmp.join("latency");
     std::fs::create_dir_all(&lat_run)?;
@@ -336,6 +404,8 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
         ppo_alone_sps: alone_sps,
         pipeline_sps: pipe_sps,
         sps_ratio: pipe_sps / alone_sps,
+        pipeline_human_sps: human_sps,
+        human_sps_ratio: human_sps / alone_sps,
         segment_latency_us_median: seg_med,
         segment_latency_us_p99: seg_p99,
         weights_latency_us_median: w_med,
