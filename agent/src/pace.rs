@@ -120,6 +120,11 @@ impl Pacer {
         if self.mode == Pace::Auto && !l.person {
             return None;
         }
+        // The labeler has asked every pair of its pool: only a rollout brings new clips (early
+        // Hopper episodes are shorter than a clip, so few windows a person may see exist).
+        if l.out_of_pairs {
+            return None;
+        }
         let due = schedule.wanted_by(step.saturating_add(self.num_steps));
         (l.labels_made.saturating_add(self.slack) < due).then_some((l.labels_made, due))
     }
@@ -150,5 +155,41 @@ impl Pacer {
         if let Err(e) = dir::write_agent_pace(&self.run, &s) {
             warn!("cannot write {}: {e}", dir::AGENT_PACE);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn labeler_says(run: &Path, made: u64, out_of_pairs: bool) {
+        let status = serde_json::json!({
+            "kind": "human", "labels_made": made, "person": true, "out_of_pairs": out_of_pairs,
+        });
+        std::fs::write(run.join(dir::LABELER_STATUS), status.to_string()).unwrap();
+    }
+
+    #[test]
+    fn a_paced_agent_goes_on_when_its_labeler_has_no_pair_left_to_ask() {
+        let run = std::env::temp_dir().join(format!("rlhps-pace-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&run);
+        std::fs::create_dir_all(&run).unwrap();
+        let mut config = RunConfig::default();
+        config.agent.pace_slack = 0;
+        let mut pacer = Pacer::new(&run, &config);
+        // A person has made no label; the schedule has some due before the next rollout.
+        labeler_says(&run, 0, false);
+        assert!(pacer.must_wait(0), "behind the schedule: the agent waits");
+        // The pool has no pair left: only a rollout brings new clips, so the agent goes on.
+        labeler_says(&run, 0, true);
+        std::thread::sleep(READ_EVERY + Duration::from_millis(20));
+        assert!(!pacer.must_wait(0), "out of pairs: the agent must not wait");
+        assert_eq!(pacer.waits(), 1);
+        // New clips, still behind: it waits again.
+        labeler_says(&run, 0, false);
+        std::thread::sleep(READ_EVERY + Duration::from_millis(20));
+        assert!(pacer.must_wait(0));
+        assert_eq!(pacer.waits(), 2);
+        let _ = std::fs::remove_dir_all(&run);
     }
 }

@@ -162,16 +162,16 @@ impl Pipeline {
         Ok(picked.len())
     }
 
-    /// Plays `agent.explore_segments` labelling-only segments with `explorer` and publishes
-    /// each, flagged [`wire::SEGMENT_EXPLORE`] (and [`wire::SEGMENT_CROSSES_RESET`] where an
-    /// episode ended inside it). Returns how many.
+    /// Plays `n` labelling-only segments with `explorer` and publishes each, flagged
+    /// [`wire::SEGMENT_EXPLORE`] (and [`wire::SEGMENT_CROSSES_RESET`] where an episode ended
+    /// inside it). Returns how many.
     pub fn publish_explore(
         &mut self,
         trainer: &Trainer,
         explorer: &mut Explorer,
+        n: usize,
     ) -> anyhow::Result<usize> {
         let len = trainer.config.agent.segment_len;
-        let n = trainer.config.agent.explore_segments;
         for _ in 0..n {
             let seg = explorer.segment(trainer, len)?;
             let flags = wire::SEGMENT_EXPLORE

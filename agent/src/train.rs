@@ -206,6 +206,32 @@ const PRETRAIN_ROLLOUTS: u32 = 4;
 /// While waiting for the first weights, how often the last rollout's segments are sampled again.
 const REPUBLISH_EVERY: std::time::Duration = std::time::Duration::from_secs(2);
 
+/// While the agent waits (for its first weights, or for its person's labels) and takes no step,
+/// fresh segments for the labeler every [`REPUBLISH_EVERY`]: windows of the last rollout not sent
+/// yet, and once every one has gone out (a rollout of short early episodes has few), as many
+/// labelling-only clips of the current policy from the explorer's second environment (made here
+/// the first time it is needed; PPO never trains on its steps). Without them a person could run
+/// out of pairs while the agent waits for their labels: neither would move again.
+fn refill(
+    p: &mut Pipeline,
+    trainer: &crate::ppo::Trainer,
+    explorer: &mut Option<crate::explore::Explorer>,
+) -> anyhow::Result<()> {
+    if p.publish_segments(trainer)? > 0 {
+        return Ok(());
+    }
+    let e = match explorer {
+        Some(e) => e,
+        None => explorer.insert(
+            crate::explore::Explorer::new(&trainer.config).context("the explorer's environment")?,
+        ),
+    };
+    let n = trainer.config.agent.segments_per_rollout;
+    let sent = p.publish_explore(trainer, e, n)?;
+    tracing::debug!(sent, "labelling-only segments while the agent waits");
+    Ok(())
+}
+
 /// How a command ended, for the exit status.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Exit {
@@ -387,7 +413,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                     // labeler that subscribed late (a person's page starting its renderer, a
                     // swap) still gets segments to label.
                     if last_republish.elapsed() >= REPUBLISH_EVERY {
-                        p.publish_segments(&trainer)?;
+                        refill(p, &trainer, &mut explorer)?;
                         last_republish = Instant::now();
                     }
                     std::thread::sleep(std::time::Duration::from_millis(100));
@@ -398,9 +424,10 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                     && pacer.must_wait(trainer.global_step)
                 {
                     // Paced to a person: no steps until the labels due arrive; meanwhile new
-                    // windows of the last rollout give the page fresh pairs.
+                    // windows of the last rollout, then labelling-only clips, give the page
+                    // fresh pairs.
                     if last_republish.elapsed() >= REPUBLISH_EVERY {
-                        p.publish_segments(&trainer)?;
+                        refill(p, &trainer, &mut explorer)?;
                         last_republish = Instant::now();
                     }
                     std::thread::sleep(std::time::Duration::from_millis(100));
@@ -409,7 +436,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
                 let report = trainer.iterate_with(|t| {
                     p.publish_segments(t)?;
                     if let Some(e) = explorer.as_mut() {
-                        p.publish_explore(t, e)?;
+                        p.publish_explore(t, e, t.config.agent.explore_segments)?;
                     }
                     p.poll_weights(t);
                     Ok(())

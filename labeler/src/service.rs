@@ -192,8 +192,10 @@ impl Labeler {
         self.status.person = self.teacher.person_answers(&ctx);
         self.status.due = self.schedule.wanted_by(self.status.agent_step);
         let due = self.teacher.wanted(scheduled, &ctx) as usize;
+        let mut out_of_pairs = false;
         for _ in 0..due.min(BURST) {
             let Some((i, j)) = self.pick_pair() else {
+                out_of_pairs = true;
                 break;
             };
             let label_id: u64 = self.rng.random();
@@ -237,6 +239,19 @@ impl Labeler {
                 self.commit_and_send(&p, answer, lr, rr)?;
             }
         }
+        if out_of_pairs != self.status.out_of_pairs {
+            info!(
+                out_of_pairs,
+                pool = self.pool.len(),
+                "{}",
+                if out_of_pairs {
+                    "every pair of the pool was asked: waiting for new segments"
+                } else {
+                    "new pairs to ask"
+                }
+            );
+        }
+        self.status.out_of_pairs = out_of_pairs;
         Ok(())
     }
 

@@ -152,6 +152,9 @@ pub struct LabelerPace {
     /// A person answers now (kind human, or the estimator while its human base answers).
     #[serde(default)]
     pub person: bool,
+    /// The labeler's pool has no pair left to ask (see `LabelerStatus::out_of_pairs`).
+    #[serde(default)]
+    pub out_of_pairs: bool,
 }
 
 /// Reads the labeler's status for pacing (None: no labeler has reported yet, or unreadable).

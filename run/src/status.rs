@@ -30,6 +30,11 @@ pub struct LabelerStatus {
     /// Labels the schedule has due at the newest agent step.
     #[serde(default)]
     pub due: u64,
+    /// The teacher wanted a pair and the pool had none left that was never asked (a paced agent
+    /// then takes a rollout, which brings new clips: a person never waits on an agent that waits
+    /// on them).
+    #[serde(default)]
+    pub out_of_pairs: bool,
     /// Labels sent but not yet acknowledged.
     pub pending: u64,
     /// Segments in the pool.
