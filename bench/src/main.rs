@@ -26,6 +26,7 @@ use rlhps_shared::envs::{self, Env, Robot};
 use serde::Serialize;
 use serde_json::json;
 
+mod detached;
 mod person;
 mod pipeline;
 mod render;
@@ -436,6 +437,14 @@ fn bench_ppo(json: bool, robots: &[Robot], iterations: u64) -> anyhow::Result<()
     Ok(())
 }
 
+/// The reward forward's figures as one line.
+fn forward_line(plain_ms: f64, candle_ms: f64) -> String {
+    format!(
+        "reward forward of a rollout (2048 steps, 3 members): plain {plain_ms:.2} ms, candle graph {candle_ms:.2} ms ({:.1}x)",
+        candle_ms / plain_ms
+    )
+}
+
 fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
     let bin_dir = exe.parent().context("binary folder")?.to_path_buf();
@@ -466,10 +475,8 @@ fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
             "reward weights", r.weights_latency_us_median, r.weights_latency_us_p99
         );
         println!(
-            "reward forward of a rollout (2048 steps, 3 members): plain {:.2} ms, candle graph {:.2} ms ({:.1}x)",
-            r.reward_forward_ms_plain,
-            r.reward_forward_ms_candle,
-            r.reward_forward_ms_candle / r.reward_forward_ms_plain
+            "{}",
+            forward_line(r.reward_forward_ms_plain, r.reward_forward_ms_candle)
         );
     }
     Ok(())
@@ -600,10 +607,7 @@ fn main() -> anyhow::Result<()> {
                         "ratio": candle / plain}))?
                 );
             } else {
-                println!(
-                    "reward forward of a rollout (2048 steps, 3 members): plain {plain:.2} ms, candle graph {candle:.2} ms ({:.1}x)",
-                    candle / plain
-                );
+                println!("{}", forward_line(plain, candle));
             }
             Ok(())
         }

@@ -9,9 +9,9 @@
 //! The person's answers are random (z uniform in [0, 1]): the page never shows a clip's return, so
 //! a script cannot answer like the oracle; what is measured is the time, not what is learned.
 
-use std::io::Write;
+use std::io::{Read, Write};
+use std::net::TcpStream;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -22,9 +22,7 @@ use rand_chacha::ChaCha8Rng;
 use rlhps_shared::dir::RunDir;
 use rlhps_shared::envs::Robot;
 use serde::Serialize;
-use serde_json::json;
-
-use crate::render::{http, page};
+use serde_json::{Value, json};
 
 /// One second of the run.
 #[derive(Debug, Clone, Serialize)]
@@ -101,27 +99,10 @@ pub fn run(
     )?;
     let run = root.join("run");
     let start = Instant::now();
-    let spawned = Command::new(repo.join("deploy/rlhps"))
-        .args(["run", "--run"])
-        .arg(&run)
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--detach")
-        .env("RLHPS_BIN_DIR", bin_dir)
-        .output()?;
-    if !spawned.status.success() {
-        bail!(
-            "deploy/rlhps run: {}",
-            String::from_utf8_lossy(&spawned.stderr)
-        );
-    }
+    crate::detached::start(repo, bin_dir, &run, &cfg)?;
     let dir = RunDir::new(&run);
     let result = person_until_done(&dir, labels, steps, every, start);
-    let _ = Command::new(repo.join("deploy/rlhps"))
-        .arg("stop")
-        .arg(&run)
-        .env("RLHPS_BIN_DIR", bin_dir)
-        .output();
+    crate::detached::stop(repo, bin_dir, &run);
     let (samples, mut report) = result?;
     report.robot = robot.to_string();
     write_outputs(out, &samples, &report)?;
@@ -188,7 +169,7 @@ fn person_until_done(
     let Answered {
         answers,
         no_pair_ready: zero,
-        mut ready_seen,
+        ready_seen,
         first_pair_s,
     } = person
         .join()
@@ -202,13 +183,6 @@ fn person_until_done(
     }
     let last = last.context("no sample")?;
     let pace = dir.read_agent_pace();
-    ready_seen.sort_unstable();
-    let pick = |q: f64| {
-        ready_seen
-            .get(((ready_seen.len() as f64 - 1.0) * q).round() as usize)
-            .copied()
-            .unwrap_or(0)
-    };
     let waited = pace.as_ref().map_or(0.0, |p| p.waited_secs);
     let stalled = samples
         .windows(2)
@@ -228,10 +202,47 @@ fn person_until_done(
         agent_stalled_s: stalled,
         answers,
         times_no_pair_ready: zero,
-        ready_ahead_min_median_max: [pick(0.0), pick(0.5), pick(1.0)],
+        ready_ahead_min_median_max: min_median_max(ready_seen),
         first_pair_s,
     };
     Ok((samples, report))
+}
+
+/// The page's `host:port` and its token, from the URL the labeler prints
+/// (`http://HOST:PORT/?token=T`, or without the query when the run has no token).
+fn page(url: &str) -> (String, Option<String>) {
+    let rest = url.trim_start_matches("http://");
+    let (hostport, query) = rest.split_once('/').unwrap_or((rest, ""));
+    let token = query
+        .trim_start_matches('?')
+        .split('&')
+        .find_map(|kv| kv.strip_prefix("token="))
+        .map(str::to_string);
+    (hostport.to_string(), token)
+}
+
+fn http(
+    (base, token): &(String, Option<String>),
+    method: &str,
+    path: &str,
+    body: Option<&str>,
+) -> anyhow::Result<Value> {
+    let mut s = TcpStream::connect(base).with_context(|| format!("connecting to {base}"))?;
+    s.set_read_timeout(Some(Duration::from_secs(30)))?;
+    let body = body.unwrap_or("");
+    let auth = token
+        .as_ref()
+        .map(|t| format!("Authorization: Bearer {t}\r\n"))
+        .unwrap_or_default();
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {base}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )?;
+    let mut out = String::new();
+    s.read_to_string(&mut out)?;
+    let json = out.split("\r\n\r\n").nth(1).unwrap_or("");
+    Ok(serde_json::from_str(json).unwrap_or(Value::Null))
 }
 
 /// What the scripted person did.
@@ -288,6 +299,17 @@ pub(crate) fn answer_until(
         a.answers += 1;
     }
     Ok(a)
+}
+
+/// The minimum, median and maximum of `v` (zeros when empty).
+pub(crate) fn min_median_max(mut v: Vec<usize>) -> [usize; 3] {
+    v.sort_unstable();
+    let pick = |q: f64| {
+        v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(0)
+    };
+    [pick(0.0), pick(0.5), pick(1.0)]
 }
 
 /// Whether the run's agent process still lives.

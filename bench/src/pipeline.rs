@@ -283,23 +283,7 @@ fn pipeline_sps(
     iterations: usize,
     person: bool,
 ) -> anyhow::Result<(f64, usize)> {
-    let out = Command::new(repo.join("deploy/rlhps"))
-        .args([
-            "run",
-            "--run",
-            run.to_str().unwrap_or_default(),
-            "--config",
-            config.to_str().unwrap_or_default(),
-            "--detach",
-        ])
-        .env("RLHPS_BIN_DIR", bin_dir)
-        .output()?;
-    if !out.status.success() {
-        bail!(
-            "deploy/rlhps run failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
+    crate::detached::start(repo, bin_dir, run, config)?;
     let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let answering = person.then(|| {
         let (run, done) = (run.to_path_buf(), Arc::clone(&done));
@@ -325,10 +309,7 @@ fn pipeline_sps(
         h.join()
             .map_err(|_| anyhow::anyhow!("the scripted person panicked"))
     });
-    let _ = Command::new(repo.join("deploy/rlhps"))
-        .args(["stop", run.to_str().unwrap_or_default()])
-        .env("RLHPS_BIN_DIR", bin_dir)
-        .output();
+    crate::detached::stop(repo, bin_dir, run);
     if let Some(answers) = answered {
         eprintln!(
             "scripted person: {} answers on the human run's page",

@@ -8,19 +8,18 @@
 //!   records how many pairs were rendered and waiting ahead each time it asked (the goal: never
 //!   zero), and the labeler's median / p99 from a segment's arrival to both clips ready.
 
-use std::io::{Read, Write};
-use std::net::TcpStream;
 use std::path::Path;
-use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rlhps_render::{ClipRenderer, RenderSize};
 use rlhps_shared::envs::{Env, Robot};
 use serde::Serialize;
-use serde_json::{Value, json};
+use serde_json::Value;
+
+use crate::person::{answer_until, min_median_max};
 
 /// One robot's row of `render frames`.
 #[derive(Debug, Serialize)]
@@ -107,43 +106,6 @@ pub struct PairsReport {
     pub rendered_pairs: Value,
 }
 
-/// The page's `host:port` and its token, from the URL the labeler prints
-/// (`http://HOST:PORT/?token=T`, or without the query when the run has no token).
-pub(crate) fn page(url: &str) -> (String, Option<String>) {
-    let rest = url.trim_start_matches("http://");
-    let (hostport, query) = rest.split_once('/').unwrap_or((rest, ""));
-    let token = query
-        .trim_start_matches('?')
-        .split('&')
-        .find_map(|kv| kv.strip_prefix("token="))
-        .map(str::to_string);
-    (hostport.to_string(), token)
-}
-
-pub(crate) fn http(
-    (base, token): &(String, Option<String>),
-    method: &str,
-    path: &str,
-    body: Option<&str>,
-) -> anyhow::Result<Value> {
-    let mut s = TcpStream::connect(base).with_context(|| format!("connecting to {base}"))?;
-    s.set_read_timeout(Some(Duration::from_secs(30)))?;
-    let body = body.unwrap_or("");
-    let auth = token
-        .as_ref()
-        .map(|t| format!("Authorization: Bearer {t}\r\n"))
-        .unwrap_or_default();
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {base}\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )?;
-    let mut out = String::new();
-    s.read_to_string(&mut out)?;
-    let json = out.split("\r\n\r\n").nth(1).unwrap_or("");
-    Ok(serde_json::from_str(json).unwrap_or(Value::Null))
-}
-
 /// Runs the scripted person against a real run for `minutes`.
 pub fn pairs(repo: &Path, bin_dir: &Path, minutes: f64, every: f64) -> anyhow::Result<PairsReport> {
     let root = std::env::temp_dir().join(format!("rlhps-bench-render-{}", std::process::id()));
@@ -155,17 +117,7 @@ pub fn pairs(repo: &Path, bin_dir: &Path, minutes: f64, every: f64) -> anyhow::R
         "env = \"hopper\"\n[agent]\ntotal_timesteps = 20000000\n[labeler]\nkind = \"human\"\ntotal_labels = 1400\n[labeler.human]\nport = 0\n",
     )?;
     let run = root.join("run");
-    let out = Command::new(repo.join("deploy/rlhps"))
-        .args(["run", "--run"])
-        .arg(&run)
-        .arg("--config")
-        .arg(&cfg)
-        .arg("--detach")
-        .env("RLHPS_BIN_DIR", bin_dir)
-        .output()?;
-    if !out.status.success() {
-        bail!("deploy/rlhps run: {}", String::from_utf8_lossy(&out.stderr));
-    }
+    crate::detached::start(repo, bin_dir, &run, &cfg)?;
     let result = (|| {
         let status = || -> Value {
             std::fs::read_to_string(run.join("labeler-status.json"))
@@ -174,60 +126,29 @@ pub fn pairs(repo: &Path, bin_dir: &Path, minutes: f64, every: f64) -> anyhow::R
                 .unwrap_or(Value::Null)
         };
         let url = status()["url"].as_str().unwrap_or("").to_string();
-        let base = page(&url);
-        let session = "benchscriptedperson";
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // The scripted person answers until `minutes` have passed.
+        let done = AtomicBool::new(false);
         let start = Instant::now();
-        let mut first_pair_s = None;
-        let mut ready_seen = Vec::new();
-        let mut zero = 0;
-        while start.elapsed().as_secs_f64() < minutes * 60.0 {
-            let d = http(&base, "GET", &format!("/api/pair?session={session}"), None)?;
-            let Some(id) = d["pair"]["id"].as_str().map(str::to_string) else {
-                if first_pair_s.is_some() {
-                    zero += 1;
-                }
-                std::thread::sleep(Duration::from_millis(200));
-                continue;
-            };
-            // Ready ahead: waiting beside the one this page now shows.
-            let ready = d["progress"]["ready"].as_u64().unwrap_or(0) as usize;
-            if first_pair_s.is_none() {
-                first_pair_s = Some(start.elapsed().as_secs_f64());
-            } else {
-                ready_seen.push(ready);
-            }
-            std::thread::sleep(Duration::from_secs_f64(every));
-            let body = json!({"session": session, "pair": id, "z": rng.random_range(0.0..=1.0)});
-            let r = http(&base, "POST", "/api/answer", Some(&body.to_string()))?;
-            if r["saved"] != json!(true) {
-                bail!("answer refused: {r}");
-            }
-        }
+        let answered = std::thread::scope(|scope| {
+            let person = scope.spawn(|| answer_until(&url, every, u64::MAX, &done, start));
+            std::thread::sleep(Duration::from_secs_f64(minutes * 60.0));
+            done.store(true, Ordering::Relaxed);
+            person
+                .join()
+                .map_err(|_| anyhow::anyhow!("the scripted person panicked"))?
+        })?;
         let s = status();
-        let mut sorted = ready_seen.clone();
-        sorted.sort_unstable();
-        let pick = |q: f64| {
-            sorted
-                .get(((sorted.len() as f64 - 1.0) * q).round() as usize)
-                .copied()
-                .unwrap_or(0)
-        };
         Ok(PairsReport {
-            answers: ready_seen.len() + usize::from(first_pair_s.is_some()),
+            answers: answered.answers,
             answer_every_s: every,
-            ready_ahead_min_median_max: [pick(0.0), pick(0.5), pick(1.0)],
-            times_no_pair_ready: zero,
-            first_pair_s: first_pair_s.unwrap_or(f64::NAN),
+            ready_ahead_min_median_max: min_median_max(answered.ready_seen),
+            times_no_pair_ready: answered.no_pair_ready,
+            first_pair_s: answered.first_pair_s,
             arrival_to_ready_ms: s["arrival_to_ready_ms"].clone(),
             render_ms: s["render_ms"].clone(),
             rendered_pairs: s["rendered_pairs"].clone(),
         })
     })();
-    let _ = Command::new(repo.join("deploy/rlhps"))
-        .arg("stop")
-        .arg(&run)
-        .env("RLHPS_BIN_DIR", bin_dir)
-        .output();
+    crate::detached::stop(repo, bin_dir, &run);
     result
 }

@@ -281,32 +281,50 @@ impl PlainForward {
 
     /// `r[t]` for the `rows` inputs in `self.x`.
     fn run(&mut self, hidden: usize, input: usize, rows: usize, r: &mut [f32]) {
-        use crate::kernels::{Gemm, dot};
-        let leaky = |h: &mut [f32]| {
-            for v in h {
-                if *v < 0.0 {
-                    *v *= LEAKY_SLOPE;
-                }
-            }
-        };
-        self.h1.clear();
-        for _ in 0..rows {
-            self.h1.extend_from_slice(&self.b1);
-        }
-        Gemm::rows(rows, input, hidden)
-            .accumulate()
-            .run(&mut self.h1, &self.x, &self.w1t);
-        leaky(&mut self.h1);
-        self.h2.clear();
-        for _ in 0..rows {
-            self.h2.extend_from_slice(&self.b2);
-        }
-        Gemm::rows(rows, hidden, hidden)
-            .accumulate()
-            .run(&mut self.h2, &self.h1, &self.w2t);
-        leaky(&mut self.h2);
+        dense_leaky(
+            &mut self.h1,
+            &self.b1,
+            &self.x,
+            &self.w1t,
+            rows,
+            input,
+            hidden,
+        );
+        dense_leaky(
+            &mut self.h2,
+            &self.b2,
+            &self.h1,
+            &self.w2t,
+            rows,
+            hidden,
+            hidden,
+        );
         for (t, y) in r.iter_mut().enumerate().take(rows) {
-            *y = self.b3 + dot(&self.h2[t * hidden..(t + 1) * hidden], &self.w3);
+            *y = self.b3 + crate::kernels::dot(&self.h2[t * hidden..(t + 1) * hidden], &self.w3);
+        }
+    }
+}
+
+/// `out = LeakyReLU(x W^T + b)` for `rows` inputs `x` (`[rows, k]`), `wt` = `W^T` (`[k, n]`).
+fn dense_leaky(
+    out: &mut Vec<f32>,
+    bias: &[f32],
+    x: &[f32],
+    wt: &[f32],
+    rows: usize,
+    k: usize,
+    n: usize,
+) {
+    out.clear();
+    for _ in 0..rows {
+        out.extend_from_slice(bias);
+    }
+    crate::kernels::Gemm::rows(rows, k, n)
+        .accumulate()
+        .run(out, x, wt);
+    for v in out.iter_mut() {
+        if *v < 0.0 {
+            *v *= LEAKY_SLOPE;
         }
     }
 }
