@@ -166,7 +166,6 @@ impl Predictor {
         }
         if changed {
             self.ports.notify_acks();
-            self.count_labels()?;
         }
         Ok(changed)
     }
@@ -184,6 +183,7 @@ impl Predictor {
         };
         let ack = match outcome {
             InsertOutcome::Inserted => {
+                self.count_inserted(stored);
                 if let Ok(pair) = to_pair(stored) {
                     self.train_on(stored.label_id, pair);
                 }
@@ -263,12 +263,30 @@ impl Predictor {
         Ok(())
     }
 
-    /// The database's counts into the status.
+    /// The database's counts into the status: once at start; afterwards each insert adds itself
+    /// ([`Self::count_inserted`]). Counting the table after every batch cost a scan of every row's
+    /// overflow pages (the teacher column lies after the clips' blobs): at 1400 labels about 50k
+    /// page reads a second, a third of a core.
     fn count_labels(&mut self) -> anyhow::Result<()> {
         self.status.labels = self.db.count()?;
         self.status.by_kind = self.db.counts_by_kind()?.into_iter().collect();
         self.status.by_teacher = self.db.counts_by_teacher()?.into_iter().collect();
         Ok(())
+    }
+
+    /// One newly stored label into the status's counts.
+    fn count_inserted(&mut self, stored: &StoredPreference) {
+        self.status.labels += 1;
+        *self
+            .status
+            .by_kind
+            .entry(stored.labeler_kind.clone())
+            .or_default() += 1;
+        *self
+            .status
+            .by_teacher
+            .entry(stored.teacher.clone())
+            .or_default() += 1;
     }
 
     /// Rewrites `predictor-status.json` (a failure is logged).

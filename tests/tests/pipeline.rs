@@ -126,7 +126,26 @@ fn pipeline_moves_labels_and_weights_and_survives_kills_and_a_swap() {
     }
     let (made, db) = (made_labels(&run.dir).unwrap(), db_labels(&run.dir).unwrap());
     let pending = pending_ids(&run.dir).map(|p| p.len()).unwrap_or(0);
+    // The predictor's status counts (from the database at its restart, then one per insert)
+    // are the database's, per kind and per teacher.
+    let counted = |r: &Run| {
+        let (s, db) = (r.status("predictor-status.json"), r.db_counts());
+        ["labels", "by_kind", "by_teacher"]
+            .iter()
+            .all(|k| s[*k] == db[*k])
+    };
+    let start = std::time::Instant::now();
+    while ok && !counted(&run) && start.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let counts_equal = counted(&run);
     signal("-CONT");
+    assert!(
+        counts_equal,
+        "predictor status {} against the database {}",
+        run.status("predictor-status.json"),
+        run.db_counts()
+    );
     assert!(
         ok,
         "made but not in the database: {:?}; in the database but not made: {:?}; {pending} pending",
