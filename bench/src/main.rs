@@ -76,6 +76,9 @@ enum What {
         /// runs.
         #[arg(long)]
         forward_only: bool,
+        /// Only time the segment and weights latencies (woken and polled receivers), no runs.
+        #[arg(long, conflicts_with = "forward_only")]
+        latency_only: bool,
     },
     /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
     /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
@@ -465,14 +468,23 @@ fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
             r.pipeline_human_sps,
             r.human_sps_ratio
         );
-        println!("{:<16} {:>12} {:>12}", "latency (us)", "median", "p99");
         println!(
-            "{:<16} {:>12.1} {:>12.1}",
-            "segments", r.segment_latency_us_median, r.segment_latency_us_p99
+            "{:<16} {:>12} {:>12} {:>14}",
+            "latency (us)", "median", "p99", "p99 polled"
         );
         println!(
-            "{:<16} {:>12.1} {:>12.1}",
-            "reward weights", r.weights_latency_us_median, r.weights_latency_us_p99
+            "{:<16} {:>12.1} {:>12.1} {:>14.1}",
+            "segments",
+            r.segment_latency_us_median,
+            r.segment_latency_us_p99,
+            r.segment_latency_us_p99_polled
+        );
+        println!(
+            "{:<16} {:>12.1} {:>12.1} {:>14.1}",
+            "reward weights",
+            r.weights_latency_us_median,
+            r.weights_latency_us_p99,
+            r.weights_latency_us_p99_polled
         );
         println!(
             "{}",
@@ -597,6 +609,7 @@ fn main() -> anyhow::Result<()> {
             json,
             iterations,
             forward_only: true,
+            ..
         } => {
             let (plain, candle) = pipeline::reward_forward(iterations.max(5))?;
             if json {
@@ -608,6 +621,33 @@ fn main() -> anyhow::Result<()> {
                 );
             } else {
                 println!("{}", forward_line(plain, candle));
+            }
+            Ok(())
+        }
+        What::Pipeline {
+            json,
+            latency_only: true,
+            ..
+        } => {
+            let dir = std::env::temp_dir().join(format!("rlhps-latency-{}", std::process::id()));
+            let lat = pipeline::latencies(&dir);
+            let _ = std::fs::remove_dir_all(&dir);
+            let lat = lat?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&json!({"benchmark": "latency", "report": lat}))?
+                );
+            } else {
+                println!(
+                    "latency (us): segments median {:.1} p99 {:.1} (polled p99 {:.1}); weights median {:.1} p99 {:.1} (polled p99 {:.1})",
+                    lat.segment_us_median,
+                    lat.segment_us_p99,
+                    lat.segment_us_p99_polled,
+                    lat.weights_us_median,
+                    lat.weights_us_p99,
+                    lat.weights_us_p99_polled
+                );
             }
             Ok(())
         }

@@ -11,7 +11,9 @@
 //! and `weights_subscriber`, as the agent, labeler and predictor open them) with their event
 //! wake-ups, Hopper-sized payloads (50-step segments written in place into the loan as the agent
 //! does, the 3-member ensemble copied in from one buffer as the predictor does); the time from
-//! before the loan to after the receive.
+//! before the loan to after the receive. Each is measured twice: with the receiver asleep on the
+//! service's event as the labeler and the agent wait (the figures that count), and with it
+//! spinning on `receive()`, which leaves out the operating system's wake-up of a sleeping thread.
 //!
 //! Human row: the same agent with the `human` labeler kind, its page's renderer drawing clips on
 //! the second core for a scripted person who answers each pair as soon as it is shown (`pace =
@@ -58,6 +60,10 @@ pub struct PipelineReport {
     pub weights_latency_us_median: f64,
     /// Weights one-way latency, 99th percentile.
     pub weights_latency_us_p99: f64,
+    /// Segment latency p99 with the receiver spinning on `receive()` (no event wake-up).
+    pub segment_latency_us_p99_polled: f64,
+    /// Weights latency p99 with the receiver spinning.
+    pub weights_latency_us_p99_polled: f64,
     /// One rollout's learned rewards (2048 Hopper steps, 3 members), plain forward, median ms.
     pub reward_forward_ms_plain: f64,
     /// The same through candle's graph, median ms.
@@ -124,7 +130,46 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
     v[((v.len() - 1) as f64 * p).round() as usize]
 }
 
-fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)> {
+/// One-way latencies through the real ports, microseconds (the JSON field names of
+/// `bench pipeline --latency-only`).
+#[derive(Serialize)]
+pub struct Latencies {
+    /// Segments (Hopper-sized, 50 steps), the receiver woken by the service's event: median.
+    pub segment_us_median: f64,
+    /// The same, 99th percentile.
+    pub segment_us_p99: f64,
+    /// Segments, the receiver spinning on `receive()`: 99th percentile.
+    pub segment_us_p99_polled: f64,
+    /// Reward weights (the 3-member Hopper ensemble), woken by the event: median.
+    pub weights_us_median: f64,
+    /// The same, 99th percentile.
+    pub weights_us_p99: f64,
+    /// Weights, the receiver spinning: 99th percentile.
+    pub weights_us_p99_polled: f64,
+}
+
+/// Segment and weights latencies on a fresh service under `dir`: 2,000 segments and 300 weights
+/// messages, each once with the receiver woken by its event and once spinning.
+pub fn latencies(dir: &Path) -> anyhow::Result<Latencies> {
+    std::fs::create_dir_all(dir)?;
+    let (segment_us_median, segment_us_p99) = latency(dir, false, 2000, false)?;
+    let (weights_us_median, weights_us_p99) = latency(dir, true, 300, false)?;
+    let (_, segment_us_p99_polled) = latency(dir, false, 2000, true)?;
+    let (_, weights_us_p99_polled) = latency(dir, true, 300, true)?;
+    Ok(Latencies {
+        segment_us_median,
+        segment_us_p99,
+        segment_us_p99_polled,
+        weights_us_median,
+        weights_us_p99,
+        weights_us_p99_polled,
+    })
+}
+
+/// One-way latency of `count` messages, median and p99 in microseconds. `polled`: the receiver
+/// spins on `receive()` instead of sleeping on the service's event (what is left is the
+/// transport's own time, without the operating system's wake-up of a sleeping thread).
+fn latency(run: &Path, weights: bool, count: usize, polled: bool) -> anyhow::Result<(f64, f64)> {
     let (obs, act, nq) = Robot::Hopper.dims();
     let spec = RewardNetSpec {
         obs_dim: obs,
@@ -160,7 +205,11 @@ fn latency(run: &Path, weights: bool, count: usize) -> anyhow::Result<(f64, f64)
             ($sub:expr) => {
                 ready_rx.store(1, Ordering::SeqCst);
                 while out.len() < count && Instant::now() < deadline {
-                    let _ = listener.timed_wait(|_| {}, Duration::from_millis(10));
+                    if polled {
+                        std::hint::spin_loop();
+                    } else {
+                        let _ = listener.timed_wait(|_| {}, Duration::from_millis(10));
+                    }
                     while let Ok(Some(s)) = $sub.receive() {
                         let i = s.payload()[0] as usize;
                         let now = base.elapsed().as_nanos() as u64;
@@ -375,10 +424,7 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
         true,
     )?;
 
-    let lat_run = tmp.join("latency");
-    std::fs::create_dir_all(&lat_run)?;
-    let (seg_med, seg_p99) = latency(&lat_run, false, 2000)?;
-    let (w_med, w_p99) = latency(&lat_run, true, 300)?;
+    let lat = latencies(&tmp.join("latency"))?;
     let (fwd_plain, fwd_candle) = reward_forward(30)?;
     let _ = std::fs::remove_dir_all(&tmp);
     Ok(PipelineReport {
@@ -387,10 +433,12 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
         sps_ratio: pipe_sps / alone_sps,
         pipeline_human_sps: human_sps,
         human_sps_ratio: human_sps / alone_sps,
-        segment_latency_us_median: seg_med,
-        segment_latency_us_p99: seg_p99,
-        weights_latency_us_median: w_med,
-        weights_latency_us_p99: w_p99,
+        segment_latency_us_median: lat.segment_us_median,
+        segment_latency_us_p99: lat.segment_us_p99,
+        weights_latency_us_median: lat.weights_us_median,
+        weights_latency_us_p99: lat.weights_us_p99,
+        segment_latency_us_p99_polled: lat.segment_us_p99_polled,
+        weights_latency_us_p99_polled: lat.weights_us_p99_polled,
         reward_forward_ms_plain: fwd_plain,
         reward_forward_ms_candle: fwd_candle,
         iterations: timed,
