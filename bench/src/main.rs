@@ -79,6 +79,10 @@ enum What {
         /// Only time the segment and weights latencies (woken and polled receivers), no runs.
         #[arg(long, conflicts_with = "forward_only")]
         latency_only: bool,
+        /// Only time one predictor round (4 epochs over 1,120 Hopper pairs, the 3-member
+        /// ensemble) on candle's graph and on the plain engine, no runs.
+        #[arg(long, conflicts_with_all = ["forward_only", "latency_only"])]
+        round_only: bool,
     },
     /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
     /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
@@ -621,6 +625,28 @@ fn main() -> anyhow::Result<()> {
                 );
             } else {
                 println!("{}", forward_line(plain, candle));
+            }
+            Ok(())
+        }
+        What::Pipeline {
+            json,
+            iterations,
+            round_only: true,
+            ..
+        } => {
+            let (candle, plain) = pipeline::predictor_round(1120, 4, iterations.clamp(1, 5))?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&json!({"benchmark": "predictor-round",
+                        "round_s_candle": candle, "round_s_plain": plain,
+                        "ratio": candle / plain}))?
+                );
+            } else {
+                println!(
+                    "predictor round (4 epochs, 1,120 Hopper pairs, 3 members): candle {candle:.2} s, plain {plain:.2} s ({:.1}x)",
+                    candle / plain
+                );
             }
             Ok(())
         }

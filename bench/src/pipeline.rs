@@ -107,6 +107,55 @@ pub fn reward_forward(rounds: usize) -> anyhow::Result<(f64, f64)> {
     Ok((percentile(&mut plain, 0.5), percentile(&mut graph, 0.5)))
 }
 
+/// Seconds of one predictor round (`epochs` epochs over `pairs` Hopper pairs of 50-step clips,
+/// 3 members of 64 hidden, minibatches of 64, the soft loss) on each engine: `(candle, plain)`,
+/// the median of `rounds` rounds each, interleaved.
+pub fn predictor_round(pairs: usize, epochs: usize, rounds: usize) -> anyhow::Result<(f64, f64)> {
+    use rand::SeedableRng;
+    use rlhps_shared::config::TrainingEngine;
+    use rlhps_shared::reward_net::{Clip, EnsembleTrainer, LabelLoss, LabeledPair};
+    let spec = RewardNetSpec {
+        obs_dim: 11,
+        act_dim: 3,
+        hidden: 64,
+        members: 3,
+    };
+    let (len, mut k) = (50, 0usize);
+    let mut value = || {
+        k += 1;
+        ((k * 37 % 101) as f32 / 50.0) - 1.0
+    };
+    let mut clip = || -> anyhow::Result<Clip> {
+        let obs = (0..len * 11).map(|_| value()).collect();
+        let act = (0..len * 3).map(|_| value()).collect();
+        Ok(Clip::new(obs, act, len, 11, 3)?)
+    };
+    let data: Vec<LabeledPair> = (0..pairs)
+        .map(|i| Ok(LabeledPair::new(clip()?, clip()?, (i % 2) as f32)?))
+        .collect::<anyhow::Result<_>>()?;
+    let refs: Vec<&LabeledPair> = data.iter().collect();
+    let mut times = [Vec::new(), Vec::new()];
+    for round in 0..=rounds {
+        for (e, engine) in [TrainingEngine::Candle, TrainingEngine::Plain]
+            .into_iter()
+            .enumerate()
+        {
+            let mut trainer = EnsembleTrainer::new(spec.clone(), 1, 3e-4, LabelLoss::Soft)?;
+            trainer.set_engine(engine);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(round as u64);
+            let t = Instant::now();
+            for _ in 0..epochs {
+                trainer.train_epoch(&refs, 64, &mut rng)?;
+            }
+            if round > 0 {
+                times[e].push(t.elapsed().as_secs_f64());
+            }
+        }
+    }
+    let [mut candle, mut plain] = times;
+    Ok((percentile(&mut candle, 0.5), percentile(&mut plain, 0.5)))
+}
+
 fn sps_from_metrics(run: &Path) -> anyhow::Result<(f64, usize)> {
     let text = std::fs::read_to_string(run.join("metrics.csv"))
         .with_context(|| format!("reading {}/metrics.csv", run.display()))?;

@@ -77,6 +77,7 @@ impl Training {
             None => EnsembleTrainer::new(spec.clone(), config.seed, p.learning_rate, loss)?,
         };
         trainer.set_weight_decay(p.weight_decay)?;
+        trainer.set_engine(p.engine);
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7072_6564);
         let (mut train, mut val): (Vec<LabeledPair>, Vec<LabeledPair>) = (Vec::new(), Vec::new());
         while !stop.load(Ordering::Relaxed) {

@@ -564,6 +564,24 @@ mod tests {
     }
 
     #[test]
+    fn the_training_engine_parses_round_trips_and_names_its_choices() {
+        assert_eq!(
+            RunConfig::default().predictor.engine,
+            TrainingEngine::Candle
+        );
+        let c = RunConfig::parse("[predictor]\nengine = \"plain\"\n", "x").unwrap();
+        assert_eq!(c.predictor.engine, TrainingEngine::Plain);
+        assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+        let e = RunConfig::parse("[predictor]\nengine = \"gpu\"\n", "x")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("gpu") && e.contains("candle") && e.contains("plain"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn scaled_rules_and_losses_round_trip_and_bad_values_are_refused() {
         for rule in ScaledRule::ALL {
             for loss in LabelLossKind::ALL {

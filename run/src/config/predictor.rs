@@ -21,6 +21,20 @@ pub enum LabelLossKind {
     Robust,
 }
 
+/// How the predictor computes a training step (`[predictor] engine`): the same maths either way
+/// (`rlhps_shared::reward_net::EnsembleTrainer`'s tests compare them), at different speeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrainingEngine {
+    /// candle's autograd graph and `AdamW` (every run before the plain step existed).
+    #[default]
+    Candle,
+    /// The forward, the loss's gradient, the backward and AdamW in plain Rust on the agent's
+    /// kernels. A round takes a fraction of candle's time, so the predictor trains more rounds
+    /// in the same wall time: a change of learning that a grid measures before it is a default.
+    Plain,
+}
+
 impl LabelLossKind {
     /// Every loss.
     pub const ALL: [LabelLossKind; 4] = [
@@ -79,6 +93,8 @@ pub struct PredictorConfig {
     /// Decoupled weight decay of every member's Adam (AdamW: each step also shrinks every
     /// parameter by `learning_rate * weight_decay` of itself), >= 0; 0 is plain Adam.
     pub weight_decay: f64,
+    /// How a training step is computed: candle (the default) or plain.
+    pub engine: TrainingEngine,
 }
 
 impl Default for PredictorConfig {
@@ -95,6 +111,7 @@ impl Default for PredictorConfig {
             val_fraction: 0.2,
             min_labels: 16,
             weight_decay: 0.0,
+            engine: TrainingEngine::Candle,
         }
     }
 }

@@ -306,7 +306,7 @@ impl PlainForward {
 }
 
 /// `out = LeakyReLU(x W^T + b)` for `rows` inputs `x` (`[rows, k]`), `wt` = `W^T` (`[k, n]`).
-fn dense_leaky(
+pub(super) fn dense_leaky(
     out: &mut Vec<f32>,
     bias: &[f32],
     x: &[f32],

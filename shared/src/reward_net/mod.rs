@@ -67,6 +67,7 @@
 mod clip;
 mod ensemble;
 mod loss;
+mod plain;
 mod spec;
 #[cfg(test)]
 mod test_util;
