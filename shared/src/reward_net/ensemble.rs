@@ -156,33 +156,30 @@ impl RewardEnsemble {
         if n_steps == 0 {
             return Ok(vec![Vec::new(); self.members.len()]);
         }
-        let input = spec.input_dim();
-        let mut out = Vec::with_capacity(self.members.len());
         let mut net = PlainForward::default();
-        for member in &self.members {
-            net.load(member, spec)?;
-            let mut r = vec![0f32; n_steps];
-            // In blocks of rows, so that the activations stay in cache.
-            for start in (0..n_steps).step_by(PLAIN_BLOCK) {
-                let rows = PLAIN_BLOCK.min(n_steps - start);
-                net.x.clear();
-                for t in start..start + rows {
-                    net.x
-                        .extend_from_slice(&obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
-                    net.x
-                        .extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
-                }
-                net.run(spec.hidden, input, rows, &mut r[start..start + rows]);
-            }
-            if let Some(&bad) = r.iter().find(|v| !v.is_finite()) {
-                return Err(RewardNetError::NonFiniteResult {
-                    what: "step reward",
-                    value: f64::from(bad),
-                });
-            }
-            out.push(r);
-        }
-        Ok(out)
+        self.members
+            .iter()
+            .map(|member| net.rewards(member, spec, obs, act, n_steps))
+            .collect()
+    }
+
+    /// Member `member`'s per-step rewards by the plain forward (no input checks: the callers
+    /// hold validated clips).
+    pub(super) fn one_member_step_rewards(
+        &self,
+        member: usize,
+        obs: &[f32],
+        act: &[f32],
+        n_steps: usize,
+    ) -> Result<Vec<f32>, RewardNetError> {
+        let vars = self
+            .members
+            .get(member)
+            .ok_or(RewardNetError::InvalidSetting {
+                what: "member index",
+                value: member as f64,
+            })?;
+        PlainForward::default().rewards(vars, &self.spec, obs, act, n_steps)
     }
 
     /// [`Self::member_step_rewards`] through candle's graph (the forward the trainer
@@ -277,6 +274,39 @@ impl PlainForward {
         self.w3 = flat(4)?;
         self.b3 = flat(5)?.first().copied().unwrap_or(0.0);
         Ok(())
+    }
+
+    /// Member `vars`' reward of each of `n_steps` steps, in blocks of rows so that the
+    /// activations stay in cache; a non-finite reward is an error.
+    fn rewards(
+        &mut self,
+        vars: &[Var; 6],
+        spec: &RewardNetSpec,
+        obs: &[f32],
+        act: &[f32],
+        n_steps: usize,
+    ) -> Result<Vec<f32>, RewardNetError> {
+        self.load(vars, spec)?;
+        let input = spec.input_dim();
+        let mut r = vec![0f32; n_steps];
+        for start in (0..n_steps).step_by(PLAIN_BLOCK) {
+            let rows = PLAIN_BLOCK.min(n_steps - start);
+            self.x.clear();
+            for t in start..start + rows {
+                self.x
+                    .extend_from_slice(&obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
+                self.x
+                    .extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
+            }
+            self.run(spec.hidden, input, rows, &mut r[start..start + rows]);
+        }
+        if let Some(&bad) = r.iter().find(|v| !v.is_finite()) {
+            return Err(RewardNetError::NonFiniteResult {
+                what: "step reward",
+                value: f64::from(bad),
+            });
+        }
+        Ok(r)
     }
 
     /// `r[t]` for the `rows` inputs in `self.x`.

@@ -108,6 +108,24 @@ impl EnsembleTrainer {
         let members = self.ensemble.members.len();
         let mut trust = Vec::with_capacity(pairs.len());
         let all: Vec<usize> = (0..pairs.len()).collect();
+        if self.engine == TrainingEngine::Plain {
+            for idx in all.chunks(EVAL_CHUNK) {
+                let mut p_left = vec![0f64; idx.len()];
+                for member in 0..members {
+                    for (p, [l, r]) in p_left
+                        .iter_mut()
+                        .zip(self.plain_returns(member, pairs, idx)?)
+                    {
+                        *p += sigmoid(f64::from(l) - f64::from(r));
+                    }
+                }
+                trust.extend(idx.iter().zip(&p_left).map(|(&i, &p)| {
+                    let kl = binary_kl(f64::from(pairs[i].z), p / members as f64);
+                    if kl <= bound { 1.0 } else { 0.0 }
+                }));
+            }
+            return Ok(Some(trust));
+        }
         for idx in all.chunks(EVAL_CHUNK) {
             let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss, None)?;
             let mut p_left = vec![0f64; batch.n_pairs];
@@ -266,6 +284,37 @@ impl EnsembleTrainer {
             return Ok(0.0);
         }
         Ok(total / count as f64)
+    }
+
+    /// `[R_left, R_right]` of `pairs[idx]` under member `member`, by the plain forward (the
+    /// plain engine's robust trust: the same returns as candle's within float rounding).
+    fn plain_returns(
+        &self,
+        member: usize,
+        pairs: &[&LabeledPair],
+        idx: &[usize],
+    ) -> Result<Vec<[f32; 2]>, RewardNetError> {
+        let clips = || idx.iter().flat_map(|&i| [&pairs[i].left, &pairs[i].right]);
+        let (mut obs, mut act) = (Vec::new(), Vec::new());
+        for c in clips() {
+            obs.extend_from_slice(&c.obs);
+            act.extend_from_slice(&c.act);
+        }
+        let steps: usize = clips().map(|c| c.len).sum();
+        let r = self
+            .ensemble
+            .one_member_step_rewards(member, &obs, &act, steps)?;
+        let mut returns = Vec::with_capacity(idx.len());
+        let mut at = 0;
+        let mut sums = clips().map(|c| {
+            let s: f32 = r[at..at + c.len].iter().sum();
+            at += c.len;
+            s
+        });
+        while let (Some(l), Some(r)) = (sums.next(), sums.next()) {
+            returns.push([l, r]);
+        }
+        Ok(returns)
     }
 
     /// Sets how a step is computed (before the first epoch: the two engines keep their own Adam
