@@ -83,6 +83,10 @@ enum What {
         /// ensemble) on candle's graph and on the plain engine, no runs.
         #[arg(long, conflicts_with_all = ["forward_only", "latency_only"])]
         round_only: bool,
+        /// The predictor's training engine in the three-process runs: candle (the default) or
+        /// plain.
+        #[arg(long, default_value = "candle")]
+        engine: EngineArg,
     },
     /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
     /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
@@ -452,11 +456,31 @@ fn forward_line(plain_ms: f64, candle_ms: f64) -> String {
     )
 }
 
-fn bench_pipeline(json: bool, iterations: usize) -> anyhow::Result<()> {
+/// `--engine` of `bench pipeline`.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum EngineArg {
+    Candle,
+    Plain,
+}
+
+impl From<EngineArg> for rlhps_shared::config::TrainingEngine {
+    fn from(e: EngineArg) -> Self {
+        match e {
+            EngineArg::Candle => Self::Candle,
+            EngineArg::Plain => Self::Plain,
+        }
+    }
+}
+
+fn bench_pipeline(
+    json: bool,
+    iterations: usize,
+    engine: rlhps_shared::config::TrainingEngine,
+) -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
     let bin_dir = exe.parent().context("binary folder")?.to_path_buf();
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let r = pipeline::run(&repo, &bin_dir, iterations)?;
+    let r = pipeline::run(&repo, &bin_dir, iterations, engine)?;
     if json {
         println!(
             "{}",
@@ -678,8 +702,11 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         What::Pipeline {
-            json, iterations, ..
-        } => bench_pipeline(json, iterations),
+            json,
+            iterations,
+            engine,
+            ..
+        } => bench_pipeline(json, iterations, engine.into()),
         What::Person {
             json,
             every,

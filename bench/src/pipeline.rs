@@ -70,6 +70,8 @@ pub struct PipelineReport {
     pub reward_forward_ms_candle: f64,
     /// PPO updates timed per run.
     pub iterations: usize,
+    /// The predictor's training engine in the three-process runs.
+    pub predictor_engine: rlhps_shared::config::TrainingEngine,
 }
 
 /// Median milliseconds of one rollout's learned rewards, plain forward and candle graph,
@@ -419,7 +421,16 @@ fn pipeline_sps(
 }
 
 /// Runs the benchmark; `bin_dir` holds the release binaries, `repo` the checkout.
-pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<PipelineReport> {
+pub fn run(
+    repo: &Path,
+    bin_dir: &Path,
+    iterations: usize,
+    engine: rlhps_shared::config::TrainingEngine,
+) -> anyhow::Result<PipelineReport> {
+    let predictor = match engine {
+        rlhps_shared::config::TrainingEngine::Candle => "",
+        rlhps_shared::config::TrainingEngine::Plain => "[predictor]\nengine = \"plain\"\n",
+    };
     let tmp: PathBuf =
         std::env::temp_dir().join(format!("rlhps-bench-pipeline-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
@@ -427,7 +438,9 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
     let config = tmp.join("bench.toml");
     std::fs::write(
         &config,
-        "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\n[labeler]\nkind = \"oracle\"\ntotal_labels = 1400\n",
+        format!(
+            "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\n[labeler]\nkind = \"oracle\"\ntotal_labels = 1400\n{predictor}"
+        ),
     )?;
 
     // PPO alone.
@@ -462,7 +475,9 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
     let human_config = tmp.join("human.toml");
     std::fs::write(
         &human_config,
-        "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\npace = \"free\"\n[labeler]\nkind = \"human\"\ntotal_labels = 1400\n[labeler.human]\nport = 0\n",
+        format!(
+            "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\npace = \"free\"\n[labeler]\nkind = \"human\"\ntotal_labels = 1400\n[labeler.human]\nport = 0\n{predictor}"
+        ),
     )?;
     let (human_sps, _) = pipeline_sps(
         repo,
@@ -491,5 +506,6 @@ pub fn run(repo: &Path, bin_dir: &Path, iterations: usize) -> anyhow::Result<Pip
         reward_forward_ms_plain: fwd_plain,
         reward_forward_ms_candle: fwd_candle,
         iterations: timed,
+        predictor_engine: engine,
     })
 }
