@@ -372,6 +372,23 @@ impl EnsembleTrainer {
         }
         let members = self.ensemble.members.len();
         let mut correct = 0usize;
+        if self.engine == TrainingEngine::Plain {
+            for idx in decided.chunks(EVAL_CHUNK) {
+                let mut p_left = vec![0f64; idx.len()];
+                for member in 0..members {
+                    let returns = self.plain_returns(member, pairs, idx)?;
+                    for (p, [l, r]) in p_left.iter_mut().zip(returns) {
+                        *p += sigmoid(f64::from(l) - f64::from(r));
+                    }
+                }
+                correct += idx
+                    .iter()
+                    .zip(&p_left)
+                    .filter(|&(&i, &p)| (p / members as f64 > 0.5) == (pairs[i].z > 0.5))
+                    .count();
+            }
+            return Ok(correct as f64 / decided.len() as f64);
+        }
         for idx in decided.chunks(EVAL_CHUNK) {
             let batch = build_batch(&self.ensemble.spec, pairs, idx, self.loss, None)?;
             let mut p_left = vec![0f64; batch.n_pairs];
@@ -616,6 +633,10 @@ mod tests {
                     plain.trusted_share(),
                     "{loss:?}: the same pairs trusted"
                 );
+                // Validation by the plain forward: the same accuracy on the trained ensemble.
+                let acc = plain.accuracy(&refs).unwrap();
+                plain.set_engine(TrainingEngine::Candle);
+                assert_eq!(acc, plain.accuracy(&refs).unwrap(), "{loss:?}: accuracy");
             }
         }
     }
