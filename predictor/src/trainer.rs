@@ -78,6 +78,7 @@ impl Training {
         };
         trainer.set_weight_decay(p.weight_decay)?;
         trainer.set_engine(p.engine);
+        info!(engine = ?p.engine, loss = ?loss, "reward trainer ready");
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7072_6564);
         let (mut train, mut val): (Vec<LabeledPair>, Vec<LabeledPair>) = (Vec::new(), Vec::new());
         while !stop.load(Ordering::Relaxed) {

@@ -501,3 +501,25 @@ fn labelling_only_segments_reach_the_labeler_and_ppo_never_trains_on_them() {
     assert_eq!(explore_steps % 75.0, 0.0, "{explore_steps}");
     assert!(run.pid("agent").is_some_and(alive), "the agent died");
 }
+
+#[test]
+fn the_plain_training_engine_trains_and_publishes_through_the_real_binaries() {
+    let config = Run::config("oracle", 5000, 2_000_000, 0.02) + "engine = \"plain\"\n";
+    let run = Run::start_with("plain-engine", &config);
+    run.wait("30 labels and a second round's weights", 120, |r| {
+        r.predictor("labels") >= 30 && r.predictor("weights_version") >= 2
+    });
+    run.wait("the agent to train on them", 120, |r| {
+        r.agent_metric("reward/weights_version") >= 2.0
+    });
+    let log = std::fs::read_to_string(run.dir.join("logs/predictor.log")).unwrap();
+    assert!(
+        log.contains("reward trainer ready") && log.contains("engine=Plain"),
+        "the predictor should say it trains on the plain engine: {log}"
+    );
+    let acc = run.status("predictor-status.json")["val_accuracy"].as_f64();
+    assert!(
+        acc.is_some_and(|a| (0.0..=1.0).contains(&a)),
+        "validation accuracy {acc:?}"
+    );
+}
