@@ -125,10 +125,11 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
 /// runs were taken from (when not this one).
 fn cells(grid: &str, runs: &[&Summary], all: &[Summary], budget: u64) -> (Cells, BTreeSet<String>) {
     let mut cells: Cells = BTreeMap::new();
-    // The seeds and step budget of this grid's teacher runs, per robot, and its seeds per robot
-    // and teacher: a borrowed cell must match the seeds its row ran here (the perfect row of a grid
-    // that ran no perfect teacher: those of the other teachers), so every row compares like with
-    // like.
+    // The seeds and step budget of this grid's runs at this budget, per robot, and its seeds per
+    // robot and teacher: a borrowed cell must match the seeds its row ran here (a row this grid
+    // did not run at all, e.g. the perfect row of a grid that ran only other teachers: the seeds
+    // of its other rows), so every row compares like with like. A robot this grid ran only under
+    // the perfect teacher borrows too (its RLHP row from the comparable control).
     let mut seeds: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
     let mut row_seeds: BTreeMap<(&str, &str), BTreeSet<u64>> = BTreeMap::new();
     let mut steps: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
@@ -146,10 +147,8 @@ fn cells(grid: &str, runs: &[&Summary], all: &[Summary], budget: u64) -> (Cells,
                 .entry((&s.robot, teacher))
                 .or_default()
                 .insert(s.seed);
-            if teacher != PERFECT {
-                seeds.entry(&s.robot).or_default().insert(s.seed);
-                steps.entry(&s.robot).or_default().insert(s.total_timesteps);
-            }
+            seeds.entry(&s.robot).or_default().insert(s.seed);
+            steps.entry(&s.robot).or_default().insert(s.total_timesteps);
         }
     }
     // One config of this grid's runs per robot: a borrowed run must be comparable to it.
@@ -505,5 +504,47 @@ mod tests {
             !mistake.ends_with('*') && !mistake.ends_with("* |"),
             "{mistake}"
         );
+    }
+
+    #[test]
+    fn a_robot_run_only_under_the_perfect_teacher_borrows_its_rlhp_row_too() {
+        let robust = "[labeler]\nscaled_rule = \"bradley-terry\"\n[predictor]\nloss = \"robust\"\n";
+        let control = "[predictor]\nloss = \"robust\"\n";
+        let mut all = Vec::new();
+        for seed in 1..=2 {
+            let s = seed as f64;
+            for (grid, robot, cond, v, config) in [
+                ("scaled-bt-robust", "hopper", "rlhps-700", 300.0, robust),
+                (
+                    "scaled-bt-robust",
+                    "hopper",
+                    "rlhps-700-mistake",
+                    250.0,
+                    robust,
+                ),
+                // Swimmer: only the perfect teacher in this grid.
+                ("scaled-bt-robust", "swimmer", "rlhps-700", 30.0, robust),
+                ("rlhp-robust", "hopper", "rlhp-700", 200.0, control),
+                ("rlhp-robust", "swimmer", "rlhp-700", 20.0, control),
+            ] {
+                let mut r = run(grid, robot, cond, seed, v + s);
+                r.config = config.into();
+                all.push(r);
+            }
+        }
+        let refs: Vec<&Summary> = all
+            .iter()
+            .filter(|s| s.grid == "scaled-bt-robust")
+            .collect();
+        let md = section("scaled-bt-robust", &refs, &all).unwrap();
+        let swimmer = md.split("**Swimmer**").nth(1).unwrap();
+        let perfect = swimmer
+            .lines()
+            .find(|l| l.starts_with("| perfect |"))
+            .unwrap();
+        // RLHP 21, 22 (the control's), RLHPS 31, 32.
+        assert!(perfect.starts_with("| perfect | 2"), "{perfect}");
+        assert!(perfect.contains("| 3"), "{perfect}");
+        assert!(perfect.ends_with("| 1.00 [1.00, 1.00] |"), "{perfect}");
     }
 }
