@@ -100,11 +100,12 @@ impl EnsembleTrainer {
 
     /// Every pair's weight under [`LabelLoss::Robust`] (`None` under the other losses): 1 when
     /// `KL((z, 1 - z) || (p, 1 - p)) <= bound` with `p` the members' mean `sigmoid(R_left -
-    /// R_right)` now, else 0. The pairs must be valid.
+    /// R_right)` now, else 0. An invalid pair is an error.
     pub fn trust(&self, pairs: &[&LabeledPair]) -> Result<Option<Vec<f32>>, RewardNetError> {
         let LabelLoss::Robust { bound } = self.loss else {
             return Ok(None);
         };
+        validate_pairs(&self.ensemble.spec, pairs)?;
         let members = self.ensemble.members.len();
         let mut trust = Vec::with_capacity(pairs.len());
         let all: Vec<usize> = (0..pairs.len()).collect();
