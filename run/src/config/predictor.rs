@@ -22,7 +22,7 @@ pub enum LabelLossKind {
 }
 
 /// How the predictor computes a training step (`[predictor] engine`): the same maths either way
-/// (`rlhps_shared::reward_net::EnsembleTrainer`'s tests compare them), at different speeds.
+/// (the tests of `rlhps_shared::reward_net`'s plain module compare them), at different speeds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TrainingEngine {

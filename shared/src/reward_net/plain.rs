@@ -2,7 +2,7 @@
 //! minibatch's clips, the loss of [`super::loss`] and its gradient through the member's three
 //! layers, and AdamW, on the kernels the agent's PPO update uses ([`crate::kernels`]). The same
 //! function as candle's graph step (`EnsembleTrainer::train_epoch` with the candle engine: the
-//! sums differ by float rounding only; `trainer::tests` compares losses, gradients and parameters
+//! sums differ by float rounding only; the tests below compare losses, gradients and parameters
 //! after several steps), without candle's per-op dispatch and allocation, which made a round of
 //! the predictor cost several times its arithmetic.
 //!
@@ -226,4 +226,191 @@ impl PlainStep {
 /// The LeakyReLU's derivative from its output (the same sign as its input): 1 at or above 0.
 fn slope(h: f32) -> f32 {
     if h >= 0.0 { 1.0 } else { LEAKY_SLOPE }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    use super::*;
+    use crate::config::TrainingEngine;
+    use crate::reward_net::loss::{batch_loss, build_batch};
+    use crate::reward_net::test_util::{normal_vec, spec};
+    use crate::reward_net::{Clip, EnsembleTrainer};
+
+    /// `count` pairs of Hopper-sized clips (some shorter than `len`, so that the clips of a
+    /// minibatch differ in length) with answers of every kind: hard, scaled and ties.
+    fn mixed_pairs(
+        rng: &mut ChaCha8Rng,
+        s: &RewardNetSpec,
+        count: usize,
+        len: usize,
+    ) -> Vec<LabeledPair> {
+        let clip = |rng: &mut ChaCha8Rng, n: usize| {
+            Clip::new(
+                normal_vec(rng, n * s.obs_dim),
+                normal_vec(rng, n * s.act_dim),
+                n,
+                s.obs_dim,
+                s.act_dim,
+            )
+            .unwrap()
+        };
+        (0..count)
+            .map(|i| {
+                let (ln, rn) = if i % 5 == 0 {
+                    (len / 2, len)
+                } else {
+                    (len, len)
+                };
+                let z = [1.0, 0.0, 0.8, 0.5, 0.1][i % 5];
+                let (l, r) = (clip(rng, ln), clip(rng, rn));
+                LabeledPair::new(l, r, z).unwrap()
+            })
+            .collect()
+    }
+
+    fn every_loss() -> [LabelLoss; 4] {
+        [
+            LabelLoss::Soft,
+            LabelLoss::Rounded,
+            LabelLoss::Margin { scale: 1.0 },
+            LabelLoss::Robust { bound: 0.3 },
+        ]
+    }
+
+    #[test]
+    fn plain_loss_and_gradients_equal_the_candle_graph_for_every_loss() {
+        let s = spec(11, 3, 64, 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let pairs = mixed_pairs(&mut rng, &s, 40, 50);
+        let refs: Vec<&LabeledPair> = pairs.iter().collect();
+        let idx: Vec<usize> = (0..refs.len()).rev().collect();
+        for loss in every_loss() {
+            let mut t = EnsembleTrainer::new(s.clone(), 3, 1e-3, loss).unwrap();
+            // A few candle steps first, so that the robust loss trusts some pairs and not others.
+            for _ in 0..3 {
+                t.train_epoch(&refs, 16, &mut rng).unwrap();
+            }
+            let trust = t.trust(&refs).unwrap();
+            for member in 0..2 {
+                let batch = build_batch(&s, &refs, &idx, loss, trust.as_deref()).unwrap();
+                let returns = t.ensemble().member_returns(member, &batch, true).unwrap();
+                let candle_loss = batch_loss(&returns, &batch).unwrap();
+                let grads = candle_loss.backward().unwrap();
+                let params = t.ensemble().members[member].clone().map(|v| {
+                    v.as_tensor()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap()
+                });
+                let state = PlainMember::new(params);
+                let mut step = PlainStep::default();
+                let plain_loss = step
+                    .loss_and_grads(&state, &s, &refs, &idx, loss, trust.as_deref())
+                    .unwrap();
+                let c = f64::from(candle_loss.to_scalar::<f32>().unwrap());
+                assert!(
+                    (plain_loss - c).abs() <= 1e-6 + 1e-5 * c.abs(),
+                    "{loss:?} member {member}: loss {plain_loss} against candle's {c}"
+                );
+                for (j, var) in t.ensemble().members[member].iter().enumerate() {
+                    let g = grads
+                        .get(var.as_tensor())
+                        .unwrap()
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<f32>()
+                        .unwrap();
+                    let worst = g
+                        .iter()
+                        .zip(&step.grads[j])
+                        .map(|(a, b)| (a - b).abs() / (1e-6 + 1e-4 * a.abs()))
+                        .fold(0f32, f32::max);
+                    assert!(
+                        worst <= 1.0,
+                        "{loss:?} member {member} tensor {j}: gradient off by {worst} tolerances"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn plain_epochs_train_like_candle_epochs_with_and_without_weight_decay() {
+        let s = spec(11, 3, 64, 3);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let pairs = mixed_pairs(&mut rng, &s, 60, 50);
+        let refs: Vec<&LabeledPair> = pairs.iter().collect();
+        for loss in every_loss() {
+            for wd in [0.0, 0.5] {
+                let mut candle = EnsembleTrainer::new(s.clone(), 8, 1e-3, loss).unwrap();
+                let mut plain = EnsembleTrainer::new(s.clone(), 8, 1e-3, loss).unwrap();
+                candle.set_weight_decay(wd).unwrap();
+                plain.set_weight_decay(wd).unwrap();
+                plain.set_engine(TrainingEngine::Plain);
+                let (mut r1, mut r2) =
+                    (ChaCha8Rng::seed_from_u64(11), ChaCha8Rng::seed_from_u64(11));
+                for epoch in 0..4 {
+                    let a = candle.train_epoch(&refs, 16, &mut r1).unwrap();
+                    let b = plain.train_epoch(&refs, 16, &mut r2).unwrap();
+                    assert!(
+                        (a - b).abs() <= 1e-5 + 1e-4 * a.abs(),
+                        "{loss:?} wd {wd} epoch {epoch}: loss {b} against candle's {a}"
+                    );
+                }
+                let (fa, fb) = (candle.to_flat().unwrap(), plain.to_flat().unwrap());
+                let moved = fa
+                    .iter()
+                    .zip(
+                        &EnsembleTrainer::new(s.clone(), 8, 1e-3, loss)
+                            .unwrap()
+                            .to_flat()
+                            .unwrap(),
+                    )
+                    .filter(|(a, b)| a != b)
+                    .count();
+                assert!(
+                    moved > fa.len() / 2,
+                    "{loss:?}: training moved only {moved} parameters"
+                );
+                // Adam divides each gradient by its own running size, so where a gradient is
+                // near zero float rounding of the two engines' sums can move a parameter by up
+                // to a step (lr = 1e-3) differently; nearly all parameters agree far closer.
+                // The output bias is left out: a preference sees only return differences, so its
+                // gradient is exactly zero wherever the two clips of every weighted pair are
+                // equally long, and Adam turns both engines' rounding noise around that zero
+                // into full steps of either sign.
+                let per_member = fa.len() / s.members;
+                let mut diffs: Vec<f32> = fa
+                    .iter()
+                    .zip(&fb)
+                    .enumerate()
+                    .filter(|(i, _)| (i + 1) % per_member != 0)
+                    .map(|(_, (a, b))| (a - b).abs())
+                    .collect();
+                diffs.sort_by(f32::total_cmp);
+                let (median, worst) = (diffs[diffs.len() / 2], diffs[diffs.len() - 1]);
+                let p99 = diffs[diffs.len() * 99 / 100];
+                eprintln!(
+                    "{loss:?} wd {wd}: |plain - candle| median {median:e}, p99 {p99:e}, max {worst:e}"
+                );
+                assert!(
+                    median <= 1e-6 && p99 <= 1e-4 && worst <= 1e-3,
+                    "{loss:?} wd {wd}: parameters differ by median {median}, p99 {p99}, max {worst} after 4 epochs"
+                );
+                assert_eq!(
+                    candle.trusted_share(),
+                    plain.trusted_share(),
+                    "{loss:?}: the same pairs trusted"
+                );
+                // Validation by the plain forward: the same accuracy on the trained ensemble.
+                let acc = plain.accuracy(&refs).unwrap();
+                plain.set_engine(TrainingEngine::Candle);
+                assert_eq!(acc, plain.accuracy(&refs).unwrap(), "{loss:?}: accuracy");
+            }
+        }
+    }
 }
