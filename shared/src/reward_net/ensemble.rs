@@ -163,6 +163,16 @@ impl RewardEnsemble {
             .collect()
     }
 
+    /// Member `member`'s six parameters; an index past the ensemble is an error.
+    fn member(&self, member: usize) -> Result<&[Var; 6], RewardNetError> {
+        self.members
+            .get(member)
+            .ok_or(RewardNetError::InvalidSetting {
+                what: "member index",
+                value: member as f64,
+            })
+    }
+
     /// Member `member`'s per-step rewards by the plain forward (no input checks: the callers
     /// hold validated clips).
     pub(super) fn one_member_step_rewards(
@@ -172,13 +182,7 @@ impl RewardEnsemble {
         act: &[f32],
         n_steps: usize,
     ) -> Result<Vec<f32>, RewardNetError> {
-        let vars = self
-            .members
-            .get(member)
-            .ok_or(RewardNetError::InvalidSetting {
-                what: "member index",
-                value: member as f64,
-            })?;
+        let vars = self.member(member)?;
         PlainForward::default().rewards(vars, &self.spec, obs, act, n_steps)
     }
 
@@ -214,13 +218,7 @@ impl RewardEnsemble {
         batch: &Batch,
         track: bool,
     ) -> Result<Tensor, RewardNetError> {
-        let vars = self
-            .members
-            .get(member)
-            .ok_or(RewardNetError::InvalidSetting {
-                what: "member index",
-                value: member as f64,
-            })?;
+        let vars = self.member(member)?;
         let params = if track {
             vars.clone().map(|v| v.as_tensor().clone())
         } else {
