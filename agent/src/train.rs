@@ -585,6 +585,19 @@ fn log_iteration(
     ] {
         metrics.record(k, v);
     }
+    if let Some(l) = &r.learned {
+        for (k, v) in [
+            ("reward/raw_mean", l.raw_mean),
+            ("reward/raw_std", l.raw_std),
+            ("reward/running_mean", l.running_mean),
+            ("reward/running_std", l.running_std),
+            ("reward/given_mean", l.given_mean),
+            ("reward/saturated_share", l.saturated_share),
+            ("reward/true_corr", l.true_corr),
+        ] {
+            metrics.record(k, v);
+        }
+    }
     metrics.dump(r.global_step)
 }
 

@@ -11,7 +11,9 @@ use rand_chacha::ChaCha8Rng;
 use tracing::info;
 
 use rlhps_shared::config::RunConfig;
-use rlhps_shared::reward_net::{Clip, EnsembleTrainer, LabelLoss, LabeledPair, RewardEnsemble};
+use rlhps_shared::reward_net::{
+    Clip, EnsembleTrainer, InputNorm, LabelLoss, LabeledPair, RewardEnsemble,
+};
 
 use crate::db::StoredPreference;
 use crate::weights::spec;
@@ -68,6 +70,10 @@ impl Training {
         let p = &config.predictor;
         let spec = spec(&config);
         let loss = LabelLoss::from(p);
+        // With input normalisation the trainer's parameters are on standardised inputs under
+        // `norm`; a restart's saved (raw, published) weights start under the identity, a fresh
+        // ensemble's initialisation under the first fit (so it is drawn on standardised inputs).
+        let mut norm = start.as_ref().map(|_| InputNorm::identity(&spec));
         let mut trainer = match start {
             Some(flat) => EnsembleTrainer::with_ensemble(
                 RewardEnsemble::from_flat(spec.clone(), &flat)?,
@@ -78,7 +84,12 @@ impl Training {
         };
         trainer.set_weight_decay(p.weight_decay)?;
         trainer.set_engine(p.engine);
-        info!(engine = ?p.engine, loss = ?loss, "reward trainer ready");
+        info!(
+            engine = ?p.engine,
+            loss = ?loss,
+            normalize_inputs = p.normalize_inputs,
+            "reward trainer ready"
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7072_6564);
         let (mut train, mut val): (Vec<LabeledPair>, Vec<LabeledPair>) = (Vec::new(), Vec::new());
         while !stop.load(Ordering::Relaxed) {
@@ -108,14 +119,40 @@ impl Training {
                 continue;
             }
             let started = Instant::now();
-            let refs: Vec<&LabeledPair> = train.iter().collect();
+            let normed = if p.normalize_inputs {
+                let fitted = InputNorm::fit(&spec, &train);
+                if let Some(old) = &norm {
+                    let flat = old.reexpress(&fitted, &spec, &trainer.to_flat()?)?;
+                    trainer.set_flat(&flat)?;
+                }
+                let normed: Vec<LabeledPair> =
+                    train.iter().map(|x| fitted.pair(&spec, x)).collect();
+                norm = Some(fitted);
+                Some(normed)
+            } else {
+                None
+            };
+            let train_set = match &normed {
+                Some(t) => t,
+                None => &train,
+            };
+            let refs: Vec<&LabeledPair> = train_set.iter().collect();
             let mut loss_value = f64::NAN;
             for _ in 0..p.epochs_per_round {
                 loss_value = trainer.train_epoch(&refs, p.batch_size, &mut rng)?;
             }
+            let flat = match (&norm, p.normalize_inputs) {
+                (Some(n), true) => n.fold(&spec, &trainer.to_flat()?)?,
+                _ => trainer.to_flat()?,
+            };
             let val_refs: Vec<&LabeledPair> = val.iter().collect();
             let acc = if val_refs.is_empty() {
                 f64::NAN
+            } else if p.normalize_inputs {
+                // The published (folded) net on the raw clips: what the agent will compute.
+                let published = RewardEnsemble::from_flat(spec.clone(), &flat)?;
+                EnsembleTrainer::with_ensemble(published, p.learning_rate, loss)?
+                    .accuracy(&val_refs)?
             } else {
                 trainer.accuracy(&val_refs)?
             };
@@ -133,7 +170,7 @@ impl Training {
             );
             if weights_tx
                 .send(Trained {
-                    flat: trainer.to_flat()?,
+                    flat,
                     labels: total,
                     val_accuracy: acc as f32,
                 })

@@ -503,6 +503,42 @@ fn labelling_only_segments_reach_the_labeler_and_ppo_never_trains_on_them() {
 }
 
 #[test]
+fn standardised_inputs_train_and_publish_a_net_that_ranks_raw_clips_through_the_real_binaries() {
+    let config = Run::config("oracle", 5000, 2_000_000, 0.03) + "normalize_inputs = true\n";
+    let run = Run::start_with("input-norm", &config);
+    run.wait("150 labels and a fourth round's weights", 180, |r| {
+        r.predictor("labels") >= 150 && r.predictor("weights_version") >= 4
+    });
+    run.wait("the agent to train on them", 120, |r| {
+        r.agent_metric("reward/weights_version") >= 4.0
+    });
+    let log = std::fs::read_to_string(run.dir.join("logs/predictor.log")).unwrap();
+    assert!(
+        log.contains("reward trainer ready") && log.contains("normalize_inputs=true"),
+        "the predictor should say it standardises its inputs: {log}"
+    );
+    // The predictor scores the published net, the normalisation folded into its first layer, on
+    // the raw held-out clips: a wrong fold would rank them at chance.
+    let acc = run.status("predictor-status.json")["val_accuracy"].as_f64();
+    assert!(
+        acc.is_some_and(|a| a >= 0.7),
+        "held-out accuracy of the published net {acc:?}"
+    );
+    // ... and the agent, computing that net on its own raw steps, gets a reward that follows
+    // the true one.
+    let corr: Vec<f64> = read_metrics(&run.dir.join("metrics.csv"))
+        .into_iter()
+        .filter(|r| r.key == "reward/true_corr")
+        .map(|r| r.value)
+        .collect();
+    let last = &corr[corr.len().saturating_sub(3)..];
+    assert!(
+        !last.is_empty() && last.iter().all(|&c| c > 0.3),
+        "the learned reward's correlation with the true reward, last rollouts: {last:?}"
+    );
+}
+
+#[test]
 fn the_plain_training_engine_trains_and_publishes_through_the_real_binaries() {
     let config = Run::config("oracle", 5000, 2_000_000, 0.02) + "engine = \"plain\"\n";
     let run = Run::start_with("plain-engine", &config);

@@ -83,6 +83,26 @@ pub struct IterationReport {
     pub update_secs: f64,
     /// The policy was updated (false while the learned reward has no weights yet).
     pub updated: bool,
+    /// How the learned reward looked on this rollout (learned reward with weights only).
+    pub learned: Option<LearnedRewardStats>,
+}
+
+/// One rollout's learned reward, against the true one: what the reward model gives the agent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearnedRewardStats {
+    /// Mean and standard deviation of the ensemble's raw predictions on this rollout.
+    pub raw_mean: f64,
+    pub raw_std: f64,
+    /// The running statistics the predictions are standardised with (after this rollout).
+    pub running_mean: f64,
+    pub running_std: f64,
+    /// Mean of the rewards handed to PPO (before its reward normalisation).
+    pub given_mean: f64,
+    /// Share of steps whose standardised prediction is beyond +-3 (the sigmoid's flat ends).
+    pub saturated_share: f64,
+    /// Pearson correlation of the raw predictions with the true per-step rewards (NaN when
+    /// either is constant): how well the model ranks the states the policy visits now.
+    pub true_corr: f64,
 }
 
 /// A time-limit truncation to bootstrap from: (step, normalised final observation).
@@ -332,7 +352,7 @@ impl Trainer {
         let t0 = Instant::now();
         let (episodes, final_obs) = self.rollout()?;
         between(self)?;
-        let updated = self.rewards_and_advantages(&final_obs)?;
+        let (updated, learned) = self.rewards_and_advantages(&final_obs)?;
         let rollout_secs = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let stats = if updated {
@@ -355,6 +375,7 @@ impl Trainer {
             rollout_secs,
             update_secs,
             updated,
+            learned,
         })
     }
 
@@ -442,21 +463,33 @@ impl Trainer {
     }
 
     /// Rewards the learner sees, then GAE. Returns false (nothing to learn from yet) with the
-    /// learned reward before the first weights.
-    fn rewards_and_advantages(&mut self, final_obs: &[FinalObs]) -> anyhow::Result<bool> {
+    /// learned reward before the first weights, and the learned reward's statistics.
+    fn rewards_and_advantages(
+        &mut self,
+        final_obs: &[FinalObs],
+    ) -> anyhow::Result<(bool, Option<LearnedRewardStats>)> {
         let ppo = &self.config.agent.ppo;
         let obs_dim = self.env.obs_dim();
         let n = ppo.num_steps;
+        let mut learned = None;
         let base: Vec<f64> = match self.config.agent.reward {
             RewardSource::True => self.raw.true_rewards.clone(),
             RewardSource::Learned => {
                 let Some(ensemble) = &self.ensemble else {
-                    return Ok(false);
+                    return Ok((false, None));
                 };
                 // r_hat(o_t, a_t) of the ensemble mean, normalised to zero mean and unit variance
                 // with running statistics (Christiano et al. normalise the predictor's output).
                 let r = ensemble.step_rewards(&self.raw.obs, &self.raw.act, n)?;
-                learned_rewards(&r, &mut self.learned_rms, self.config.agent.learned_reward)
+                let given =
+                    learned_rewards(&r, &mut self.learned_rms, self.config.agent.learned_reward);
+                learned = Some(learned_reward_stats(
+                    &r,
+                    &given,
+                    &self.raw.true_rewards,
+                    &self.learned_rms,
+                ));
+                given
             }
         };
         self.buffer.rewards.clear();
@@ -492,7 +525,7 @@ impl Trainer {
             gamma,
             ppo.gae_lambda as f32,
         );
-        Ok(true)
+        Ok((true, learned))
     }
 
     /// Entropy of the Gaussian policy (the same at every state).
@@ -584,6 +617,45 @@ fn learned_rewards(
             if sigmoid { 1.0 / (1.0 + (-z).exp()) } else { z }
         })
         .collect()
+}
+
+/// The rollout's learned-reward statistics from its raw predictions `r`, the rewards `given` to
+/// PPO, the true rewards of the same steps, and the running statistics after the rollout.
+fn learned_reward_stats(
+    r: &[f32],
+    given: &[f64],
+    true_rewards: &[f64],
+    rms: &RunningMeanStd,
+) -> LearnedRewardStats {
+    let raw: Vec<f64> = r.iter().map(|&x| f64::from(x)).collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let (raw_mean, true_mean) = (mean(&raw), mean(true_rewards));
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for (x, y) in raw.iter().zip(true_rewards) {
+        let (dx, dy) = (x - raw_mean, y - true_mean);
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+    }
+    let k = raw.len().max(1) as f64;
+    let running_std = (rms.var[0] + 1e-8).sqrt();
+    let saturated = raw
+        .iter()
+        .filter(|&&x| ((x - rms.mean[0]) / running_std).abs() > 3.0)
+        .count();
+    LearnedRewardStats {
+        raw_mean,
+        raw_std: (sxx / k).sqrt(),
+        running_mean: rms.mean[0],
+        running_std,
+        given_mean: mean(given),
+        saturated_share: saturated as f64 / k,
+        true_corr: if sxx > 0.0 && syy > 0.0 {
+            sxy / (sxx * syy).sqrt()
+        } else {
+            f64::NAN
+        },
+    }
 }
 
 /// `0.5 + 0.5 ln(2 pi)` per action dimension: the Gaussian entropy without the log-stds.

@@ -85,3 +85,27 @@ fn explained_variance_of_perfect_and_useless_critics() {
     assert!(explained_variance(&[0.0; 4], &r).abs() < 1e-12);
     assert!(explained_variance(&[0.0; 4], &[2.0; 4]).is_nan());
 }
+
+#[test]
+fn learned_reward_stats_report_spread_saturation_and_correlation_with_the_truth() {
+    // Predictions that follow the true reward (2x + 1), ten of them far out.
+    let truth: Vec<f64> = (0..100).map(|i| f64::from(i) * 0.1).collect();
+    let mut r: Vec<f32> = truth.iter().map(|&t| (2.0 * t + 1.0) as f32).collect();
+    let mut rms = RunningMeanStd::new(1);
+    rms.mean[0] = 1.0;
+    rms.var[0] = 1.0;
+    let given = learned_rewards(&r, &mut rms.clone(), LearnedRewardTransform::Sigmoid);
+    let s = learned_reward_stats(&r, &given, &truth, &rms);
+    assert!((s.true_corr - 1.0).abs() < 1e-6, "{s:?}");
+    assert!((s.raw_mean - 10.9).abs() < 1e-4, "{s:?}");
+    assert!((s.running_mean - 1.0).abs() < 1e-9 && (s.running_std - 1.0).abs() < 1e-6);
+    // |r - 1| > 3 for every step with 2t > 3.0001 (the std's 1e-8), t >= 1.6: 84 of the 100.
+    assert!((s.saturated_share - 0.84).abs() < 1e-9, "{s:?}");
+    assert!(s.given_mean > 0.5 && s.given_mean < 1.0);
+    // Reversed predictions correlate -1; constant ones have no correlation.
+    r.reverse();
+    let s = learned_reward_stats(&r, &given, &truth, &rms);
+    assert!((s.true_corr + 1.0).abs() < 1e-6, "{s:?}");
+    let s = learned_reward_stats(&[3.0; 100], &given, &truth, &rms);
+    assert!(s.true_corr.is_nan() && s.raw_std == 0.0);
+}

@@ -95,6 +95,9 @@ pub struct PredictorConfig {
     pub weight_decay: f64,
     /// How a training step is computed: candle (the default) or plain.
     pub engine: TrainingEngine,
+    /// Train on standardised inputs (each obs and act dimension's mean and std over the training
+    /// clips, refitted every round, std floored at 0.1), published folded into the first layer.
+    pub normalize_inputs: bool,
 }
 
 impl Default for PredictorConfig {
@@ -112,6 +115,7 @@ impl Default for PredictorConfig {
             min_labels: 16,
             weight_decay: 0.0,
             engine: TrainingEngine::Candle,
+            normalize_inputs: false,
         }
     }
 }

@@ -17,10 +17,13 @@
 //!   actions only, so training on environment rewards is impossible by type.
 //! - `loss`: [`LabelLoss`], soft (cross-entropy against `(z, 1 - z)`), rounded, margin (Llama 2)
 //!   or robust (RIME-style), the minibatch layout and the cross-entropy; [`sigmoid`].
+//! - `input_norm`: [`InputNorm`], the optional standardisation of the net's inputs, trained on
+//!   and folded into the first layer for publishing (the agent's net is unchanged).
 //! - `trainer`: [`EnsembleTrainer`], one Adam per member, bootstrap-resampled epochs,
 //!   loss and held-out accuracy.
 //!
-//! Modules import downwards only: `spec` <- `clip` <- `loss` <- `ensemble` <- `trainer`.
+//! Modules import downwards only: `spec` <- `clip` <- `loss` <- `ensemble` <- `trainer`;
+//! `input_norm` uses `spec` and `clip` only.
 //!
 //! # The net
 //! Each member is rl-teacher's `2 x 64` reward MLP without dropout:
@@ -66,6 +69,7 @@
 
 mod clip;
 mod ensemble;
+mod input_norm;
 mod loss;
 mod plain;
 mod spec;
@@ -75,6 +79,7 @@ mod trainer;
 
 pub use clip::{Clip, LabeledPair};
 pub use ensemble::{LEAKY_SLOPE, RewardEnsemble};
+pub use input_norm::{InputNorm, STD_FLOOR};
 pub use loss::{LabelLoss, binary_kl, sigmoid};
 pub use spec::{MEMBER_TENSORS, RewardNetError, RewardNetSpec};
 pub use trainer::EnsembleTrainer;

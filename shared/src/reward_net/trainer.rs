@@ -98,6 +98,20 @@ impl EnsembleTrainer {
         })
     }
 
+    /// Replaces every parameter in place with `flat` (the order of
+    /// [`RewardEnsemble::to_flat`], checked like [`RewardEnsemble::from_flat`]), keeping each
+    /// member's optimizer moments: for a reparametrisation such as a refitted input
+    /// normalisation, where the function stays the same.
+    pub fn set_flat(&mut self, flat: &[f32]) -> Result<(), RewardNetError> {
+        let next = RewardEnsemble::from_flat(self.ensemble.spec.clone(), flat)?;
+        for (vars, new) in self.ensemble.members.iter().zip(&next.members) {
+            for (v, n) in vars.iter().zip(new) {
+                v.set(n.as_tensor())?;
+            }
+        }
+        Ok(())
+    }
+
     /// Every pair's weight under [`LabelLoss::Robust`] (`None` under the other losses): 1 when
     /// `KL((z, 1 - z) || (p, 1 - p)) <= bound` with `p` the members' mean `sigmoid(R_left -
     /// R_right)` now, else 0. An invalid pair is an error.
