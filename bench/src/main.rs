@@ -87,6 +87,10 @@ enum What {
         /// plain.
         #[arg(long, default_value = "candle")]
         engine: EngineArg,
+        /// `[predictor] round_interval_secs` in the three-process runs (0: a round as soon as
+        /// new labels came, the default).
+        #[arg(long, default_value_t = 0.0)]
+        round_interval: f64,
     },
     /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
     /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
@@ -476,11 +480,12 @@ fn bench_pipeline(
     json: bool,
     iterations: usize,
     engine: rlhps_shared::config::TrainingEngine,
+    round_interval: f64,
 ) -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
     let bin_dir = exe.parent().context("binary folder")?.to_path_buf();
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let r = pipeline::run(&repo, &bin_dir, iterations, engine)?;
+    let r = pipeline::run(&repo, &bin_dir, iterations, engine, round_interval)?;
     if json {
         println!(
             "{}",
@@ -705,8 +710,9 @@ fn main() -> anyhow::Result<()> {
             json,
             iterations,
             engine,
+            round_interval,
             ..
-        } => bench_pipeline(json, iterations, engine.into()),
+        } => bench_pipeline(json, iterations, engine.into(), round_interval),
         What::Person {
             json,
             every,

@@ -72,6 +72,8 @@ pub struct PipelineReport {
     pub iterations: usize,
     /// The predictor's training engine in the three-process runs.
     pub predictor_engine: rlhps_shared::config::TrainingEngine,
+    /// The predictor's `round_interval_secs` in the three-process runs.
+    pub round_interval_secs: f64,
 }
 
 /// Median milliseconds of one rollout's learned rewards, plain forward and candle graph,
@@ -426,11 +428,18 @@ pub fn run(
     bin_dir: &Path,
     iterations: usize,
     engine: rlhps_shared::config::TrainingEngine,
+    round_interval: f64,
 ) -> anyhow::Result<PipelineReport> {
-    let predictor = match engine {
-        rlhps_shared::config::TrainingEngine::Candle => "",
-        rlhps_shared::config::TrainingEngine::Plain => "[predictor]\nengine = \"plain\"\n",
+    if !(round_interval >= 0.0 && round_interval.is_finite()) {
+        bail!("--round-interval must be a finite number of seconds >= 0, not {round_interval}");
+    }
+    let engine_name = match engine {
+        rlhps_shared::config::TrainingEngine::Candle => "candle",
+        rlhps_shared::config::TrainingEngine::Plain => "plain",
     };
+    let predictor = format!(
+        "[predictor]\nengine = \"{engine_name}\"\nround_interval_secs = {round_interval:?}\n"
+    );
     let tmp: PathBuf =
         std::env::temp_dir().join(format!("rlhps-bench-pipeline-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
@@ -507,5 +516,6 @@ pub fn run(
         reward_forward_ms_candle: fwd_candle,
         iterations: timed,
         predictor_engine: engine,
+        round_interval_secs: round_interval,
     })
 }

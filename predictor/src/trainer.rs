@@ -88,26 +88,31 @@ impl Training {
             engine = ?p.engine,
             loss = ?loss,
             normalize_inputs = p.normalize_inputs,
+            round_interval_secs = p.round_interval_secs,
             "reward trainer ready"
         );
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7072_6564);
         let (mut train, mut val): (Vec<LabeledPair>, Vec<LabeledPair>) = (Vec::new(), Vec::new());
+        let interval = Duration::from_secs_f64(p.round_interval_secs);
+        // Labels not trained on yet, and when the last round started.
+        let mut untrained = 0u64;
+        let mut last_round: Option<Instant> = None;
         while !stop.load(Ordering::Relaxed) {
-            let mut new = 0u64;
             match labels_rx.recv_timeout(Duration::from_millis(100)) {
                 Ok((id, pair)) => {
-                    new += 1;
+                    untrained += 1;
                     if is_validation(id, p.val_fraction) {
                         val.push(pair)
                     } else {
                         train.push(pair)
                     }
                 }
+                Err(mpsc::RecvTimeoutError::Timeout) if untrained > 0 => {}
                 Err(mpsc::RecvTimeoutError::Timeout) => continue,
                 Err(mpsc::RecvTimeoutError::Disconnected) => break,
             }
             while let Ok((id, pair)) = labels_rx.try_recv() {
-                new += 1;
+                untrained += 1;
                 if is_validation(id, p.val_fraction) {
                     val.push(pair)
                 } else {
@@ -115,10 +120,15 @@ impl Training {
                 }
             }
             let total = (train.len() + val.len()) as u64;
-            if total < p.min_labels || train.is_empty() || new == 0 {
+            if total < p.min_labels || train.is_empty() || untrained == 0 {
                 continue;
             }
+            if last_round.is_some_and(|t| t.elapsed() < interval) {
+                continue;
+            }
+            untrained = 0;
             let started = Instant::now();
+            last_round = Some(started);
             let normed = if p.normalize_inputs {
                 let fitted = InputNorm::fit(&spec, &train);
                 if let Some(old) = &norm {

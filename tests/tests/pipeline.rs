@@ -539,6 +539,54 @@ fn standardised_inputs_train_and_publish_a_net_that_ranks_raw_clips_through_the_
 }
 
 #[test]
+fn a_round_interval_spaces_the_predictors_rounds_and_every_label_is_still_trained_on() {
+    // 120 labels (the schedule's rounding leaves one or two undue at the end), a quarter up
+    // front and the rest over 300k steps: without the interval a round follows each small batch.
+    let config = Run::config("oracle", 120, 300_000, 0.25)
+        + "engine = \"plain\"\nround_interval_secs = 1.5\n";
+    let run = Run::start_with("round-interval", &config);
+    run.wait("the agent done and every label trained on", 240, |r| {
+        let labels = r.predictor("labels");
+        r.dir.join("agent-done.json").exists()
+            && labels >= 100
+            && labels >= r.labeler("labels_made")
+            && r.predictor("labels_trained_on") >= labels
+    });
+    let log = std::fs::read_to_string(run.dir.join("logs/predictor.log")).unwrap();
+    assert!(
+        log.contains("round_interval_secs=1.5"),
+        "the predictor should say its round interval: {log}"
+    );
+    // The rounds' start times: the log's timestamp of each "trained a round", less its secs.
+    let starts: Vec<f64> = log
+        .lines()
+        .filter(|l| l.contains("trained a round"))
+        .filter_map(|l| {
+            let stamp = chrono_secs(l.split_whitespace().next()?)?;
+            let secs: f64 = l.split("secs=\"").nth(1)?.split('"').next()?.parse().ok()?;
+            Some(stamp - secs)
+        })
+        .collect();
+    assert!(starts.len() >= 3, "rounds: {starts:?}");
+    for w in starts.windows(2) {
+        // Log stamps are microseconds and secs two decimals: 1.5 s less 0.01 of rounding (and a
+        // day more where the run crossed midnight).
+        let gap = (w[1] - w[0]).rem_euclid(86_400.0);
+        assert!(gap >= 1.49, "rounds started {gap:.3} s apart");
+    }
+}
+
+/// Seconds since midnight of a tracing timestamp such as `2026-12-21T18:39:17.775238Z`.
+fn chrono_secs(stamp: &str) -> Option<f64> {
+    let time = stamp.split('T').nth(1)?.trim_end_matches('Z');
+    let mut parts = time.split(':');
+    let h: f64 = parts.next()?.parse().ok()?;
+    let m: f64 = parts.next()?.parse().ok()?;
+    let s: f64 = parts.next()?.parse().ok()?;
+    Some(h * 3600.0 + m * 60.0 + s)
+}
+
+#[test]
 fn the_plain_training_engine_trains_and_publishes_through_the_real_binaries() {
     let config = Run::config("oracle", 5000, 2_000_000, 0.02) + "engine = \"plain\"\n";
     let run = Run::start_with("plain-engine", &config);

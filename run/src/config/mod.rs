@@ -482,6 +482,13 @@ impl RunConfig {
                 "must be a finite number >= 0 (0: plain Adam, the default)",
             );
         }
+        if !(p.round_interval_secs >= 0.0 && p.round_interval_secs.is_finite()) {
+            return invalid(
+                "predictor.round_interval_secs",
+                p.round_interval_secs.to_string(),
+                "must be a finite number of seconds >= 0 (0: a round as soon as new labels came, the default)",
+            );
+        }
         if !(p.robust_bound > 0.0 && p.robust_bound.is_finite()) {
             return invalid(
                 "predictor.robust_bound",
@@ -561,6 +568,23 @@ mod tests {
             e.contains("predictor.weight_decay") && e.contains(">= 0"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn the_round_interval_parses_round_trips_and_bad_values_are_refused() {
+        assert_eq!(RunConfig::default().predictor.round_interval_secs, 0.0);
+        let c = RunConfig::parse("[predictor]\nround_interval_secs = 4.5\n", "x").unwrap();
+        assert_eq!(c.predictor.round_interval_secs, 4.5);
+        assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+        for bad in ["-1", "inf", "nan"] {
+            let e = RunConfig::parse(&format!("[predictor]\nround_interval_secs = {bad}\n"), "x")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("predictor.round_interval_secs") && e.contains(">= 0"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     #[test]

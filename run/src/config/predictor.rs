@@ -98,6 +98,9 @@ pub struct PredictorConfig {
     /// Train on standardised inputs (each obs and act dimension's mean and std over the training
     /// clips, refitted every round, std floored at 0.1), published folded into the first layer.
     pub normalize_inputs: bool,
+    /// The least time in seconds from the start of one training round to the start of the next
+    /// (labels arriving in between wait for it); 0: a round as soon as new labels came.
+    pub round_interval_secs: f64,
 }
 
 impl Default for PredictorConfig {
@@ -116,6 +119,7 @@ impl Default for PredictorConfig {
             weight_decay: 0.0,
             engine: TrainingEngine::Candle,
             normalize_inputs: false,
+            round_interval_secs: 0.0,
         }
     }
 }
