@@ -73,7 +73,7 @@ impl Training {
         // With input normalisation the trainer's parameters are on standardised inputs under
         // `norm`; a restart's saved (raw, published) weights start under the identity, a fresh
         // ensemble's initialisation under the first fit (so it is drawn on standardised inputs).
-        let mut norm = start.as_ref().map(|_| InputNorm::identity(&spec));
+        let mut norm = (p.normalize_inputs && start.is_some()).then(|| InputNorm::identity(&spec));
         let mut trainer = match start {
             Some(flat) => EnsembleTrainer::with_ensemble(
                 RewardEnsemble::from_flat(spec.clone(), &flat)?,
@@ -151,9 +151,9 @@ impl Training {
             for _ in 0..p.epochs_per_round {
                 loss_value = trainer.train_epoch(&refs, p.batch_size, &mut rng)?;
             }
-            let flat = match (&norm, p.normalize_inputs) {
-                (Some(n), true) => n.fold(&spec, &trainer.to_flat()?)?,
-                _ => trainer.to_flat()?,
+            let flat = match &norm {
+                Some(n) => n.fold(&spec, &trainer.to_flat()?)?,
+                None => trainer.to_flat()?,
             };
             let val_refs: Vec<&LabeledPair> = val.iter().collect();
             let acc = if val_refs.is_empty() {
