@@ -593,7 +593,7 @@ impl Trainer {
 
 /// The learner's rewards from the ensemble's predictions `r` of one rollout: standardised with
 /// the running statistics of every prediction so far (updated here) or, for `sigmoid-rollout`,
-/// with this rollout's own, then through the sigmoid unless `standardize`.
+/// with this rollout's own, then through the sigmoid (or softplus) unless `standardize`.
 fn learned_rewards(
     r: &[f32],
     rms: &mut RunningMeanStd,
@@ -610,11 +610,17 @@ fn learned_rewards(
     } else {
         (rms.mean[0], (rms.var[0] + 1e-8).sqrt())
     };
-    let sigmoid = transform != LearnedRewardTransform::Standardize;
     r.iter()
         .map(|&x| {
             let z = (f64::from(x) - m) / sd;
-            if sigmoid { 1.0 / (1.0 + (-z).exp()) } else { z }
+            match transform {
+                LearnedRewardTransform::Standardize => z,
+                // ln(1 + e^z), written so that it neither overflows nor loses digits for large |z|.
+                LearnedRewardTransform::Softplus => z.max(0.0) + (-z.abs()).exp().ln_1p(),
+                LearnedRewardTransform::Sigmoid | LearnedRewardTransform::SigmoidRollout => {
+                    1.0 / (1.0 + (-z).exp())
+                }
+            }
         })
         .collect()
 }

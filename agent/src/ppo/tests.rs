@@ -41,6 +41,36 @@ fn learned_reward_transforms_use_running_or_rollout_statistics() {
     assert!((rollout.count - running.count - 100.0).abs() < 1e-6);
     let z = learned_rewards(&late, &mut running, LearnedRewardTransform::Standardize);
     assert!(z.iter().any(|&x| x > 1.0), "standardize is not squashed");
+    // Softplus: ln(1 + e^z) on the running statistics, hand-computed at z = -1 and 1, positive
+    // everywhere, nearly 0 far below the mean and nearly z far above it (not flat like the sigmoid).
+    let mut sp = RunningMeanStd::new(1);
+    let pair = [-1.0f32, 1.0];
+    let s = learned_rewards(&pair, &mut sp, LearnedRewardTransform::Softplus);
+    // After one update the running mean is 0 and the running variance ~1 (RunningMeanStd's
+    // tiny prior count aside), so z = -1, 1: ln(1 + e^-1) = 0.31326, ln(1 + e) = 1.31326.
+    assert!((s[0] - 0.313_261_7).abs() < 1e-3, "{s:?}");
+    assert!((s[1] - 1.313_261_7).abs() < 1e-3, "{s:?}");
+    let history: Vec<f32> = (0..100_000)
+        .map(|i| if i % 2 == 0 { -1.0 } else { 1.0 })
+        .collect();
+    let mut sp = RunningMeanStd::new(1);
+    learned_rewards(&history, &mut sp, LearnedRewardTransform::Softplus);
+    // Against that history (mean 0, std ~1) these are z ~ -40, 0, 40, 80.
+    let far = learned_rewards(
+        &[-40.0, 0.0, 40.0, 80.0],
+        &mut sp,
+        LearnedRewardTransform::Softplus,
+    );
+    assert!(far.iter().all(|x| x.is_finite() && *x > 0.0), "{far:?}");
+    assert!(far[0] < 1e-12, "{far:?}");
+    assert!((far[1] - std::f64::consts::LN_2).abs() < 0.01, "{far:?}");
+    assert!(
+        (far[3] - 2.0 * far[2]).abs() < 0.1,
+        "linear above the mean: {far:?}"
+    );
+    let cfg = RunConfig::parse("[agent]\nlearned_reward = \"softplus\"\n", "test")
+        .expect("softplus parses");
+    assert_eq!(cfg.agent.learned_reward, LearnedRewardTransform::Softplus);
     let cfg = RunConfig::parse("[agent]\nlearned_reward = \"sigmoid-rollout\"\n", "test")
         .expect("sigmoid-rollout parses");
     assert_eq!(

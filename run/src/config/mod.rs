@@ -62,6 +62,11 @@ pub enum LearnedRewardTransform {
     /// the policy has moved beyond the early predictions that dominate the running statistics.
     #[serde(rename = "sigmoid-rollout")]
     SigmoidRollout,
+    /// `softplus((r_hat - mean) / std) = ln(1 + e^z)` with the running statistics: positive like
+    /// the sigmoid (living pays, so ending an episode early never does), but linear rather than
+    /// flat above the history's mean, so a state better than the ones seen so far keeps being
+    /// worth more in proportion, as a faster gait is under the true reward.
+    Softplus,
 }
 
 /// Whether the agent waits for the labels its schedule has due (`[agent] pace`).
