@@ -73,6 +73,11 @@ pub struct Summary {
     /// teachers were recorded; empty for PPO and for runs from before).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub labels_by_teacher: BTreeMap<String, u64>,
+    /// Reward models the predictor published over the run (its training rounds that ended in
+    /// new weights: the cadence `predictor.engine` and `round_interval_secs` set); None for PPO
+    /// and for runs without a predictor status.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reward_models_published: Option<u64>,
     /// Seconds the run took (the runner's attempts; else the metrics' span without pauses).
     pub wall_secs: f64,
     /// The commit the run ran (`git rev-parse HEAD` when the runner started it), if known.
@@ -276,6 +281,13 @@ fn labels_by_teacher(run: &Path) -> BTreeMap<String, u64> {
     label_counts(run, |s| &s.by_teacher, "teacher")
 }
 
+/// The predictor's last published weights version (the rounds that published), if it ever did.
+fn reward_models_published(run: &Path) -> Option<u64> {
+    rlhps_run::status::read::<PredictorStatus>(&run.join(dir::PREDICTOR_STATUS))
+        .map(|s| s.weights_version)
+        .filter(|&v| v > 0)
+}
+
 /// Label counts grouped by `column` of the preferences table: the predictor status file's
 /// counts (`of`), else the database (a status file from before a count existed has it empty).
 fn label_counts(
@@ -433,6 +445,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
         final_forward_velocity: final_mean(&m.forward_velocity),
         labels: labels_by_kind(run),
         labels_by_teacher: labels_by_teacher(run),
+        reward_models_published: reward_models_published(run),
         agreement: human_agreement(run),
         wall_secs: (wall_secs * 10.0).round() / 10.0,
         commit,
@@ -514,6 +527,7 @@ pub(crate) fn test_run(
         final_forward_velocity: None,
         labels: BTreeMap::new(),
         labels_by_teacher: BTreeMap::new(),
+        reward_models_published: None,
         wall_secs: 60.0,
         commit: None,
         curve: Curve {
@@ -588,7 +602,7 @@ mod tests {
         std::fs::write(run.join(dir::METRICS), &csv).unwrap();
         std::fs::write(
             run.join("predictor-status.json"),
-            r#"{"labels": 64, "by_kind": {"scaled": 60, "oracle": 4}, "by_teacher": {"stoc": 64}}"#,
+            r#"{"labels": 64, "by_kind": {"scaled": 60, "oracle": 4}, "by_teacher": {"stoc": 64}, "weights_version": 17}"#,
         )
         .unwrap();
         // Every step logged, no completion record: not finished.
@@ -619,6 +633,7 @@ mod tests {
         assert_eq!(s.recent_return, Some(19.5));
         assert_eq!(s.labels["scaled"], 60);
         assert_eq!(s.labels_by_teacher["stoc"], 64);
+        assert_eq!(s.reward_models_published, Some(17));
         // 19 one-second gaps, the 1879 s pause excluded.
         assert!((s.wall_secs - 19.0).abs() < 1e-9);
         write(&s, &run, Some(&root.join("results"))).unwrap();

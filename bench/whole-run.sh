@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# The agent's speed over whole runs (issue 18): a Hopper PPO run alone (true reward) against
+# three-process RLHPS runs (the synthetic scaled teacher, the run's default label budget) with the
+# predictor's default engine and with the plain engine spaced `round_interval_secs = 5` apart.
+# `bench pipeline` times the first few updates of a run, where one predictor round more or less
+# decides the figure; this times every update of STEPS steps. Conditions alternate for ROUNDS
+# rounds; each line is the agent's steps / s over its run (steps over the span of its
+# metrics.csv), the summary the median ratio of each pipeline to PPO alone of the same round.
+#
+#   deploy/rlhps bench whole-run [ROUNDS] [STEPS]   (defaults 2 and 1000000; the machine idle)
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+BIN="${RLHPS_BIN_DIR:-$ROOT/target/release}"
+ROUNDS="${1:-2}"
+STEPS="${2:-1000000}"
+export RAYON_NUM_THREADS=1
+WORK="$(mktemp -d /tmp/rlhps-whole-run.XXXXXX)"
+trap 'rm -rf "$WORK"' EXIT
+
+sps() { # steps / s of the agent over its run folder's metrics
+  python3 - "$1/metrics.csv" <<'PY'
+import csv, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+t = [float(r["wall_time"]) for r in rows]
+s = max(int(r["global_step"]) for r in rows)
+print(round(s / (max(t) - min(t))))
+PY
+}
+
+run_one() { # condition round -> steps/s
+  local c="$1" dir="$WORK/$1-$2"
+  case "$c" in
+    ppo) "$BIN/rlhps-agent" train --run "$dir" --env hopper --seed 1 --total-timesteps "$STEPS" \
+           >"$WORK/$c-$2.log" 2>&1 ;;
+    candle|spaced)
+      printf '[predictor]\nengine = "%s"\nround_interval_secs = %s\n' \
+        "$([ "$c" = candle ] && echo candle || echo plain)" "$([ "$c" = candle ] && echo 0 || echo 5)" \
+        >"$WORK/$c.toml"
+      RLHPS_BIN_DIR="$BIN" "$ROOT/deploy/rlhps" run --run "$dir" --env hopper --seed 1 \
+        --labeler scaled --steps "$STEPS" --config "$WORK/$c.toml" >"$WORK/$c-$2.log" 2>&1 ;;
+  esac || { echo "whole-run: $c failed, log:" >&2; tail -20 "$WORK/$c-$2.log" >&2; exit 1; }
+  sps "$dir"
+}
+
+declare -A ALL
+for r in $(seq "$ROUNDS"); do
+  for c in ppo candle spaced; do
+    v=$(run_one "$c" "$r")
+    echo "round $r  $c  $v steps/s"
+    ALL[$c]="${ALL[$c]:-} $v"
+  done
+done
+python3 - "${ALL[ppo]}" "${ALL[candle]}" "${ALL[spaced]}" <<'PY'
+import statistics, sys
+ppo, candle, spaced = ([float(x) for x in a.split()] for a in sys.argv[1:])
+print(f"median steps/s: PPO alone {statistics.median(ppo):.0f}, pipeline candle {statistics.median(candle):.0f}, pipeline plain spaced 5 s {statistics.median(spaced):.0f}")
+for name, v in (("candle", candle), ("spaced", spaced)):
+    ratios = [x / p for x, p in zip(v, ppo)]
+    print(f"{name}/PPO alone per round: {' '.join(f'{x:.3f}' for x in ratios)}; median {statistics.median(ratios):.3f}")
+PY
