@@ -5,13 +5,15 @@
 # `bench pipeline` times the first few updates of a run, where one predictor round more or less
 # decides the figure; this times every update of STEPS steps. Conditions alternate for ROUNDS
 # rounds; each line is the agent's steps / s over its run (steps over the span of its
-# metrics.csv), the summary the median ratio of each pipeline to PPO alone of the same round.
+# metrics.csv) and, for the pipelines, the CPU seconds the predictor used (its /proc stat, sampled
+# every second until it exits); the summary the median ratio of each pipeline to PPO alone of the
+# same round.
 #
-#   deploy/rlhps bench whole-run [ROUNDS] [STEPS]   (defaults 2 and 1000000; the machine idle)
+#   deploy/rlhps bench whole-run [ROUNDS] [STEPS]   (defaults 3 and 1000000; the machine idle)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BIN="${RLHPS_BIN_DIR:-$ROOT/target/release}"
-ROUNDS="${1:-2}"
+ROUNDS="${1:-3}"
 STEPS="${2:-1000000}"
 export RAYON_NUM_THREADS=1
 WORK="$(mktemp -d /tmp/rlhps-whole-run.XXXXXX)"
@@ -37,16 +39,26 @@ run_one() { # condition round -> steps/s
         "$([ "$c" = candle ] && echo candle || echo plain)" "$([ "$c" = candle ] && echo 0 || echo 5)" \
         >"$WORK/$c.toml"
       RLHPS_BIN_DIR="$BIN" "$ROOT/deploy/rlhps" run --run "$dir" --env hopper --seed 1 \
-        --labeler scaled --steps "$STEPS" --config "$WORK/$c.toml" >"$WORK/$c-$2.log" 2>&1 ;;
+        --labeler scaled --steps "$STEPS" --config "$WORK/$c.toml" >"$WORK/$c-$2.log" 2>&1 &
+      local run_pid=$! cpu=0 pid t
+      while kill -0 "$run_pid" 2>/dev/null; do
+        pid="$(cat "$dir/pids/predictor.pid" 2>/dev/null || true)"
+        if [ -n "$pid" ] && t="$(awk '{print $14 + $15}' "/proc/$pid/stat" 2>/dev/null)"; then
+          cpu="$t"
+        fi
+        sleep 1
+      done
+      wait "$run_pid" ;;
   esac || { echo "whole-run: $c failed, log:" >&2; tail -20 "$WORK/$c-$2.log" >&2; exit 1; }
-  sps "$dir"
+  if [ "$c" = ppo ]; then sps "$dir"; else echo "$(sps "$dir") $((cpu / $(getconf CLK_TCK)))"; fi
 }
 
 declare -A ALL
 for r in $(seq "$ROUNDS"); do
   for c in ppo candle spaced; do
-    v=$(run_one "$c" "$r")
-    echo "round $r  $c  $v steps/s"
+    read -r v cpu <<<"$(run_one "$c" "$r")"
+    [ -n "$v" ] || exit 1
+    echo "round $r  $c  $v steps/s${cpu:+  predictor CPU $cpu s}"
     ALL[$c]="${ALL[$c]:-} $v"
   done
 done

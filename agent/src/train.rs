@@ -201,6 +201,11 @@ pub struct EvalArgs {
 /// test can send it a real signal at an exact point of its run, then SIGCONT.
 pub const PAUSE_ENV: &str = "RLHPS_TEST_PAUSE_AFTER_ITERATION";
 
+/// Benchmarks only (`bench pipeline`'s same-workload row): a learned-reward agent that runs the
+/// whole pipeline (segments out, weights in, the ensemble evaluated on every rollout) but trains
+/// on the true reward, so that its physics costs what PPO alone's does.
+pub const BENCH_TRUE_REWARD_ENV: &str = "RLHPS_BENCH_TRAIN_ON_TRUE_REWARD";
+
 /// Rollouts published before the first weights; then the agent waits for them.
 const PRETRAIN_ROLLOUTS: u32 = 4;
 /// While waiting for the first weights, how often the last rollout's segments are sampled again.
@@ -362,6 +367,12 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     std::fs::write(run.join(rlhps_shared::dir::CONFIG), config.to_toml())
         .with_context(|| format!("writing {}/config.toml", run.display()))?;
     let learned = config.agent.reward == RewardSource::Learned;
+    if learned && std::env::var(BENCH_TRUE_REWARD_ENV).is_ok_and(|v| v == "1") {
+        tracing::warn!(
+            "{BENCH_TRUE_REWARD_ENV}=1: a benchmark's control, PPO trains on the true reward"
+        );
+        trainer.train_on_true_reward = true;
+    }
     let mut pipeline = if learned {
         Some(Pipeline::open(&run, &trainer)?)
     } else {

@@ -8,7 +8,19 @@ use anyhow::bail;
 
 /// Starts the run folder `run` of config `config` with the binaries of `bin_dir`, detached.
 pub fn start(repo: &Path, bin_dir: &Path, run: &Path, config: &Path) -> anyhow::Result<()> {
+    start_with(repo, bin_dir, run, config, &[])
+}
+
+/// [`start`] with extra environment variables for the run's processes.
+pub fn start_with(
+    repo: &Path,
+    bin_dir: &Path,
+    run: &Path,
+    config: &Path,
+    envs: &[(&str, &str)],
+) -> anyhow::Result<()> {
     let out = Command::new(repo.join("deploy/rlhps"))
+        .envs(envs.iter().copied())
         .args(["run", "--run"])
         .arg(run)
         .arg("--config")

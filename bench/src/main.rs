@@ -502,6 +502,14 @@ fn bench_pipeline(
             r.human_sps_ratio
         );
         println!(
+            "same workload (the pipeline's agent on the true reward): {:.0}, ratio {:.3}; mean episode length alone / pipeline / same workload: {:.0} / {:.0} / {:.0}",
+            r.pipeline_same_workload_sps,
+            r.same_workload_sps_ratio,
+            r.mean_episode_length[0],
+            r.mean_episode_length[1],
+            r.mean_episode_length[2]
+        );
+        println!(
             "{:<16} {:>12} {:>12} {:>14}",
             "latency (us)", "median", "p99", "p99 polled"
         );

@@ -19,6 +19,14 @@
 //! the second core for a scripted person who answers each pair as soon as it is shown (`pace =
 //! "free"`: the agent's speed, not the person's).
 //!
+//! Same-workload row: the pipeline run again with its agent training on the true reward
+//! (`RLHPS_BENCH_TRAIN_ON_TRUE_REWARD=1`: segments out, weights in, the ensemble evaluated on every
+//! rollout, as in the learned-reward run). A learned-reward policy visits other states than PPO
+//! alone's at the same step (early on, Hopper learns to stand: episodes of ~900 steps against ~170),
+//! and MuJoCo's cost per step depends on the state (contacts), so the learned-reward ratio mixes
+//! the pipeline's overhead with a different physics workload; this row leaves only the overhead.
+//! Each SPS row also reports the mean episode length over its timed updates.
+//!
 //! Reward forward: the agent's per-rollout evaluation of the learned reward (2048 Hopper steps
 //! through the 3-member ensemble, `RewardEnsemble::member_step_rewards`), the plain forward
 //! against candle's graph (as before issue 18), interleaved, median of each.
@@ -47,6 +55,14 @@ pub struct PipelineReport {
     pub pipeline_sps: f64,
     /// pipeline / alone; target >= 0.95.
     pub sps_ratio: f64,
+    /// The same pipeline with its agent training on the true reward (the same workload as PPO
+    /// alone: only the pipeline's overhead differs), steps per second.
+    pub pipeline_same_workload_sps: f64,
+    /// pipeline_same_workload_sps / alone.
+    pub same_workload_sps_ratio: f64,
+    /// Mean episode length over the timed updates: PPO alone, the learned-reward pipeline, the
+    /// same-workload pipeline (what the physics had to do per step differs with it).
+    pub mean_episode_length: [f64; 3],
     /// The agent in the three-process run with the `human` kind (the page rendering clips for a
     /// scripted person who answers at once, `pace = "free"`), steps per second.
     pub pipeline_human_sps: f64,
@@ -160,7 +176,9 @@ pub fn predictor_round(pairs: usize, epochs: usize, rounds: usize) -> anyhow::Re
     Ok((percentile(&mut candle, 0.5), percentile(&mut plain, 0.5)))
 }
 
-fn sps_from_metrics(run: &Path) -> anyhow::Result<(f64, usize)> {
+/// A run's SPS (steps over wall time between the first and the last logged update), the updates
+/// timed, and the mean length of the episodes that ended between them (NaN when none did).
+fn sps_and_episode_length(run: &Path) -> anyhow::Result<(f64, usize, f64)> {
     let text = std::fs::read_to_string(run.join("metrics.csv"))
         .with_context(|| format!("reading {}/metrics.csv", run.display()))?;
     let rows: Vec<(f64, f64)> = text
@@ -175,7 +193,21 @@ fn sps_from_metrics(run: &Path) -> anyhow::Result<(f64, usize)> {
         bail!("{} logged only {} updates", run.display(), rows.len());
     }
     let (first, last) = (rows[0], rows[rows.len() - 1]);
-    Ok(((last.0 - first.0) / (last.1 - first.1), rows.len() - 1))
+    let lengths: Vec<f64> = text
+        .lines()
+        .filter(|l| l.contains(",charts/episodic_length,"))
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let step: f64 = f[0].parse().ok()?;
+            (step > first.0 && step <= last.0).then(|| f[3].parse().ok())?
+        })
+        .collect();
+    let mean_length = lengths.iter().sum::<f64>() / lengths.len() as f64;
+    Ok((
+        (last.0 - first.0) / (last.1 - first.1),
+        rows.len() - 1,
+        mean_length,
+    ))
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -376,7 +408,9 @@ fn wait_updates(run: &Path, n: usize, timeout: Duration) -> anyhow::Result<()> {
 }
 
 /// The agent's SPS in a three-process run of `config` in `run` (`deploy/rlhps run --detach`) over
-/// `iterations` updates; with `person`, a scripted person answers on the run's page meanwhile.
+/// `iterations` updates, with the mean episode length over them; with `person`, a scripted person
+/// answers on the run's page meanwhile; with `true_reward`, the agent trains on the true reward
+/// (the same-workload row).
 fn pipeline_sps(
     repo: &Path,
     bin_dir: &Path,
@@ -384,8 +418,14 @@ fn pipeline_sps(
     config: &Path,
     iterations: usize,
     person: bool,
-) -> anyhow::Result<(f64, usize)> {
-    crate::detached::start(repo, bin_dir, run, config)?;
+    true_reward: bool,
+) -> anyhow::Result<(f64, usize, f64)> {
+    let envs: &[(&str, &str)] = if true_reward {
+        &[("RLHPS_BENCH_TRAIN_ON_TRUE_REWARD", "1")]
+    } else {
+        &[]
+    };
+    crate::detached::start_with(repo, bin_dir, run, config, envs)?;
     let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let answering = person.then(|| {
         let (run, done) = (run.to_path_buf(), Arc::clone(&done));
@@ -419,7 +459,7 @@ fn pipeline_sps(
         );
     }
     waited?;
-    sps_from_metrics(run)
+    sps_and_episode_length(run)
 }
 
 /// Runs the benchmark; `bin_dir` holds the release binaries, `repo` the checkout.
@@ -473,11 +513,28 @@ pub fn run(
     if !status.success() {
         bail!("rlhps-agent (PPO alone) failed");
     }
-    let (alone_sps, _) = sps_from_metrics(&alone)?;
+    let (alone_sps, _, alone_length) = sps_and_episode_length(&alone)?;
 
     // The same agent in the three-process run.
-    let (pipe_sps, timed) =
-        pipeline_sps(repo, bin_dir, &tmp.join("pipe"), &config, iterations, false)?;
+    let (pipe_sps, timed, pipe_length) = pipeline_sps(
+        repo,
+        bin_dir,
+        &tmp.join("pipe"),
+        &config,
+        iterations,
+        false,
+        false,
+    )?;
+    // ... and on PPO alone's workload.
+    let (same_sps, _, same_length) = pipeline_sps(
+        repo,
+        bin_dir,
+        &tmp.join("same"),
+        &config,
+        iterations,
+        false,
+        true,
+    )?;
     // And with a person's labeler: the page's renderer drawing clips on the second core for a
     // scripted person who answers each pair as soon as it is shown; `pace = "free"`, so that
     // the agent's speed is measured, not the person's.
@@ -488,13 +545,14 @@ pub fn run(
             "env = \"hopper\"\nseed = 1\n[agent]\ntotal_timesteps = 1000000\npace = \"free\"\n[labeler]\nkind = \"human\"\ntotal_labels = 1400\n[labeler.human]\nport = 0\n{predictor}"
         ),
     )?;
-    let (human_sps, _) = pipeline_sps(
+    let (human_sps, _, _) = pipeline_sps(
         repo,
         bin_dir,
         &tmp.join("human"),
         &human_config,
         iterations,
         true,
+        false,
     )?;
 
     let lat = latencies(&tmp.join("latency"))?;
@@ -504,6 +562,9 @@ pub fn run(
         ppo_alone_sps: alone_sps,
         pipeline_sps: pipe_sps,
         sps_ratio: pipe_sps / alone_sps,
+        pipeline_same_workload_sps: same_sps,
+        same_workload_sps_ratio: same_sps / alone_sps,
+        mean_episode_length: [alone_length, pipe_length, same_length],
         pipeline_human_sps: human_sps,
         human_sps_ratio: human_sps / alone_sps,
         segment_latency_us_median: lat.segment_us_median,

@@ -231,6 +231,10 @@ pub struct Trainer {
     pub learned_rms: RunningMeanStd,
     /// How each minibatch's gradients are computed (plain Rust; candle for the benchmark).
     pub engine: UpdateEngine,
+    /// Benchmark control (`bench pipeline`'s same-workload row): with the learned reward, still
+    /// evaluate the ensemble on every rollout and report its statistics, but give PPO the true
+    /// reward, so the policy visits the states PPO alone visits and the physics costs the same.
+    pub train_on_true_reward: bool,
 }
 
 /// How [`Trainer`] computes a minibatch's losses and gradients. The two agree to ~1e-7
@@ -306,6 +310,7 @@ impl Trainer {
             ensemble_version: 0,
             learned_rms: RunningMeanStd::new(1),
             engine: UpdateEngine::default(),
+            train_on_true_reward: false,
         })
     }
 
@@ -489,7 +494,11 @@ impl Trainer {
                     &self.raw.true_rewards,
                     &self.learned_rms,
                 ));
-                given
+                if self.train_on_true_reward {
+                    self.raw.true_rewards.clone()
+                } else {
+                    given
+                }
             }
         };
         self.buffer.rewards.clear();
