@@ -139,3 +139,60 @@ fn learned_reward_stats_report_spread_saturation_and_correlation_with_the_truth(
     let s = learned_reward_stats(&[3.0; 100], &given, &truth, &rms);
     assert!(s.true_corr.is_nan() && s.raw_std == 0.0);
 }
+
+#[test]
+fn the_benchmarks_true_reward_control_trains_as_ppo_does_and_still_evaluates_the_ensemble() {
+    // `bench pipeline`'s same-workload row: a learned-reward trainer with an ensemble and
+    // `train_on_true_reward` must update exactly as true-reward PPO from the same seed, while
+    // still evaluating the ensemble and reporting its statistics; without the flag it must not.
+    let ppo = "env = \"hopper\"\n[agent]\ntotal_timesteps = 4096\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\n";
+    let learned = ppo.replace("[agent]\n", "[agent]\nreward = \"learned\"\n");
+    let with_ensemble = |flag: bool| {
+        let mut t =
+            Trainer::new(RunConfig::parse(&learned, "test").expect("config")).expect("trainer");
+        let spec = rlhps_shared::reward_net::RewardNetSpec {
+            obs_dim: t.env.obs_dim(),
+            act_dim: t.env.act_dim(),
+            hidden: 16,
+            members: 2,
+        };
+        t.ensemble = Some(RewardEnsemble::new(spec, 7).expect("ensemble"));
+        t.train_on_true_reward = flag;
+        t
+    };
+    let mut truth = Trainer::new(RunConfig::parse(ppo, "test").expect("config")).expect("trainer");
+    let mut control = with_ensemble(true);
+    let mut learner = with_ensemble(false);
+    let flat = |t: &Trainer| -> Vec<f32> {
+        t.policy
+            .named_vars()
+            .iter()
+            .flat_map(|(_, v)| {
+                v.flatten_all()
+                    .and_then(|x| x.to_vec1::<f32>())
+                    .unwrap_or_default()
+            })
+            .collect()
+    };
+    for _ in 0..2 {
+        truth.iterate().expect("iterate");
+        let c = control.iterate().expect("iterate");
+        assert!(c.updated, "the control updates from the first rollout");
+        let stats = c.learned.expect("the ensemble was evaluated");
+        assert!(
+            stats.raw_std > 0.0 && stats.true_corr.is_finite(),
+            "{stats:?}"
+        );
+        learner.iterate().expect("iterate");
+    }
+    assert_eq!(
+        flat(&truth),
+        flat(&control),
+        "bit for bit PPO on the true reward"
+    );
+    assert_ne!(
+        flat(&truth),
+        flat(&learner),
+        "the learned reward trains another policy"
+    );
+}
