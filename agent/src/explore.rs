@@ -157,19 +157,11 @@ mod tests {
         }
         assert_eq!(explorer.steps, 600);
         assert_eq!(plain.global_step, explored.global_step);
-        let flat = |t: &Trainer| -> Vec<f32> {
-            t.policy
-                .named_vars()
-                .iter()
-                .flat_map(|(_, v)| {
-                    v.flatten_all()
-                        .and_then(|x| x.to_vec1::<f32>())
-                        .unwrap_or_default()
-                })
-                .collect()
-        };
         // Bit for bit: the explorer read the policy and the statistics and changed neither.
-        assert_eq!(flat(&plain), flat(&explored));
+        assert_eq!(
+            crate::ppo::policy_values(&plain),
+            crate::ppo::policy_values(&explored)
+        );
         assert_eq!(plain.raw().obs, explored.raw().obs);
         assert_eq!(plain.recent_returns, explored.recent_returns);
     }

@@ -704,5 +704,19 @@ impl TapStream for ChaCha8Rng {
     }
 }
 
+/// Every policy parameter's values in `named_vars` order (tests compare two trainers bit for bit).
+#[cfg(test)]
+pub(crate) fn policy_values(t: &Trainer) -> Vec<f32> {
+    t.policy
+        .named_vars()
+        .iter()
+        .flat_map(|(_, v)| {
+            v.flatten_all()
+                .and_then(|x| x.to_vec1::<f32>())
+                .unwrap_or_default()
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests;

@@ -163,17 +163,7 @@ fn the_benchmarks_true_reward_control_trains_as_ppo_does_and_still_evaluates_the
     let mut truth = Trainer::new(RunConfig::parse(ppo, "test").expect("config")).expect("trainer");
     let mut control = with_ensemble(true);
     let mut learner = with_ensemble(false);
-    let flat = |t: &Trainer| -> Vec<f32> {
-        t.policy
-            .named_vars()
-            .iter()
-            .flat_map(|(_, v)| {
-                v.flatten_all()
-                    .and_then(|x| x.to_vec1::<f32>())
-                    .unwrap_or_default()
-            })
-            .collect()
-    };
+    let flat = policy_values;
     for _ in 0..2 {
         truth.iterate().expect("iterate");
         let c = control.iterate().expect("iterate");
