@@ -1,0 +1,112 @@
+//! glibc's allocator, told to keep what candle frees.
+//!
+//! candle allocates every op's result afresh (a Hopper minibatch's hidden layer is 64 pairs x 2
+//! clips x 50 steps x 64 units = 1.6 MB) and frees it a moment later. With glibc's defaults such
+//! blocks are either `mmap`ed and unmapped each time or, once the dynamic threshold has risen,
+//! carved from the training thread's arena and given back to the kernel when the arena's top is
+//! trimmed; either way every new tensor is fresh zeroed pages, faulted in one by one. Measured
+//! (`docs/RESULTS.md`, issue 18): a Hopper RLHPS run's candle predictor spent 15.1 s of its 26.9 s
+//! of CPU in the kernel, and a training round at 1,390 labels took 7.7 s; with the two thresholds
+//! below 0.2-0.35 s in the kernel and 2.9 s a round. The arithmetic is the same, bit for bit.
+//!
+//! `RLHPS_PREDICTOR_MALLOC=default` leaves glibc's defaults (for measuring the difference).
+
+/// The environment variable that leaves glibc's defaults when set to `default`.
+pub const MALLOC_ENV: &str = "RLHPS_PREDICTOR_MALLOC";
+
+/// What [`keep_freed_memory`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MallocTuning {
+    /// Both thresholds set.
+    Set,
+    /// Left as glibc's defaults because [`MALLOC_ENV`] asked so.
+    LeftByRequest,
+    /// Not glibc (or glibc refused a value): nothing to set.
+    Unavailable,
+}
+
+/// Blocks up to this size come from the arena instead of their own mapping (glibc's largest
+/// accepted value on 64-bit targets, 32 MiB).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+const MMAP_THRESHOLD: libc::c_int = 32 << 20;
+/// Free memory at an arena's top is kept up to this much before it goes back to the kernel
+/// (1 GiB: the predictor's working set is tens of MB, so in practice never).
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+const TRIM_THRESHOLD: libc::c_int = 1 << 30;
+
+/// Sets glibc's mmap and trim thresholds so that memory freed by one training step is reused by
+/// the next instead of returned to the kernel. Process-wide; call it first thing in `main`.
+pub fn keep_freed_memory() -> MallocTuning {
+    if std::env::var(MALLOC_ENV).is_ok_and(|v| v == "default") {
+        return MallocTuning::LeftByRequest;
+    }
+    set_thresholds()
+}
+
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn set_thresholds() -> MallocTuning {
+    // SAFETY: mallopt only changes the allocator's parameters; glibc takes its own lock.
+    let ok = unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
+            && libc::mallopt(libc::M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1
+    };
+    if ok {
+        MallocTuning::Set
+    } else {
+        MallocTuning::Unavailable
+    }
+}
+
+#[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+fn set_thresholds() -> MallocTuning {
+    MallocTuning::Unavailable
+}
+
+#[cfg(all(test, target_os = "linux", target_env = "gnu"))]
+mod tests {
+    use super::*;
+
+    /// Linux's `RUSAGE_THREAD` (the libc crate defines it for other targets only).
+    const RUSAGE_THREAD: libc::c_int = 1;
+
+    fn minor_faults_of_this_thread() -> i64 {
+        let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: getrusage writes into the struct we own.
+        let rc = unsafe { libc::getrusage(RUSAGE_THREAD, &mut usage) };
+        assert_eq!(rc, 0, "getrusage failed");
+        usage.ru_minflt
+    }
+
+    /// candle's pattern, in miniature: a training step keeps its graph's tensors alive until
+    /// the backward pass (here 16 of 2 MiB each, written in full), then frees them all, 20
+    /// steps in a row. With the thresholds set only the first step faults its pages in (8,192
+    /// pages of 4 KiB); with glibc's defaults the freed 32 MiB go back to the kernel and every
+    /// step faults them in again (checked by running this test without the call: 163,000).
+    #[test]
+    fn freed_tensors_are_reused_without_faulting_their_pages_in_again() {
+        assert_eq!(keep_freed_memory(), MallocTuning::Set);
+        const FLOATS: usize = 1 << 19; // 2 MiB of f32
+        const TENSORS: usize = 16;
+        const STEPS: usize = 20;
+        let faults = std::thread::spawn(|| {
+            let before = minor_faults_of_this_thread();
+            let mut checksum = 0f32;
+            for step in 0..STEPS {
+                let graph: Vec<Vec<f32>> = (0..TENSORS)
+                    .map(|i| (0..FLOATS).map(|k| (k + i + step) as f32).collect())
+                    .collect();
+                checksum += std::hint::black_box(&graph)[TENSORS / 2][FLOATS / 2];
+            }
+            assert!(checksum > 0.0);
+            minor_faults_of_this_thread() - before
+        })
+        .join()
+        .expect("the allocating thread panicked");
+        let pages_per_step = (TENSORS * FLOATS * 4 / 4096) as i64;
+        assert!(
+            faults < 3 * pages_per_step,
+            "{faults} minor page faults over {STEPS} steps of {pages_per_step} pages each: \
+             freed memory went back to the kernel"
+        );
+    }
+}
