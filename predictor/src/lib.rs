@@ -5,7 +5,7 @@
 //!   module per job: `schema` (version, migration, opening), `error` (errors and their hints),
 //!   `preference` (the stored label and its validation), `queries` (insert, counts, loads) and
 //!   `rows` (a row's decoding and its `f32` blobs).
-//! - [`malloc`]: glibc's allocator told to keep what candle frees (set first thing in `main`).
+//! - [`malloc`]: glibc's allocator told to keep what candle frees (opt-in, first thing in `main`).
 //! - [`ports`]: the iceoryx2 ports (preferences in; acks and weights out).
 //! - [`trainer`]: the training thread (labels in over a channel, weights out over another).
 //! - [`weights`]: the latest published weights on disk (safetensors), saved and loaded.

@@ -40,12 +40,12 @@ fn main() -> ExitCode {
         // SAFETY: first thing in main, single-threaded.
         unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") }
     });
-    // Before any thread or tensor exists (measured: a 2.6x faster round, docs/RESULTS.md).
-    let malloc = rlhps_predictor::malloc::keep_freed_memory();
+    // Before any thread or tensor exists (opt-in: a 2.6x faster round, docs/RESULTS.md).
+    let malloc = rlhps_predictor::malloc::from_env();
     rlhps_shared::logging::init("info");
     tracing::info!(
         ?malloc,
-        "glibc allocator thresholds (RLHPS_PREDICTOR_MALLOC=default keeps glibc's)"
+        "glibc allocator thresholds (RLHPS_PREDICTOR_MALLOC=keep sets them)"
     );
     let result = match Cli::parse().command {
         Command::Run { run } => (|| {

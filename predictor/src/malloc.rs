@@ -9,20 +9,34 @@
 //! of CPU in the kernel, and a training round at 1,390 labels took 7.7 s; with the two thresholds
 //! below 0.2-0.35 s in the kernel and 2.9 s a round. The arithmetic is the same, bit for bit.
 //!
-//! `RLHPS_PREDICTOR_MALLOC=default` leaves glibc's defaults (for measuring the difference).
+//! Opt-in: `RLHPS_PREDICTOR_MALLOC=keep` in the predictor's environment sets the thresholds;
+//! without it glibc's defaults stay. Not the default because rounds back to back then come 2.6x
+//! as often, and on the `lever-predictor-malloc` grid that cadence left Algorithm 1's answers
+//! (RLHPS, the default kind) lower in 3 of 4 runs (`docs/RESULTS.md`): the spaced configurations
+//! (`round_interval_secs`) are where it saves CPU without changing what is learned.
 
-/// The environment variable that leaves glibc's defaults when set to `default`.
+/// The environment variable that sets the thresholds when it is `keep`.
 pub const MALLOC_ENV: &str = "RLHPS_PREDICTOR_MALLOC";
 
-/// What [`keep_freed_memory`] did.
+/// What [`from_env`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MallocTuning {
     /// Both thresholds set.
     Set,
-    /// Left as glibc's defaults because [`MALLOC_ENV`] asked so.
-    LeftByRequest,
+    /// glibc's defaults kept ([`MALLOC_ENV`] is not `keep`).
+    GlibcDefaults,
     /// Not glibc (or glibc refused a value): nothing to set.
     Unavailable,
+}
+
+/// [`keep_freed_memory`] when [`MALLOC_ENV`] is `keep`, else nothing. Call it first thing in
+/// `main`.
+pub fn from_env() -> MallocTuning {
+    if std::env::var(MALLOC_ENV).is_ok_and(|v| v == "keep") {
+        keep_freed_memory()
+    } else {
+        MallocTuning::GlibcDefaults
+    }
 }
 
 /// Blocks up to this size come from the arena instead of their own mapping (glibc's largest
@@ -35,11 +49,8 @@ const MMAP_THRESHOLD: libc::c_int = 32 << 20;
 const TRIM_THRESHOLD: libc::c_int = 1 << 30;
 
 /// Sets glibc's mmap and trim thresholds so that memory freed by one training step is reused by
-/// the next instead of returned to the kernel. Process-wide; call it first thing in `main`.
+/// the next instead of returned to the kernel. Process-wide.
 pub fn keep_freed_memory() -> MallocTuning {
-    if std::env::var(MALLOC_ENV).is_ok_and(|v| v == "default") {
-        return MallocTuning::LeftByRequest;
-    }
     set_thresholds()
 }
 
