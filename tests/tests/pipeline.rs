@@ -525,15 +525,18 @@ fn standardised_inputs_train_and_publish_a_net_that_ranks_raw_clips_through_the_
         "held-out accuracy of the published net {acc:?}"
     );
     // ... and the agent, computing that net on its own raw steps, gets a reward that follows
-    // the true one.
+    // the true one: on average over the last three rollouts (a net of 150 labels and four
+    // rounds follows it by 0.0-0.76 in one rollout of 1,024 steps, 0.33-0.37 on average in the
+    // runs that dipped below 0.3 once; a wrongly folded net, ranking at chance, by about 0).
     let corr: Vec<f64> = read_metrics(&run.dir.join("metrics.csv"))
         .into_iter()
         .filter(|r| r.key == "reward/true_corr")
         .map(|r| r.value)
         .collect();
     let last = &corr[corr.len().saturating_sub(3)..];
+    let mean = last.iter().sum::<f64>() / last.len().max(1) as f64;
     assert!(
-        !last.is_empty() && last.iter().all(|&c| c > 0.3),
+        last.len() == 3 && mean > 0.3,
         "the learned reward's correlation with the true reward, last rollouts: {last:?}"
     );
 }
