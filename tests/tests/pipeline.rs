@@ -506,11 +506,11 @@ fn labelling_only_segments_reach_the_labeler_and_ppo_never_trains_on_them() {
 fn standardised_inputs_train_and_publish_a_net_that_ranks_raw_clips_through_the_real_binaries() {
     let config = Run::config("oracle", 5000, 2_000_000, 0.03) + "normalize_inputs = true\n";
     let run = Run::start_with("input-norm", &config);
-    run.wait("150 labels and a fourth round's weights", 180, |r| {
-        r.predictor("labels") >= 150 && r.predictor("weights_version") >= 4
+    run.wait("250 labels and an eighth round's weights", 180, |r| {
+        r.predictor("labels") >= 250 && r.predictor("weights_version") >= 8
     });
     run.wait("the agent to train on them", 120, |r| {
-        r.agent_metric("reward/weights_version") >= 4.0
+        r.agent_metric("reward/weights_version") >= 8.0
     });
     let log = std::fs::read_to_string(run.dir.join("logs/predictor.log")).unwrap();
     assert!(
@@ -526,8 +526,9 @@ fn standardised_inputs_train_and_publish_a_net_that_ranks_raw_clips_through_the_
     );
     // ... and the agent, computing that net on its own raw steps, gets a reward that follows
     // the true one: on average over the last three rollouts (a net of 150 labels and four
-    // rounds follows it by 0.0-0.76 in one rollout of 1,024 steps, 0.33-0.37 on average in the
-    // runs that dipped below 0.3 once; a wrongly folded net, ranking at chance, by about 0).
+    // rounds followed it by 0.0-0.76 in one rollout of 1,024 steps and failed this 4 times in
+    // 10 at 0.3 a rollout, hence 250 labels and eight rounds; a wrongly folded net, ranking at
+    // chance, follows it by about 0).
     let corr: Vec<f64> = read_metrics(&run.dir.join("metrics.csv"))
         .into_iter()
         .filter(|r| r.key == "reward/true_corr")
