@@ -12,7 +12,7 @@
 //! Opt-in: `RLHPS_PREDICTOR_MALLOC=keep` in the predictor's environment sets the thresholds;
 //! without it glibc's defaults stay. Not the default because rounds back to back then come 2.6x
 //! as often, and on the `lever-predictor-malloc` grid that cadence left Algorithm 1's answers
-//! (RLHPS, the default kind) lower in 3 of 4 runs (`docs/RESULTS.md`): the spaced configurations
+//! (RLHPS, the default kind) behind, P(better) 0.33 over 6 runs (`docs/RESULTS.md`): the spaced configurations
 //! (`round_interval_secs`) are where it saves CPU without changing what is learned.
 
 /// The environment variable that sets the thresholds when it is `keep`.
@@ -50,12 +50,8 @@ const TRIM_THRESHOLD: libc::c_int = 1 << 30;
 
 /// Sets glibc's mmap and trim thresholds so that memory freed by one training step is reused by
 /// the next instead of returned to the kernel. Process-wide.
-pub fn keep_freed_memory() -> MallocTuning {
-    set_thresholds()
-}
-
 #[cfg(all(target_os = "linux", target_env = "gnu"))]
-fn set_thresholds() -> MallocTuning {
+pub fn keep_freed_memory() -> MallocTuning {
     // SAFETY: mallopt only changes the allocator's parameters; glibc takes its own lock.
     let ok = unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
@@ -68,8 +64,9 @@ fn set_thresholds() -> MallocTuning {
     }
 }
 
+/// Not glibc: nothing to set.
 #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
-fn set_thresholds() -> MallocTuning {
+pub fn keep_freed_memory() -> MallocTuning {
     MallocTuning::Unavailable
 }
 
