@@ -17,6 +17,8 @@ bin="$2"
 # shellcheck source=deploy/lib.sh
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 mkdir -p "$run/logs" "$run/pids"
+# Tests only: a slow start, so that a caller reading the pid file too early shows (seconds).
+case "${RLHPS_TEST_SUPERVISOR_DELAY:-}" in '') ;; *[!0-9.]*) ;; *) sleep "$RLHPS_TEST_SUPERVISOR_DELAY" ;; esac
 echo $$ > "$run/pids/supervisor.pid"
 rm -f "$run/fatal"
 fatal=0

@@ -201,7 +201,13 @@ fn a_killed_supervisor_leaves_nothing_running_and_the_run_resumes() {
     assert_eq!(a[0]["outcome"], "stopped", "{a:?}");
     assert!(!run.join("agent-done.json").exists());
 
-    let out = experiment(&grid, &results, &[]).output().unwrap();
+    // The killed supervisor's pid file and its labeler's status are still in the run folder: the
+    // resumed run must wait for its new supervisor (slowed here, as under load) and labeler, not
+    // read the dead ones and stop at once (CI failed so when the new one was a few ms late).
+    let out = experiment(&grid, &results, &[])
+        .env("RLHPS_TEST_SUPERVISOR_DELAY", "0.5")
+        .output()
+        .unwrap();
     let log = text(&out);
     assert!(out.status.success(), "{log}");
     let s: Value = serde_json::from_str(
