@@ -51,6 +51,14 @@ fn main() -> ExitCode {
         Command::Run { run } => (|| {
             let config = RunConfig::load(&run.join(rlhps_shared::dir::CONFIG))
                 .context("the run folder needs its config.toml (deploy/rlhps run writes it)")?;
+            let tuned =
+                rlhps_predictor::malloc::for_config(config.predictor.keep_freed_memory, malloc);
+            if tuned != malloc {
+                tracing::info!(
+                    malloc = ?tuned,
+                    "glibc allocator thresholds (predictor.keep_freed_memory = true)"
+                );
+            }
             let stop = Arc::new(AtomicBool::new(false));
             for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
                 signal_hook::flag::register(sig, Arc::clone(&stop))?;

@@ -9,11 +9,23 @@
 //! of CPU in the kernel, and a training round at 1,390 labels took 7.7 s; with the two thresholds
 //! below 0.2-0.35 s in the kernel and 2.9 s a round. The arithmetic is the same, bit for bit.
 //!
-//! Opt-in: `RLHPS_PREDICTOR_MALLOC=keep` in the predictor's environment sets the thresholds;
-//! without it glibc's defaults stay. Not the default because rounds back to back then come 2.6x
+//! Opt-in: `predictor.keep_freed_memory = true` in the run's config, or
+//! `RLHPS_PREDICTOR_MALLOC=keep` in the predictor's environment, sets the thresholds; without
+//! either glibc's defaults stay. Not the default because rounds back to back then come 2.6x
 //! as often, and on the `lever-predictor-malloc` grid that cadence left Algorithm 1's answers
 //! (RLHPS, the default kind) behind, P(better) 0.33 over 6 runs (`docs/RESULTS.md`): the spaced configurations
 //! (`round_interval_secs`) are where it saves CPU without changing what is learned.
+
+/// [`keep_freed_memory`] when the run's config asks for it (`predictor.keep_freed_memory`) and
+/// [`from_env`] has not already set the thresholds; otherwise what `from_env` did. Call it once
+/// the config is read, before training starts.
+pub fn for_config(keep: bool, from_env: MallocTuning) -> MallocTuning {
+    if keep && from_env != MallocTuning::Set {
+        keep_freed_memory()
+    } else {
+        from_env
+    }
+}
 
 /// The environment variable that sets the thresholds when it is `keep`.
 pub const MALLOC_ENV: &str = "RLHPS_PREDICTOR_MALLOC";
@@ -83,6 +95,17 @@ mod tests {
         let rc = unsafe { libc::getrusage(RUSAGE_THREAD, &mut usage) };
         assert_eq!(rc, 0, "getrusage failed");
         usage.ru_minflt
+    }
+
+    /// The config's switch sets the thresholds unless the environment already did, and leaves
+    /// glibc's defaults when it is off.
+    #[test]
+    fn the_config_switch_sets_the_thresholds_once_and_only_when_asked() {
+        use MallocTuning::*;
+        assert_eq!(for_config(false, GlibcDefaults), GlibcDefaults);
+        assert_eq!(for_config(false, Set), Set);
+        assert_eq!(for_config(true, Set), Set);
+        assert_eq!(for_config(true, GlibcDefaults), Set);
     }
 
     /// candle's pattern, in miniature: a training step keeps its graph's tensors alive until

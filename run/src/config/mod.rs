@@ -230,6 +230,19 @@ impl PpoConfig {
     }
 }
 
+/// toml's message with the line it points at (a wrong type names no key by itself: "invalid
+/// type: integer `1`, expected a boolean (line 2: `keep_freed_memory = 1`)").
+fn with_line(text: &str, e: &toml::de::Error) -> String {
+    let Some(before) = e.span().and_then(|s| text.get(..s.start)) else {
+        return e.message().to_string();
+    };
+    let n = before.matches('\n').count();
+    match text.lines().nth(n).map(str::trim).filter(|l| !l.is_empty()) {
+        Some(line) => format!("{} (line {}: `{line}`)", e.message(), n + 1),
+        None => e.message().to_string(),
+    }
+}
+
 impl RunConfig {
     /// Reads and checks a TOML config.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -244,7 +257,7 @@ impl RunConfig {
     pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: origin.to_string(),
-            message: e.message().to_string(),
+            message: with_line(text, &e),
         })?;
         config.validate()?;
         Ok(config)
@@ -590,6 +603,18 @@ mod tests {
                 "{bad}: {e}"
             );
         }
+    }
+
+    #[test]
+    fn keep_freed_memory_is_off_by_default_and_round_trips() {
+        assert!(!RunConfig::default().predictor.keep_freed_memory);
+        let c = RunConfig::parse("[predictor]\nkeep_freed_memory = true\n", "x").unwrap();
+        assert!(c.predictor.keep_freed_memory);
+        assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+        let e = RunConfig::parse("[predictor]\nkeep_freed_memory = 1\n", "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("keep_freed_memory"), "{e}");
     }
 
     #[test]

@@ -101,6 +101,12 @@ pub struct PredictorConfig {
     /// The least time in seconds from the start of one training round to the start of the next
     /// (labels arriving in between wait for it); 0: a round as soon as new labels came.
     pub round_interval_secs: f64,
+    /// Tell glibc's allocator to keep the memory candle frees (mmap threshold 32 MiB, trim
+    /// threshold 1 GiB) instead of handing it back to the kernel after each step: the same maths,
+    /// a candle round about 2.6x faster, so back-to-back rounds come more often (a change of
+    /// learning: docs/RESULTS.md, `lever-predictor-malloc`). `RLHPS_PREDICTOR_MALLOC=keep` in the
+    /// predictor's environment does the same for a run whose config leaves this false.
+    pub keep_freed_memory: bool,
 }
 
 impl Default for PredictorConfig {
@@ -120,6 +126,7 @@ impl Default for PredictorConfig {
             engine: TrainingEngine::Candle,
             normalize_inputs: false,
             round_interval_secs: 0.0,
+            keep_freed_memory: false,
         }
     }
 }
