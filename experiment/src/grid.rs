@@ -16,8 +16,12 @@
 //!
 //! [config]                        # optional: run-config fields for every run (deploy/configs/default.toml)
 //! agent.ppo.num_steps = 1024
+//!
+//! [robot_config.ant]              # optional: fields for one robot's runs, over [config]
+//! agent.ppo.init_logstd = -1.0
 //! ```
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -71,6 +75,8 @@ struct GridFile {
     stall_minutes: Option<u64>,
     #[serde(default)]
     config: toml::Table,
+    #[serde(default)]
+    robot_config: BTreeMap<String, toml::Table>,
 }
 
 /// One block of robots x conditions x seeds.
@@ -100,6 +106,8 @@ pub struct Grid {
     pub results: PathBuf,
     /// Run-config fields for every run.
     pub config: toml::Table,
+    /// Run-config fields for one robot's runs (`[robot_config.<robot>]`), over `config`.
+    pub robot_config: BTreeMap<String, toml::Table>,
 }
 
 /// What is being compared: the paper's conditions.
@@ -293,7 +301,7 @@ impl Grid {
             .with_context(|| format!("reading the grid file {}", path.display()))?;
         let file: GridFile = toml::from_str(&text).with_context(|| {
             format!(
-                "grid file {} is not valid (fields: name, folder, steps, robots, conditions, seeds, [[extra]], stall_minutes, [config]; see deploy/experiments/paper.toml)",
+                "grid file {} is not valid (fields: name, folder, steps, robots, conditions, seeds, [[extra]], stall_minutes, [config], [robot_config.<robot>]; see deploy/experiments/paper.toml)",
                 path.display()
             )
         })?;
@@ -310,6 +318,17 @@ impl Grid {
         }
         if file.steps == 0 {
             bail!("grid {}: steps must be at least 1", path.display());
+        }
+        if let Some(r) = file
+            .robot_config
+            .keys()
+            .find(|r| !ROBOTS.contains(&r.as_str()))
+        {
+            bail!(
+                "grid {}: [robot_config.{r}] names no robot: choose from {}",
+                path.display(),
+                ROBOTS.join(", ")
+            );
         }
         let mut blocks = vec![Block {
             robots: file.robots,
@@ -380,6 +399,7 @@ impl Grid {
             runs: runs.into_iter().map(|(_, _, _, s)| s).collect(),
             stall_minutes: file.stall_minutes.unwrap_or(DEFAULT_STALL_MINUTES).max(1),
             config: file.config,
+            robot_config: file.robot_config,
         };
         grid.check_configs()
             .with_context(|| format!("grid {}", path.display()))?;
@@ -450,9 +470,13 @@ impl Grid {
         self.folder.join(".experiment")
     }
 
-    /// The run config fields of a condition: the grid's `[config]` with the condition's over it.
+    /// The run config fields of a condition: the grid's `[config]`, its robot's
+    /// `[robot_config.<robot>]` over it, and the condition's over both.
     pub fn run_config(&self, spec: &RunSpec) -> toml::Table {
         let mut t = self.config.clone();
+        if let Some(r) = self.robot_config.get(&spec.robot) {
+            merge(&mut t, r);
+        }
         merge(&mut t, &spec.parsed().config_fields());
         t
     }
@@ -605,6 +629,56 @@ mod tests {
     }
 
     #[test]
+    fn a_robots_config_applies_to_its_runs_only_and_is_checked() {
+        let root = std::env::temp_dir().join(format!("rlhps-grid-robot-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(&root).unwrap();
+        let file = root.join("g.toml");
+        let head = "name = \"g\"\nfolder = \"runs/g\"\nsteps = 4096\nrobots = [\"hopper\", \"ant\"]\nconditions = [\"ppo\", \"rlhp-700\"]\nseeds = [1]\n[config]\nagent.ppo.ent_coef = 0.01\nagent.ppo.init_logstd = -0.5\n";
+        std::fs::write(
+            &file,
+            format!("{head}[robot_config.ant]\nagent.ppo.init_logstd = -1.0\nagent.reward = \"learned\"\n"),
+        )
+        .unwrap();
+        let g = Grid::load(&file, &root).unwrap();
+        let spec = |name: &str| RunSpec::from_name(name).unwrap();
+        let ant_ppo = g.resolved_config(&spec("ant__ppo__s1")).unwrap();
+        assert_eq!(
+            ant_ppo.agent.ppo.init_logstd, -1.0,
+            "the robot's over the grid's"
+        );
+        assert_eq!(ant_ppo.agent.ppo.ent_coef, 0.01, "the grid's still there");
+        assert_eq!(
+            ant_ppo.agent.reward,
+            rlhps_run::config::RewardSource::True,
+            "the condition's over the robot's"
+        );
+        let ant_rlhp = g.resolved_config(&spec("ant__rlhp-700__s1")).unwrap();
+        assert_eq!(ant_rlhp.agent.ppo.init_logstd, -1.0);
+        for name in ["hopper__ppo__s1", "hopper__rlhp-700__s1"] {
+            let c = g.resolved_config(&spec(name)).unwrap();
+            assert_eq!(
+                c.agent.ppo.init_logstd, -0.5,
+                "{name}: another robot's is not applied"
+            );
+            assert_eq!(c.agent.ppo.ent_coef, 0.01);
+        }
+        std::fs::write(&file, format!("{head}[robot_config.antt]\nseed = 2\n")).unwrap();
+        let err = format!("{:#}", Grid::load(&file, &root).unwrap_err());
+        assert!(err.contains("[robot_config.antt] names no robot"), "{err}");
+        assert!(err.contains("ant"), "{err}");
+        std::fs::write(
+            &file,
+            format!("{head}[robot_config.ant]\nagent.ppo.init_logstd = \"gentle\"\n"),
+        )
+        .unwrap();
+        let err = format!("{:#}", Grid::load(&file, &root).unwrap_err());
+        assert!(err.contains("on ant"), "{err}");
+        assert!(err.contains("init_logstd"), "{err}");
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
     fn names_round_trip() {
         let s = RunSpec {
             robot: "hopper".into(),
@@ -623,10 +697,11 @@ mod tests {
         let paper = Grid::load(&root.join("deploy/experiments/paper.toml"), &root).unwrap();
         assert_eq!(paper.name, "paper");
         assert_eq!(paper.steps, 1_000_000);
-        // 5 robots x 7 conditions x 3 seeds + 2 robots x 4 label conditions x 2 more seeds.
-        assert_eq!(paper.runs.len(), 5 * 7 * 3 + 2 * 4 * 2);
+        // 5 robots x 7 conditions x 3 seeds + 2 robots x 4 label conditions x 2 more seeds +
+        // Swimmer's 3 conditions x 5 more seeds.
+        assert_eq!(paper.runs.len(), 5 * 7 * 3 + 2 * 4 * 2 + 3 * 5);
         assert_eq!(paper.runs[0].seed, 1);
-        assert_eq!(paper.runs.last().unwrap().seed, 5);
+        assert_eq!(paper.runs.last().unwrap().seed, 8);
         assert!(paper.folder.ends_with("runs/paper"));
         let smoke = Grid::load(&root.join("deploy/experiments/smoke.toml"), &root).unwrap();
         assert!(smoke.runs.len() >= 2);
