@@ -19,6 +19,9 @@ pub const FORMAT: u32 = 1;
 /// Most points of the stored learning curve.
 pub const CURVE_POINTS: usize = 200;
 
+/// Most points of each stored training series ([`Training`]).
+pub const SERIES_POINTS: usize = 20;
+
 /// Share of the last training episodes averaged into `final_return`.
 pub const FINAL_SHARE: f64 = 0.1;
 
@@ -86,6 +89,10 @@ pub struct Summary {
     pub curve: Curve,
     /// The run's `config.toml`, verbatim.
     pub config: String,
+    /// How training went besides the return: the policy's entropy, and how the learned reward
+    /// followed the true one on the policy's own steps (None in summaries from before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub training: Option<Training>,
     /// Per-step true rewards of the first and the last rollout, as quantiles (runs that
     /// predate `instant-rewards.json`, or whose first attempt predates it, lack one or both).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -186,6 +193,51 @@ pub struct Curve {
     pub returns: Vec<f64>,
 }
 
+/// A metric the agent logs once per PPO update, against timesteps, binned to at most
+/// [`SERIES_POINTS`] bins of equal width (the mean of the updates in each).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Series {
+    /// Environment steps (the mean step of each bin's updates).
+    pub steps: Vec<u64>,
+    /// The metric's mean over each bin's updates.
+    pub values: Vec<f64>,
+}
+
+impl Series {
+    fn binned(rows: &[(u64, f64)], total: u64) -> Option<Series> {
+        if rows.is_empty() {
+            return None;
+        }
+        let c = bin_curve(rows, total, SERIES_POINTS);
+        Some(Series {
+            steps: c.steps,
+            values: c.returns,
+        })
+    }
+}
+
+/// Training series of a summary, from `metrics.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Training {
+    /// `losses/entropy`: the policy's entropy (nats, summed over action dimensions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub entropy: Option<Series>,
+    /// `reward/true_corr`: Pearson correlation of the learned reward with the true per-step
+    /// reward over each rollout (learned-reward runs only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reward_true_corr: Option<Series>,
+}
+
+impl Training {
+    fn of(m: &Metrics, total: u64) -> Option<Training> {
+        let t = Training {
+            entropy: Series::binned(&m.entropy, total),
+            reward_true_corr: Series::binned(&m.true_corr, total),
+        };
+        (t.entropy.is_some() || t.reward_true_corr.is_some()).then_some(t)
+    }
+}
+
 /// What `metrics.csv` holds for a summary.
 struct Metrics {
     /// (step, true episodic return).
@@ -194,6 +246,10 @@ struct Metrics {
     objective: Vec<(u64, f64)>,
     /// (step, mean forward velocity) of the same episodes.
     forward_velocity: Vec<(u64, f64)>,
+    /// (step, policy entropy) per update.
+    entropy: Vec<(u64, f64)>,
+    /// (step, on-policy correlation of the learned with the true reward) per update.
+    true_corr: Vec<(u64, f64)>,
     last_recent: Option<f64>,
     last_step: u64,
     active_secs: f64,
@@ -206,6 +262,8 @@ fn read_metrics(path: &Path) -> anyhow::Result<Metrics> {
         episodes: Vec::new(),
         objective: Vec::new(),
         forward_velocity: Vec::new(),
+        entropy: Vec::new(),
+        true_corr: Vec::new(),
         last_recent: None,
         last_step: 0,
         active_secs: 0.0,
@@ -228,6 +286,8 @@ fn read_metrics(path: &Path) -> anyhow::Result<Metrics> {
                 m.forward_velocity.push((step, value))
             }
             "charts/recent_return" if value.is_finite() => m.last_recent = Some(value),
+            "losses/entropy" if value.is_finite() => m.entropy.push((step, value)),
+            "reward/true_corr" if value.is_finite() => m.true_corr.push((step, value)),
             _ => {}
         }
     }
@@ -450,6 +510,7 @@ pub fn build(run: &Path, grid: &str, attempts: Option<&Attempts>) -> anyhow::Res
         wall_secs: (wall_secs * 10.0).round() / 10.0,
         commit,
         curve: bin_curve(&m.episodes, total, CURVE_POINTS),
+        training: Training::of(&m, total),
         config,
         instant_rewards: instant_rewards(run),
     })
@@ -534,6 +595,7 @@ pub(crate) fn test_run(
             steps: vec![1_000_000],
             returns: vec![final_return],
         },
+        training: None,
         config: String::new(),
         instant_rewards: None,
         agreement: None,
@@ -599,6 +661,16 @@ mod tests {
             ));
         }
         csv.push_str("1000,2000.0,charts/recent_return,19.5\n");
+        // Ten updates' entropy (one of them NaN: left out) and no correlation (a PPO-like run
+        // has none).
+        for i in 1..=10u64 {
+            let v = if i == 4 {
+                f64::NAN
+            } else {
+                3.0 - 0.1 * i as f64
+            };
+            csv.push_str(&format!("{},2000.0,losses/entropy,{v}\n", i * 100));
+        }
         std::fs::write(run.join(dir::METRICS), &csv).unwrap();
         std::fs::write(
             run.join("predictor-status.json"),
@@ -634,6 +706,12 @@ mod tests {
         assert_eq!(s.labels["scaled"], 60);
         assert_eq!(s.labels_by_teacher["stoc"], 64);
         assert_eq!(s.reward_models_published, Some(17));
+        let training = s.training.as_ref().expect("the entropy was logged");
+        assert!(training.reward_true_corr.is_none(), "no correlation logged");
+        let e = training.entropy.as_ref().unwrap();
+        // 1000 steps in 20 bins of 50: one update a bin from step 100 on, step 400's NaN left out.
+        assert_eq!(e.steps, vec![100, 200, 300, 500, 600, 700, 800, 900, 1000]);
+        assert!((e.values[0] - 2.9).abs() < 1e-9 && (e.values[8] - 2.0).abs() < 1e-9);
         // 19 one-second gaps, the 1879 s pause excluded.
         assert!((s.wall_secs - 19.0).abs() < 1e-9);
         write(&s, &run, Some(&root.join("results"))).unwrap();
