@@ -23,6 +23,7 @@
 mod cells;
 pub mod grid;
 pub mod levers;
+pub mod parity;
 mod plot;
 pub mod progress;
 pub mod report;

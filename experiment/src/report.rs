@@ -154,6 +154,9 @@ pub fn write(summaries: &[Summary], out: &Path, source: &str) -> anyhow::Result<
         if let Some(t) = crate::levers::section(grid, runs, summaries) {
             md.push_str(&t);
         }
+        if let Some(t) = crate::parity::section(grid, runs, summaries) {
+            md.push_str(&t);
+        }
     }
     let p = out.join("README.md");
     std::fs::write(&p, md).with_context(|| format!("writing {}", p.display()))?;
