@@ -100,8 +100,9 @@ fn init_run(a: &InitArgs) -> anyhow::Result<()> {
         println!("{}", c.labeler.kind.name());
         return Ok(());
     }
+    // The file's [robot.<env>] table for the robot the run will use (--env, else the file's).
     let mut c = match &a.config {
-        Some(p) => RunConfig::load(p)?,
+        Some(p) => RunConfig::load_for(p, a.env)?,
         None => RunConfig::default(),
     };
     c.agent.reward = RewardSource::Learned;
@@ -302,7 +303,7 @@ fn resolve_config(args: &TrainArgs, run: &Path) -> anyhow::Result<RunConfig> {
         RunConfig::load(&saved)?
     } else {
         match &args.config {
-            Some(path) => RunConfig::load(path)?,
+            Some(path) => RunConfig::load_for(path, args.env)?,
             // A run folder prepared by `deploy/rlhps run` already holds its config.
             None if saved.is_file() => RunConfig::load(&saved)?,
             None => RunConfig::default(),

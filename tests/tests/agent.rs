@@ -315,3 +315,61 @@ fn bad_input_gets_an_error_that_names_the_fix() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("drop --config"));
 }
+
+#[test]
+fn init_applies_the_robot_table_of_the_robot_it_is_given_and_writes_none() {
+    let dir = test_dir("robot-table");
+    let cfg = dir.join("per-robot.toml");
+    std::fs::write(
+        &cfg,
+        "[agent.ppo]\nent_coef = 0.0\n[robot.swimmer]\nagent.ppo.ent_coef = 0.01\n[robot.ant]\nagent.ppo.init_logstd = -1.0\npredictor.keep_freed_memory = false\n",
+    )
+    .unwrap();
+    let read = |run: &Path| {
+        let text = std::fs::read_to_string(run.join("config.toml")).unwrap();
+        assert!(!text.contains("[robot"), "{text}");
+        rlhps_shared::config::RunConfig::parse(&text, "run").unwrap()
+    };
+    for (env, ent, logstd) in [
+        ("swimmer", 0.01, 0.0),
+        ("ant", 0.0, -1.0),
+        ("hopper", 0.0, 0.0),
+    ] {
+        let run = dir.join(env);
+        let out = agent(&[
+            "init",
+            "--run",
+            run.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--env",
+            env,
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let c = read(&run);
+        assert_eq!(c.env.name(), env);
+        assert_eq!(
+            (c.agent.ppo.ent_coef, c.agent.ppo.init_logstd),
+            (ent, logstd),
+            "{env}"
+        );
+    }
+    // A table that names no robot is refused before any run folder is made.
+    std::fs::write(&cfg, "[robot.swimer]\nseed = 2\n").unwrap();
+    let run = dir.join("bad");
+    let out = agent(&[
+        "init",
+        "--run",
+        run.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("[robot.swimmer]"), "{err}");
+    assert!(!run.exists());
+}

@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::robot::Robot;
 
 mod labeler;
+mod parse;
 mod predictor;
 
 pub use crate::error::ConfigError;
@@ -33,6 +34,10 @@ pub struct RunConfig {
     /// `[env_options]`: Gymnasium v5 constructor arguments of the robot (all absent: its defaults).
     #[serde(skip_serializing_if = "crate::env_options::EnvOptions::is_empty")]
     pub env_options: crate::env_options::EnvOptions,
+    /// `[robot.<name>]`: fields for one robot's runs, over the rest of the file; applied (and
+    /// then emptied) when the config is parsed for its robot ([`RunConfig::parse_for`]).
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub robot: std::collections::BTreeMap<String, toml::Table>,
 }
 
 /// Where the agent's rewards come from.
@@ -173,6 +178,7 @@ impl Default for RunConfig {
             labeler: LabelerConfig::default(),
             predictor: PredictorConfig::default(),
             env_options: crate::env_options::EnvOptions::default(),
+            robot: Default::default(),
         }
     }
 }
@@ -230,19 +236,6 @@ impl PpoConfig {
     }
 }
 
-/// toml's message with the line it points at (a wrong type names no key by itself: "invalid
-/// type: integer `1`, expected a boolean (line 2: `keep_freed_memory = 1`)").
-fn with_line(text: &str, e: &toml::de::Error) -> String {
-    let Some(before) = e.span().and_then(|s| text.get(..s.start)) else {
-        return e.message().to_string();
-    };
-    let n = before.matches('\n').count();
-    match text.lines().nth(n).map(str::trim).filter(|l| !l.is_empty()) {
-        Some(line) => format!("{} (line {}: `{line}`)", e.message(), n + 1),
-        None => e.message().to_string(),
-    }
-}
-
 impl RunConfig {
     /// Reads and checks a TOML config.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -253,14 +246,9 @@ impl RunConfig {
         Self::parse(&text, &path.display().to_string())
     }
 
-    /// Parses and checks TOML text; `origin` names it in errors.
+    /// Parses and checks TOML text for the robot it names; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let config: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: origin.to_string(),
-            message: with_line(text, &e),
-        })?;
-        config.validate()?;
-        Ok(config)
+        Self::parse_for(text, origin, None)
     }
 
     /// The config as TOML (written into each run folder).
