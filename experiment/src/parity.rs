@@ -212,6 +212,7 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
             show(&pooled, if one_seed { 1 } else { n }),
             show(&pooled_paper, if one_seed { 1 } else { n }),
         );
+        let all_robots = cells.len() == crate::grid::ROBOTS.len();
         let met = pooled.value >= POOLED_GOAL && short.is_empty();
         let _ = writeln!(
             goals,
@@ -223,7 +224,14 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
             } else {
                 format!("below {ROBOT_GOAL}: {}", short.join(", "))
             },
-            if met { "**met**" } else { "**not met**" }
+            match (met, all_robots) {
+                (true, true) => "**met**".to_string(),
+                (false, _) => "**not met**".to_string(),
+                (true, false) => format!(
+                    "not decided (the goal asks for all {} robots)",
+                    crate::grid::ROBOTS.len()
+                ),
+            }
         );
     }
     if !any {
@@ -294,6 +302,21 @@ mod tests {
         for s in all.iter_mut() {
             if s.grid == "parity" && s.robot == "ant" && s.condition == "rlhp-1400" {
                 s.final_return = 950.0;
+            }
+        }
+        let runs: Vec<&Summary> = all.iter().filter(|s| s.grid == "parity").collect();
+        let md = section("parity", &runs, &all).unwrap();
+        // Two robots at PPO's level: not the five the goal asks for.
+        assert!(
+            md.contains(
+                "every robot at least 0.7; goal not decided (the goal asks for all 5 robots)"
+            ),
+            "{md}"
+        );
+        for robot in ["walker2d", "halfcheetah", "swimmer"] {
+            for seed in 1..=2u64 {
+                all.push(run("paper", robot, "ppo", seed, 100.0));
+                all.push(run("parity", robot, "rlhp-1400", seed, 100.0));
             }
         }
         let runs: Vec<&Summary> = all.iter().filter(|s| s.grid == "parity").collect();
