@@ -606,6 +606,7 @@ fn log_iteration(
             ("reward/given_mean", l.given_mean),
             ("reward/saturated_share", l.saturated_share),
             ("reward/true_corr", l.true_corr),
+            ("reward/uncertainty_bonus", l.bonus_mean),
         ] {
             metrics.record(k, v);
         }

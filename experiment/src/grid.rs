@@ -14,7 +14,7 @@
 //! conditions = ["rlhps-1400"]
 //! seeds = [4, 5]
 //!
-//! [config]                        # optional: run-config fields for every run (deploy/configs/default.toml)
+//! [config]                        # optional: run-config fields for every run (deploy/configs/paper.toml)
 //! agent.ppo.num_steps = 1024
 //!
 //! [robot_config.ant]              # optional: fields for one robot's runs, over [config]
@@ -442,7 +442,7 @@ impl Grid {
             seen.push((spec.robot.as_str(), spec.condition.as_str()));
             self.resolved_config(spec).with_context(|| {
                 format!(
-                    "condition {} on {}: fix the grid's [config] or steps (every key and range as in deploy/configs/default.toml)",
+                    "condition {} on {}: fix the grid's [config] or steps (every key and range as in deploy/configs/paper.toml)",
                     spec.condition, spec.robot
                 )
             })?;
@@ -689,6 +689,47 @@ mod tests {
         assert_eq!(RunSpec::from_name(&s.name()), Some(s));
         assert_eq!(RunSpec::from_name("hopper__ppo"), None);
         assert_eq!(RunSpec::from_name("hopper__ppo__1"), None);
+    }
+
+    /// `deploy/rlhps run` with no --config runs `deploy/configs/default.toml`; the parity grid's
+    /// binary-answer runs are the measurement of exactly that config on each robot, and the paper
+    /// preset is the built-in default every other grid starts from.
+    #[test]
+    fn the_main_jobs_config_is_what_the_parity_grid_measured() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let parity = Grid::load(&root.join("deploy/experiments/parity.toml"), &root).unwrap();
+        let main_job = root.join("deploy/configs/default.toml");
+        let paper = RunConfig::load(&root.join("deploy/configs/paper.toml")).unwrap();
+        assert_eq!(
+            paper,
+            RunConfig::default(),
+            "the paper preset is the built-in default"
+        );
+        for robot in Robot::ALL {
+            let spec = RunSpec {
+                robot: robot.name().into(),
+                condition: "rlhp-1400".into(),
+                seed: 1,
+            };
+            assert!(parity.runs.contains(&spec), "{}", spec.name());
+            let mut job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
+            // What `rlhps-agent init` sets for every pipeline run.
+            job.agent.reward = rlhps_run::config::RewardSource::Learned;
+            assert_eq!(
+                job,
+                parity.resolved_config(&spec).unwrap(),
+                "{}",
+                robot.name()
+            );
+            assert_eq!(job.labeler.kind, LabelerKind::Oracle);
+        }
+        let hopper = RunConfig::load_for(&main_job, Some(Robot::Hopper)).unwrap();
+        assert!(hopper.predictor.keep_freed_memory && hopper.agent.ppo == paper.agent.ppo);
+        let swimmer = RunConfig::load_for(&main_job, Some(Robot::Swimmer)).unwrap();
+        assert_eq!(swimmer.agent.ppo.ent_coef, 0.01);
+        assert!(!swimmer.predictor.keep_freed_memory);
+        let ant = RunConfig::load_for(&main_job, Some(Robot::Ant)).unwrap();
+        assert_eq!(ant.agent.ppo.init_logstd, -1.0);
     }
 
     #[test]

@@ -14,7 +14,7 @@ pub enum ConfigError {
     },
     /// The TOML is malformed or names an unknown field.
     #[error(
-        "config {path} is not valid: {message} (see deploy/configs/default.toml for every field)"
+        "config {path} is not valid: {message} (see deploy/configs/paper.toml for every field)"
     )]
     Parse {
         /// The file.

@@ -290,7 +290,7 @@ fn bad_input_gets_an_error_that_names_the_fix() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("learnin_rate") && err.contains("deploy/configs/default.toml"),
+        err.contains("learnin_rate") && err.contains("deploy/configs/paper.toml"),
         "{err}"
     );
 

@@ -611,3 +611,53 @@ fn the_plain_training_engine_trains_and_publishes_through_the_real_binaries() {
         "validation accuracy {acc:?}"
     );
 }
+
+/// `deploy/rlhps run` with no --config starts the main job's config (deploy/configs/default.toml,
+/// binary answers, with the table of the run's robot), and with another labeler kind the paper's
+/// preset; either way the run folder keeps the resolved config and no table.
+#[test]
+fn with_no_config_the_main_job_runs_the_default_config_and_other_kinds_the_paper_preset() {
+    use rlhps_shared::config::{RewardSource, RunConfig};
+    let root = rlhps_tests::util::test_dir("main-job-config");
+    let start = |name: &str, args: &[&str]| {
+        let dir = root.join(name);
+        let run = Run { dir: dir.clone() };
+        let mut all = vec!["run", "--run", dir.to_str().unwrap(), "--steps", "100000"];
+        all.extend_from_slice(args);
+        all.push("--detach");
+        let out = run.deploy(&all);
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert!(out.status.success(), "deploy/rlhps run {args:?}: {err}");
+        let text = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+        assert!(!text.contains("[robot"), "{text}");
+        let config = RunConfig::parse(&text, "run").unwrap();
+        (run, config, err)
+    };
+    let (swimmer, c, err) = start("swimmer", &["--env", "swimmer"]);
+    assert!(err.contains("deploy/configs/default.toml"), "{err}");
+    assert_eq!(c.labeler.kind, LabelerKind::Oracle);
+    assert_eq!(c.agent.ppo.ent_coef, 0.01, "Swimmer's table applied");
+    assert!(
+        !c.predictor.keep_freed_memory,
+        "Swimmer's table over the file's setting"
+    );
+    assert_eq!(
+        std::fs::read_to_string(swimmer.dir.join("labeler.kind"))
+            .unwrap()
+            .trim(),
+        "oracle"
+    );
+    drop(swimmer);
+    let (hopper, c, _) = start("hopper", &[]);
+    assert_eq!(c.labeler.kind, LabelerKind::Oracle);
+    assert!(c.predictor.keep_freed_memory);
+    assert_eq!(c.agent.ppo, RunConfig::default().agent.ppo);
+    drop(hopper);
+    let (scaled, c, err) = start("scaled", &["--labeler", "scaled"]);
+    assert!(err.contains("deploy/configs/paper.toml"), "{err}");
+    let mut paper = RunConfig::default();
+    paper.agent.reward = RewardSource::Learned;
+    paper.agent.total_timesteps = 100_000;
+    assert_eq!(c, paper, "the paper's preset for Algorithm 1's answers");
+    drop(scaled);
+}

@@ -24,6 +24,7 @@ use crate::optim::StepStats;
 use crate::policy::ActorCritic;
 use crate::rollout::RolloutBuffer;
 
+mod bonus;
 mod update;
 
 /// Episodes the "recent return" is averaged over (CleanRL's and the last 100).
@@ -100,6 +101,8 @@ pub struct LearnedRewardStats {
     pub given_mean: f64,
     /// Share of steps whose standardised prediction is beyond +-3 (the sigmoid's flat ends).
     pub saturated_share: f64,
+    /// Mean exploration bonus of the rollout's steps in running standard deviations (0: off).
+    pub bonus_mean: f64,
     /// Pearson correlation of the raw predictions with the true per-step rewards (NaN when
     /// either is constant): how well the model ranks the states the policy visits now.
     pub true_corr: f64,
@@ -484,12 +487,31 @@ impl Trainer {
                     return Ok((false, None));
                 };
                 // r_hat(o_t, a_t) of the ensemble mean, normalised to zero mean and unit variance
-                // with running statistics (Christiano et al. normalise the predictor's output).
-                let r = ensemble.step_rewards(&self.raw.obs, &self.raw.act, n)?;
+                // with running statistics (Christiano et al. normalise the predictor's output),
+                // plus the members' disagreement when the exploration bonus is on (`bonus`).
+                let agent = &self.config.agent;
+                let (r, extra) = match bonus::weight(
+                    agent.uncertainty_bonus,
+                    agent.uncertainty_halflife,
+                    self.global_step,
+                ) {
+                    None => (
+                        ensemble.step_rewards(&self.raw.obs, &self.raw.act, n)?,
+                        vec![],
+                    ),
+                    Some(beta) => {
+                        let members =
+                            ensemble.member_step_rewards(&self.raw.obs, &self.raw.act, n)?;
+                        let (mean, spread) = bonus::mean_and_spread(&members);
+                        let extra = spread.iter().map(|s| (beta * f64::from(*s)) as f32);
+                        (mean, extra.collect())
+                    }
+                };
                 let given =
-                    learned_rewards(&r, &mut self.learned_rms, self.config.agent.learned_reward);
+                    learned_rewards(&r, &extra, &mut self.learned_rms, agent.learned_reward);
                 learned = Some(learned_reward_stats(
                     &r,
+                    &extra,
                     &given,
                     &self.raw.true_rewards,
                     &self.learned_rms,
@@ -600,11 +622,14 @@ impl Trainer {
     }
 }
 
-/// The learner's rewards from the ensemble's predictions `r` of one rollout: standardised with
-/// the running statistics of every prediction so far (updated here) or, for `sigmoid-rollout`,
-/// with this rollout's own, then through the sigmoid (or softplus) unless `standardize`.
+/// The learner's rewards from the ensemble's predictions `r` of one rollout and the exploration
+/// bonus `extra` of each step (empty: none; added to the prediction, not to the statistics):
+/// standardised with the running statistics of every prediction so far (updated here) or, for
+/// `sigmoid-rollout`, with this rollout's own, then through the sigmoid (or softplus) unless
+/// `standardize`.
 fn learned_rewards(
     r: &[f32],
+    extra: &[f32],
     rms: &mut RunningMeanStd,
     transform: LearnedRewardTransform,
 ) -> Vec<f64> {
@@ -620,8 +645,9 @@ fn learned_rewards(
         (rms.mean[0], (rms.var[0] + 1e-8).sqrt())
     };
     r.iter()
-        .map(|&x| {
-            let z = (f64::from(x) - m) / sd;
+        .enumerate()
+        .map(|(t, &x)| {
+            let z = (f64::from(x) + extra.get(t).map_or(0.0, |&b| f64::from(b)) - m) / sd;
             match transform {
                 LearnedRewardTransform::Standardize => z,
                 // ln(1 + e^z), written so that it neither overflows nor loses digits for large |z|.
@@ -638,6 +664,7 @@ fn learned_rewards(
 /// PPO, the true rewards of the same steps, and the running statistics after the rollout.
 fn learned_reward_stats(
     r: &[f32],
+    extra: &[f32],
     given: &[f64],
     true_rewards: &[f64],
     rms: &RunningMeanStd,
@@ -665,6 +692,7 @@ fn learned_reward_stats(
         running_std,
         given_mean: mean(given),
         saturated_share: saturated as f64 / k,
+        bonus_mean: extra.iter().map(|&b| f64::from(b)).sum::<f64>() / k / running_std,
         true_corr: if sxx > 0.0 && syy > 0.0 {
             sxy / (sxx * syy).sqrt()
         } else {

@@ -15,9 +15,9 @@ fn learned_reward_transforms_use_running_or_rollout_statistics() {
     let mut running = RunningMeanStd::new(1);
     // A long history of early predictions (as a run's first rollouts), then the late ones.
     for _ in 0..30 {
-        learned_rewards(&early, &mut running, LearnedRewardTransform::Sigmoid);
+        learned_rewards(&early, &[], &mut running, LearnedRewardTransform::Sigmoid);
     }
-    let squashed = learned_rewards(&late, &mut running, LearnedRewardTransform::Sigmoid);
+    let squashed = learned_rewards(&late, &[], &mut running, LearnedRewardTransform::Sigmoid);
     // Against the running statistics the late states all sit on the sigmoid's flat top.
     assert!(
         mean(&squashed) > 0.95 && spread(&squashed) < 0.1,
@@ -25,27 +25,47 @@ fn learned_reward_transforms_use_running_or_rollout_statistics() {
     );
     let mut rollout = RunningMeanStd::new(1);
     for _ in 0..30 {
-        learned_rewards(&early, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+        learned_rewards(
+            &early,
+            &[],
+            &mut rollout,
+            LearnedRewardTransform::SigmoidRollout,
+        );
     }
-    let spread_out = learned_rewards(&late, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+    let spread_out = learned_rewards(
+        &late,
+        &[],
+        &mut rollout,
+        LearnedRewardTransform::SigmoidRollout,
+    );
     // Against their own rollout they spread over the steep part, around 0.5, in (0, 1).
     assert!((mean(&spread_out) - 0.5).abs() < 0.05, "{spread_out:?}");
     assert!(spread(&spread_out) > 0.5);
     assert!(spread_out.iter().all(|&x| x > 0.0 && x < 1.0));
     // ... and a constant shift of every prediction changes nothing.
-    let again = learned_rewards(&early, &mut rollout, LearnedRewardTransform::SigmoidRollout);
+    let again = learned_rewards(
+        &early,
+        &[],
+        &mut rollout,
+        LearnedRewardTransform::SigmoidRollout,
+    );
     for (a, b) in again.iter().zip(&spread_out) {
         assert!((a - b).abs() < 1e-5, "{a} vs {b}");
     }
     // Both kept the running statistics up to date.
     assert!((rollout.count - running.count - 100.0).abs() < 1e-6);
-    let z = learned_rewards(&late, &mut running, LearnedRewardTransform::Standardize);
+    let z = learned_rewards(
+        &late,
+        &[],
+        &mut running,
+        LearnedRewardTransform::Standardize,
+    );
     assert!(z.iter().any(|&x| x > 1.0), "standardize is not squashed");
     // Softplus: ln(1 + e^z) on the running statistics, hand-computed at z = -1 and 1, positive
     // everywhere, nearly 0 far below the mean and nearly z far above it (not flat like the sigmoid).
     let mut sp = RunningMeanStd::new(1);
     let pair = [-1.0f32, 1.0];
-    let s = learned_rewards(&pair, &mut sp, LearnedRewardTransform::Softplus);
+    let s = learned_rewards(&pair, &[], &mut sp, LearnedRewardTransform::Softplus);
     // After one update the running mean is 0 and the running variance ~1 (RunningMeanStd's
     // tiny prior count aside), so z = -1, 1: ln(1 + e^-1) = 0.31326, ln(1 + e) = 1.31326.
     assert!((s[0] - 0.313_261_7).abs() < 1e-3, "{s:?}");
@@ -54,10 +74,11 @@ fn learned_reward_transforms_use_running_or_rollout_statistics() {
         .map(|i| if i % 2 == 0 { -1.0 } else { 1.0 })
         .collect();
     let mut sp = RunningMeanStd::new(1);
-    learned_rewards(&history, &mut sp, LearnedRewardTransform::Softplus);
+    learned_rewards(&history, &[], &mut sp, LearnedRewardTransform::Softplus);
     // Against that history (mean 0, std ~1) these are z ~ -40, 0, 40, 80.
     let far = learned_rewards(
         &[-40.0, 0.0, 40.0, 80.0],
+        &[],
         &mut sp,
         LearnedRewardTransform::Softplus,
     );
@@ -117,6 +138,36 @@ fn explained_variance_of_perfect_and_useless_critics() {
 }
 
 #[test]
+fn the_exploration_bonus_raises_the_reward_of_disputed_steps_and_not_the_statistics() {
+    // Two rollouts of the same predictions, one with a bonus on its second half only.
+    let r: Vec<f32> = (0..100).map(|i| (i % 10) as f32 * 0.1).collect();
+    let extra: Vec<f32> = (0..100).map(|i| if i < 50 { 0.0 } else { 0.5 }).collect();
+    let (mut plain, mut with) = (RunningMeanStd::new(1), RunningMeanStd::new(1));
+    for transform in [
+        LearnedRewardTransform::Sigmoid,
+        LearnedRewardTransform::Standardize,
+    ] {
+        let a = learned_rewards(&r, &[], &mut plain, transform);
+        let b = learned_rewards(&r, &extra, &mut with, transform);
+        assert_eq!(
+            plain.mean, with.mean,
+            "the bonus is not in the running statistics"
+        );
+        assert_eq!(plain.var, with.var);
+        for t in 0..100 {
+            if t < 50 {
+                assert_eq!(a[t], b[t], "no bonus, the same reward");
+            } else {
+                assert!(b[t] > a[t], "step {t}: {} <= {}", b[t], a[t]);
+            }
+        }
+        let s = learned_reward_stats(&r, &extra, &b, &[0.0; 100], &with);
+        let sd = (with.var[0] + 1e-8).sqrt();
+        assert!((s.bonus_mean - 0.25 / sd).abs() < 1e-6, "{s:?}");
+    }
+}
+
+#[test]
 fn learned_reward_stats_report_spread_saturation_and_correlation_with_the_truth() {
     // Predictions that follow the true reward (2x + 1), ten of them far out.
     let truth: Vec<f64> = (0..100).map(|i| f64::from(i) * 0.1).collect();
@@ -124,8 +175,8 @@ fn learned_reward_stats_report_spread_saturation_and_correlation_with_the_truth(
     let mut rms = RunningMeanStd::new(1);
     rms.mean[0] = 1.0;
     rms.var[0] = 1.0;
-    let given = learned_rewards(&r, &mut rms.clone(), LearnedRewardTransform::Sigmoid);
-    let s = learned_reward_stats(&r, &given, &truth, &rms);
+    let given = learned_rewards(&r, &[], &mut rms.clone(), LearnedRewardTransform::Sigmoid);
+    let s = learned_reward_stats(&r, &[], &given, &truth, &rms);
     assert!((s.true_corr - 1.0).abs() < 1e-6, "{s:?}");
     assert!((s.raw_mean - 10.9).abs() < 1e-4, "{s:?}");
     assert!((s.running_mean - 1.0).abs() < 1e-9 && (s.running_std - 1.0).abs() < 1e-6);
@@ -134,9 +185,9 @@ fn learned_reward_stats_report_spread_saturation_and_correlation_with_the_truth(
     assert!(s.given_mean > 0.5 && s.given_mean < 1.0);
     // Reversed predictions correlate -1; constant ones have no correlation.
     r.reverse();
-    let s = learned_reward_stats(&r, &given, &truth, &rms);
+    let s = learned_reward_stats(&r, &[], &given, &truth, &rms);
     assert!((s.true_corr + 1.0).abs() < 1e-6, "{s:?}");
-    let s = learned_reward_stats(&[3.0; 100], &given, &truth, &rms);
+    let s = learned_reward_stats(&[3.0; 100], &[], &given, &truth, &rms);
     assert!(s.true_corr.is_nan() && s.raw_std == 0.0);
 }
 
@@ -185,4 +236,47 @@ fn the_benchmarks_true_reward_control_trains_as_ppo_does_and_still_evaluates_the
         flat(&learner),
         "the learned reward trains another policy"
     );
+}
+
+#[test]
+fn a_trainer_with_the_exploration_bonus_pays_the_ensembles_disagreement_and_without_it_none() {
+    // Two learned-reward trainers from the same seed and ensemble (two members that disagree,
+    // random initialisations): with uncertainty_bonus the first rollout's rewards carry a positive
+    // bonus, decayed by the half-life from the steps already taken; without it none, and the two
+    // see the same predictions (the bonus never enters the running statistics' input).
+    let base = "env = \"hopper\"\n[agent]\nreward = \"learned\"\ntotal_timesteps = 4096\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\n";
+    let trainer = |extra: &str| {
+        let text = base.replace("[agent]\n", &format!("[agent]\n{extra}"));
+        let mut t =
+            Trainer::new(RunConfig::parse(&text, "test").expect("config")).expect("trainer");
+        let spec = rlhps_shared::reward_net::RewardNetSpec {
+            obs_dim: t.env.obs_dim(),
+            act_dim: t.env.act_dim(),
+            hidden: 16,
+            members: 2,
+        };
+        t.ensemble = Some(RewardEnsemble::new(spec, 7).expect("ensemble"));
+        t
+    };
+    let mut plain = trainer("");
+    let mut bonus = trainer("uncertainty_bonus = 2.0\nuncertainty_halflife = 128.0\n");
+    let (a, b) = (
+        plain.iterate().expect("iterate"),
+        bonus.iterate().expect("iterate"),
+    );
+    let (a, b) = (a.learned.expect("stats"), b.learned.expect("stats"));
+    assert_eq!(a.bonus_mean, 0.0);
+    assert!(b.bonus_mean > 0.0, "{b:?}");
+    assert_eq!(
+        (a.raw_mean, a.raw_std),
+        (b.raw_mean, b.raw_std),
+        "the same predictions"
+    );
+    assert!(
+        b.given_mean > a.given_mean,
+        "the bonus raises the rewards: {a:?} {b:?}"
+    );
+    // One rollout later (512 more steps, four half-lives) the disagreement is paid 16x less.
+    let second = bonus.iterate().expect("iterate").learned.expect("stats");
+    assert!(second.bonus_mean < b.bonus_mean, "{second:?} {b:?}");
 }
