@@ -199,15 +199,7 @@ fn the_benchmarks_true_reward_control_trains_as_ppo_does_and_still_evaluates_the
     let ppo = "env = \"hopper\"\n[agent]\ntotal_timesteps = 4096\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\n";
     let learned = ppo.replace("[agent]\n", "[agent]\nreward = \"learned\"\n");
     let with_ensemble = |flag: bool| {
-        let mut t =
-            Trainer::new(RunConfig::parse(&learned, "test").expect("config")).expect("trainer");
-        let spec = rlhps_shared::reward_net::RewardNetSpec {
-            obs_dim: t.env.obs_dim(),
-            act_dim: t.env.act_dim(),
-            hidden: 16,
-            members: 2,
-        };
-        t.ensemble = Some(RewardEnsemble::new(spec, 7).expect("ensemble"));
+        let mut t = with_test_ensemble(&learned);
         t.train_on_true_reward = flag;
         t
     };
@@ -245,19 +237,8 @@ fn a_trainer_with_the_exploration_bonus_pays_the_ensembles_disagreement_and_with
     // bonus, decayed by the half-life from the steps already taken; without it none, and the two
     // see the same predictions (the bonus never enters the running statistics' input).
     let base = "env = \"hopper\"\n[agent]\nreward = \"learned\"\ntotal_timesteps = 4096\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\n";
-    let trainer = |extra: &str| {
-        let text = base.replace("[agent]\n", &format!("[agent]\n{extra}"));
-        let mut t =
-            Trainer::new(RunConfig::parse(&text, "test").expect("config")).expect("trainer");
-        let spec = rlhps_shared::reward_net::RewardNetSpec {
-            obs_dim: t.env.obs_dim(),
-            act_dim: t.env.act_dim(),
-            hidden: 16,
-            members: 2,
-        };
-        t.ensemble = Some(RewardEnsemble::new(spec, 7).expect("ensemble"));
-        t
-    };
+    let trainer =
+        |extra: &str| with_test_ensemble(&base.replace("[agent]\n", &format!("[agent]\n{extra}")));
     let mut plain = trainer("");
     let mut bonus = trainer("uncertainty_bonus = 2.0\nuncertainty_halflife = 128.0\n");
     let (a, b) = (
@@ -279,4 +260,18 @@ fn a_trainer_with_the_exploration_bonus_pays_the_ensembles_disagreement_and_with
     // One rollout later (512 more steps, four half-lives) the disagreement is paid 16x less.
     let second = bonus.iterate().expect("iterate").learned.expect("stats");
     assert!(second.bonus_mean < b.bonus_mean, "{second:?} {b:?}");
+}
+
+/// A trainer of the config `text` holding a small random reward ensemble (two members of 16
+/// hidden units, seed 7), as if the predictor had published one.
+fn with_test_ensemble(text: &str) -> Trainer {
+    let mut t = Trainer::new(RunConfig::parse(text, "test").expect("config")).expect("trainer");
+    let spec = rlhps_shared::reward_net::RewardNetSpec {
+        obs_dim: t.env.obs_dim(),
+        act_dim: t.env.act_dim(),
+        hidden: 16,
+        members: 2,
+    };
+    t.ensemble = Some(RewardEnsemble::new(spec, 7).expect("ensemble"));
+    t
 }
