@@ -55,6 +55,10 @@ pub fn run(run_dir: &Path, config: RunConfig, stop: &AtomicBool) -> anyhow::Resu
         served?;
         trained
     })?;
+    // The training thread's last round (on the labels no round had trained on when the stop
+    // came) is saved and published like every other, so the run folder's reward model and status
+    // account for every stored label.
+    predictor.poll_trainer()?;
     predictor.write_status();
     info!(
         labels = predictor.status.labels,

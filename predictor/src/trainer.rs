@@ -59,7 +59,8 @@ pub struct Training {
 
 impl Training {
     /// Gathers labels, trains a round whenever new ones came and sends the weights, until `stop`
-    /// or until the label channel closes.
+    /// (after a last round on the labels no round has trained on yet) or until the label channel
+    /// closes.
     pub fn run(self, stop: &AtomicBool) -> anyhow::Result<()> {
         let Self {
             config,
@@ -97,33 +98,48 @@ impl Training {
         // Labels not trained on yet, and when the last round started.
         let mut untrained = 0u64;
         let mut last_round: Option<Instant> = None;
-        while !stop.load(Ordering::Relaxed) {
-            match labels_rx.recv_timeout(Duration::from_millis(100)) {
-                Ok((id, pair)) => {
-                    untrained += 1;
-                    if is_validation(id, p.val_fraction) {
-                        val.push(pair)
-                    } else {
-                        train.push(pair)
-                    }
-                }
-                Err(mpsc::RecvTimeoutError::Timeout) if untrained > 0 => {}
-                Err(mpsc::RecvTimeoutError::Timeout) => continue,
-                Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        let keep = |id: u64, pair, train: &mut Vec<LabeledPair>, val: &mut Vec<LabeledPair>| {
+            if is_validation(id, p.val_fraction) {
+                val.push(pair)
+            } else {
+                train.push(pair)
             }
-            while let Ok((id, pair)) = labels_rx.try_recv() {
-                untrained += 1;
-                if is_validation(id, p.val_fraction) {
-                    val.push(pair)
-                } else {
-                    train.push(pair)
+        };
+        loop {
+            // Told to stop (or the service closed the channel): every label still on its way is
+            // taken (the service closes the channel once its loop has ended, so nothing comes
+            // after), then one last round trains on whatever the rounds so far have not, so that
+            // the saved reward model holds every stored label, interval or not.
+            let mut stopping = stop.load(Ordering::Relaxed);
+            if stopping {
+                for (id, pair) in labels_rx.iter() {
+                    untrained += 1;
+                    keep(id, pair, &mut train, &mut val);
+                }
+            } else {
+                match labels_rx.recv_timeout(Duration::from_millis(100)) {
+                    Ok((id, pair)) => {
+                        untrained += 1;
+                        keep(id, pair, &mut train, &mut val);
+                    }
+                    Err(mpsc::RecvTimeoutError::Timeout) if untrained > 0 => {}
+                    Err(mpsc::RecvTimeoutError::Timeout) => continue,
+                    // Closed while this thread waited: the stop came after the check above.
+                    Err(mpsc::RecvTimeoutError::Disconnected) => stopping = true,
+                }
+                while let Ok((id, pair)) = labels_rx.try_recv() {
+                    untrained += 1;
+                    keep(id, pair, &mut train, &mut val);
                 }
             }
             let total = (train.len() + val.len()) as u64;
             if total < p.min_labels || train.is_empty() || untrained == 0 {
+                if stopping {
+                    break;
+                }
                 continue;
             }
-            if last_round.is_some_and(|t| t.elapsed() < interval) {
+            if !stopping && last_round.is_some_and(|t| t.elapsed() < interval) {
                 continue;
             }
             untrained = 0;
@@ -176,7 +192,12 @@ impl Training {
                     .trusted_share()
                     .map_or_else(|| "all".to_string(), |t| format!("{t:.3}")),
                 secs = format!("{:.2}", started.elapsed().as_secs_f64()),
-                "trained a round"
+                "{}",
+                if stopping {
+                    "trained a last round before stopping"
+                } else {
+                    "trained a round"
+                }
             );
             if weights_tx
                 .send(Trained {
@@ -185,6 +206,7 @@ impl Training {
                     val_accuracy: acc as f32,
                 })
                 .is_err()
+                || stopping
             {
                 break;
             }

@@ -580,6 +580,48 @@ fn a_round_interval_spaces_the_predictors_rounds_and_every_label_is_still_traine
     }
 }
 
+/// A stop while the interval holds labels back: the predictor trains a last round on them before
+/// it exits, and saves and records it, so the run folder's reward model holds every stored label.
+#[test]
+fn a_stopped_predictor_trains_a_last_round_on_the_labels_its_interval_held_back() {
+    // An hour between rounds: after the first round (at 8 labels) none comes in this test's time.
+    let config = Run::config("oracle", 120, 2_000_000, 0.25)
+        + "engine = \"plain\"\nround_interval_secs = 3600\n";
+    let run = Run::start_with("last-round", &config);
+    run.wait("a first round and 10 labels more since", 120, |r| {
+        let trained = r.predictor("labels_trained_on");
+        trained >= 8 && r.predictor("labels") >= trained + 10
+    });
+    let held_back = run.predictor("labels") - run.predictor("labels_trained_on");
+    let out = run.deploy(&["stop", run.dir.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stored = run.db_counts()["labels"].as_u64().unwrap_or(0);
+    let log = run.log("predictor");
+    assert!(
+        run.predictor("labels_trained_on") == stored && stored >= 18,
+        "{held_back} labels held back; {stored} stored, the status says {} trained on: {log}",
+        run.predictor("labels_trained_on")
+    );
+    assert_eq!(
+        log.matches("trained a last round before stopping").count(),
+        1,
+        "{log}"
+    );
+    // The saved weights are that round's: a restart goes on from every label.
+    let saved = run.predictor("weights_version");
+    assert!(saved >= 2, "weights version {saved}: {log}");
+    assert!(
+        log.contains(&format!(
+            "published weights version={saved} labels={stored}"
+        )),
+        "{log}"
+    );
+}
+
 /// Seconds since midnight of a tracing timestamp such as `2026-12-21T18:39:17.775238Z`.
 fn chrono_secs(stamp: &str) -> Option<f64> {
     let time = stamp.split('T').nth(1)?.trim_end_matches('Z');
