@@ -9,7 +9,8 @@
 //!   pooled over robots the IQM of all ratios, each with a bootstrap CI stratified by robot (the
 //!   PPO IQM held fixed, as in the lever table).
 //! - **P(> default)**: the probability that a run of the grid ends above the `paper` grid's run of
-//!   the same condition, robot and seed set (today's defaults), averaged over robots.
+//!   the same condition, robot and seed set (today's defaults), averaged over robots; on the seeds
+//!   both grids ran (a robot with seeds the paper grid lacks keeps the ones it has).
 //! - **Goal** (issue 16): pooled ratio at least [`POOLED_GOAL`] and every robot's at least
 //!   [`ROBOT_GOAL`], both against PPO under the same settings.
 
@@ -26,12 +27,14 @@ pub const POOLED_GOAL: f64 = 0.9;
 pub const ROBOT_GOAL: f64 = 0.7;
 
 /// One robot of a condition: the grid's final returns by seed order, the two PPO IQMs, and the
-/// paper grid's runs of the same condition and seeds.
+/// paper grid's runs of the same condition and seeds (`default`) with the grid's runs of those
+/// seeds (`paired`): a seed the paper grid lacks is left out of P(> default), not the robot.
 struct Cell {
     returns: Vec<f64>,
     ppo_same: f64,
     ppo_same_from: &'static str,
     ppo_paper: f64,
+    paired: Vec<f64>,
     default: Vec<f64>,
 }
 
@@ -73,19 +76,20 @@ fn cells(runs: &[&Summary], all: &[Summary], condition: &str) -> BTreeMap<String
             Some(v) => (v, "this grid"),
             None => (ppo_paper, BASELINE_GRID),
         };
-        let default = mine
+        let (paired, default) = mine
             .iter()
             .filter_map(|s| {
-                all.iter().find(|b| {
-                    b.grid == BASELINE_GRID
-                        && b.robot == robot
-                        && b.condition == condition
-                        && b.seed == s.seed
-                        && b.total_timesteps == s.total_timesteps
-                })
+                all.iter()
+                    .find(|b| {
+                        b.grid == BASELINE_GRID
+                            && b.robot == robot
+                            && b.condition == condition
+                            && b.seed == s.seed
+                            && b.total_timesteps == s.total_timesteps
+                    })
+                    .map(|b| (s.final_return, b.final_return))
             })
-            .map(|b| b.final_return)
-            .collect();
+            .unzip();
         out.insert(
             robot.to_string(),
             Cell {
@@ -93,6 +97,7 @@ fn cells(runs: &[&Summary], all: &[Summary], condition: &str) -> BTreeMap<String
                 ppo_same,
                 ppo_same_from,
                 ppo_paper,
+                paired,
                 default,
             },
         );
@@ -166,11 +171,16 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
                     e.value
                 ));
             }
-            let p_default = if c.default.len() == c.returns.len() {
-                let pi = stats::prob_greater(&c.returns, &c.default);
-                format!("{pi:.2}")
-            } else {
-                "-".to_string()
+            let p_default = match c.default.len() {
+                0 => "-".to_string(),
+                n => {
+                    let pi = stats::prob_greater(&c.paired, &c.default);
+                    if n == c.returns.len() {
+                        format!("{pi:.2}")
+                    } else {
+                        format!("{pi:.2} ({n} of {} seeds)", c.returns.len())
+                    }
+                }
             };
             let _ = writeln!(
                 md,
@@ -194,8 +204,8 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
         let pooled_paper = ratio_estimate(&paper);
         let pairs: Vec<(Vec<f64>, Vec<f64>)> = cells
             .values()
-            .filter(|c| c.default.len() == c.returns.len())
-            .map(|c| (c.returns.clone(), c.default.clone()))
+            .filter(|c| !c.default.is_empty())
+            .map(|c| (c.paired.clone(), c.default.clone()))
             .collect();
         let p = if pairs.is_empty() {
             "-".to_string()
@@ -325,5 +335,28 @@ mod tests {
             md.contains("every robot at least 0.7; goal **met**"),
             "{md}"
         );
+    }
+
+    #[test]
+    fn seeds_the_paper_grid_lacks_leave_p_to_the_seeds_both_grids_ran() {
+        let mut all = Vec::new();
+        for seed in 1..=3u64 {
+            all.push(run("paper", "hopper", "ppo", seed, 1000.0));
+            all.push(run("paper", "hopper", "rlhp-1400", seed, 500.0));
+        }
+        // Seeds 1-3 above their defaults; seeds 4-5 (none in the paper grid) below everything.
+        for seed in 1..=5u64 {
+            let r = if seed <= 3 { 900.0 } else { 100.0 };
+            all.push(run("parity", "hopper", "rlhp-1400", seed, r));
+        }
+        let runs: Vec<&Summary> = all.iter().filter(|s| s.grid == "parity").collect();
+        let md = section("parity", &runs, &all).unwrap();
+        assert!(md.contains("| 1.00 (3 of 5 seeds) |"), "{md}");
+        // The pooled P is over the same three pairs, not left out.
+        let pooled = md
+            .lines()
+            .find(|l| l.contains("**pooled, 1 robots (5 runs)**"))
+            .unwrap_or_default();
+        assert!(pooled.ends_with("| 1.00 [1.00, 1.00] |"), "{md}");
     }
 }
