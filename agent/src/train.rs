@@ -597,6 +597,9 @@ fn log_iteration(
     ] {
         metrics.record(k, v);
     }
+    if let Some(d) = r.state_entropy {
+        metrics.record("reward/state_entropy", d);
+    }
     if let Some(l) = &r.learned {
         for (k, v) in [
             ("reward/raw_mean", l.raw_mean),

@@ -25,6 +25,7 @@ use crate::policy::ActorCritic;
 use crate::rollout::RolloutBuffer;
 
 mod bonus;
+mod entropy;
 mod update;
 
 /// Episodes the "recent return" is averaged over (CleanRL's and the last 100).
@@ -86,6 +87,9 @@ pub struct IterationReport {
     pub updated: bool,
     /// How the learned reward looked on this rollout (learned reward with weights only).
     pub learned: Option<LearnedRewardStats>,
+    /// Mean k-NN distance of the rollout's observations while PPO's reward is the state entropy
+    /// (`agent.unsupervised_steps`; `None` after).
+    pub state_entropy: Option<f64>,
 }
 
 /// One rollout's learned reward, against the true one: what the reward model gives the agent.
@@ -360,7 +364,7 @@ impl Trainer {
         let t0 = Instant::now();
         let (episodes, final_obs) = self.rollout()?;
         between(self)?;
-        let (updated, learned) = self.rewards_and_advantages(&final_obs)?;
+        let (updated, learned, state_entropy) = self.rewards_and_advantages(&final_obs)?;
         let rollout_secs = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let stats = if updated {
@@ -384,6 +388,7 @@ impl Trainer {
             update_secs,
             updated,
             learned,
+            state_entropy,
         })
     }
 
@@ -471,20 +476,38 @@ impl Trainer {
     }
 
     /// Rewards the learner sees, then GAE. Returns false (nothing to learn from yet) with the
-    /// learned reward before the first weights, and the learned reward's statistics.
+    /// learned reward before the first weights, the learned reward's statistics, and the mean
+    /// state-entropy distance while the rollout is one of the unsupervised pre-training's.
     fn rewards_and_advantages(
         &mut self,
         final_obs: &[FinalObs],
-    ) -> anyhow::Result<(bool, Option<LearnedRewardStats>)> {
+    ) -> anyhow::Result<(bool, Option<LearnedRewardStats>, Option<f64>)> {
         let ppo = &self.config.agent.ppo;
         let obs_dim = self.env.obs_dim();
         let n = ppo.num_steps;
         let mut learned = None;
+        let mut state_entropy = None;
+        let unsupervised = self
+            .raw
+            .agent_step
+            .first()
+            .is_some_and(|&s| s < self.config.agent.unsupervised_steps);
         let base: Vec<f64> = match self.config.agent.reward {
+            // The rollout began within the pre-training's steps: the state entropy, whatever the
+            // reward source (no reward model needed yet), on the learned reward's scale.
+            _ if unsupervised => {
+                let d = entropy::knn_distances(&self.buffer.obs, obs_dim, entropy::K);
+                state_entropy = Some(d.iter().sum::<f64>() / d.len().max(1) as f64);
+                let transform = self.config.agent.learned_reward;
+                entropy::standardized(&d)
+                    .into_iter()
+                    .map(|z| squash(z, transform))
+                    .collect()
+            }
             RewardSource::True => self.raw.true_rewards.clone(),
             RewardSource::Learned => {
                 let Some(ensemble) = &self.ensemble else {
-                    return Ok((false, None));
+                    return Ok((false, None, None));
                 };
                 // r_hat(o_t, a_t) of the ensemble mean, normalised to zero mean and unit variance
                 // with running statistics (Christiano et al. normalise the predictor's output),
@@ -556,7 +579,7 @@ impl Trainer {
             gamma,
             ppo.gae_lambda as f32,
         );
-        Ok((true, learned))
+        Ok((true, learned, state_entropy))
     }
 
     /// Entropy of the Gaussian policy (the same at every state).
@@ -648,16 +671,21 @@ fn learned_rewards(
         .enumerate()
         .map(|(t, &x)| {
             let z = (f64::from(x) + extra.get(t).map_or(0.0, |&b| f64::from(b)) - m) / sd;
-            match transform {
-                LearnedRewardTransform::Standardize => z,
-                // ln(1 + e^z), written so that it neither overflows nor loses digits for large |z|.
-                LearnedRewardTransform::Softplus => z.max(0.0) + (-z.abs()).exp().ln_1p(),
-                LearnedRewardTransform::Sigmoid | LearnedRewardTransform::SigmoidRollout => {
-                    1.0 / (1.0 + (-z).exp())
-                }
-            }
+            squash(z, transform)
         })
         .collect()
+}
+
+/// A standardised reward `z` through the learned reward's transform.
+fn squash(z: f64, transform: LearnedRewardTransform) -> f64 {
+    match transform {
+        LearnedRewardTransform::Standardize => z,
+        // ln(1 + e^z), written so that it neither overflows nor loses digits for large |z|.
+        LearnedRewardTransform::Softplus => z.max(0.0) + (-z.abs()).exp().ln_1p(),
+        LearnedRewardTransform::Sigmoid | LearnedRewardTransform::SigmoidRollout => {
+            1.0 / (1.0 + (-z).exp())
+        }
+    }
 }
 
 /// The rollout's learned-reward statistics from its raw predictions `r`, the rewards `given` to

@@ -275,3 +275,57 @@ fn with_test_ensemble(text: &str) -> Trainer {
     t.ensemble = Some(RewardEnsemble::new(spec, 7).expect("ensemble"));
     t
 }
+
+#[test]
+fn unsupervised_pre_training_trains_on_the_state_entropy_without_a_reward_model_then_stops() {
+    // A learned-reward trainer with no reward model: normally no rollout is trained on until the
+    // first weights. With two rollouts of pre-training it trains on the state entropy (the rewards
+    // the rollout's k-NN distances, standardised and through the sigmoid), then waits as before.
+    let text = "env = \"hopper\"\n[agent]\nreward = \"learned\"\ntotal_timesteps = 4096\nunsupervised_steps = 1024\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\nnormalize_reward = false\n";
+    let mut t = Trainer::new(RunConfig::parse(text, "test").expect("config")).expect("trainer");
+    let before = policy_values(&t);
+    for i in 0..2 {
+        let r = t.iterate().expect("iterate");
+        assert!(r.updated, "pre-training rollout {i} trains");
+        assert!(r.learned.is_none());
+        let d = r
+            .state_entropy
+            .expect("a pre-training rollout reports its entropy");
+        assert!(d > 0.0 && d.is_finite(), "{d}");
+        // The rewards PPO got are the rollout's own distances, standardised, through the sigmoid.
+        let want: Vec<f64> = entropy::standardized(&entropy::knn_distances(
+            &t.buffer.obs,
+            t.env.obs_dim(),
+            entropy::K,
+        ))
+        .into_iter()
+        .map(|z| 1.0 / (1.0 + (-z).exp()))
+        .collect();
+        let got: Vec<f64> = t.buffer.rewards.iter().map(|&r| f64::from(r)).collect();
+        assert_eq!(got.len(), want.len());
+        // Truncated steps add gamma V(final); Hopper's early episodes end by falling, not by time.
+        for (g, w) in got.iter().zip(&want) {
+            assert!((g - w).abs() < 1e-5, "{g} vs {w}");
+        }
+    }
+    assert_ne!(
+        policy_values(&t),
+        before,
+        "the pre-training moved the policy"
+    );
+    // Step 1024 reached: the learned reward again, and without weights no update.
+    let r = t.iterate().expect("iterate");
+    assert!(!r.updated && r.state_entropy.is_none(), "{:?}", r.updated);
+    // The same config with the true reward trains on the true reward once pre-training is over.
+    let mut truth = Trainer::new(
+        RunConfig::parse(&text.replace("\"learned\"", "\"true\""), "test").expect("config"),
+    )
+    .expect("trainer");
+    for _ in 0..2 {
+        assert!(truth.iterate().expect("iterate").state_entropy.is_some());
+    }
+    let r = truth.iterate().expect("iterate");
+    assert!(r.updated && r.state_entropy.is_none());
+    let got: Vec<f64> = truth.buffer.rewards.iter().map(|&r| f64::from(r)).collect();
+    assert_eq!(got.len(), truth.raw.true_rewards.len());
+}

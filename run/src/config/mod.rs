@@ -117,6 +117,10 @@ pub struct AgentConfig {
     pub uncertainty_bonus: f64,
     /// Steps over which the exploration bonus halves (> 0).
     pub uncertainty_halflife: f64,
+    /// Unsupervised pre-training (PEBBLE; 0: none): PPO's reward for the rollouts that begin within
+    /// the run's first this many steps is the state entropy of the rollout (each observation's
+    /// distance to its 5th nearest), not the learned or true reward; below total_timesteps.
+    pub unsupervised_steps: u64,
     /// Waiting for the labels the schedule has due (learned reward only): auto, labels, free.
     pub pace: Pace,
     /// Labels the made count may lag the schedule's due count before a paced agent waits.
@@ -202,6 +206,7 @@ impl Default for AgentConfig {
             explore_noise_max: 1.0,
             uncertainty_bonus: 0.0,
             uncertainty_halflife: 250_000.0,
+            unsupervised_steps: 0,
             pace: Pace::Auto,
             pace_slack: 10,
             ppo: PpoConfig::default(),
@@ -382,6 +387,13 @@ impl RunConfig {
                 "agent.uncertainty_bonus / uncertainty_halflife",
                 format!("{} / {}", a.uncertainty_bonus, a.uncertainty_halflife),
                 "a bonus in [0, 10] (0: off) and a half-life of more than 0 steps",
+            );
+        }
+        if a.unsupervised_steps >= a.total_timesteps.max(1) {
+            return invalid(
+                "agent.unsupervised_steps",
+                a.unsupervised_steps.to_string(),
+                "fewer steps of unsupervised pre-training than agent.total_timesteps (0: none)",
             );
         }
         let l = &self.labeler;

@@ -296,3 +296,24 @@ fn the_exploration_bonus_is_off_by_default_and_checked() {
         );
     }
 }
+
+#[test]
+fn unsupervised_pre_training_is_off_by_default_and_shorter_than_the_run() {
+    let c = RunConfig::parse("", "t").unwrap();
+    assert_eq!(c.agent.unsupervised_steps, 0);
+    let on = RunConfig::parse("[agent]\nunsupervised_steps = 100000\n", "t").unwrap();
+    assert_eq!(on.agent.unsupervised_steps, 100_000);
+    assert_eq!(RunConfig::parse(&on.to_toml(), "round trip").unwrap(), on);
+    for bad in [
+        "unsupervised_steps = 1000000",
+        "total_timesteps = 5000\nunsupervised_steps = 9000",
+    ] {
+        let e = RunConfig::parse(&format!("[agent]\n{bad}\n"), "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("agent.unsupervised_steps") && e.contains("total_timesteps"),
+            "{e}"
+        );
+    }
+}
