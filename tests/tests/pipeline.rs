@@ -432,6 +432,32 @@ fn before_its_first_weights_the_agent_keeps_publishing_new_windows_without_steps
 }
 
 #[test]
+fn unsupervised_pre_training_updates_the_policy_before_any_weights_then_the_agent_waits_for_them() {
+    // No weights ever (the predictor waits for more labels than the run makes); three rollouts of
+    // 1024 steps of pre-training on the state entropy, then the usual four without weights.
+    let config = Run::config("oracle", 5000, 2_000_000, 0.02)
+        .replace("min_labels = 8", "min_labels = 1000000")
+        .replace("[agent]\n", "[agent]\nunsupervised_steps = 3072\n");
+    assert!(config.contains("unsupervised_steps = 3072"));
+    let run = Run::start_with("unsupervised", &config);
+    run.wait("the seventh rollout's segments at the labeler", 180, |r| {
+        r.labeler("agent_step") > 6 * 1024
+    });
+    // Three PPO updates, at the end of each pre-training rollout, and none since.
+    assert_eq!(run.update_steps(), vec![1024, 2048, 3072]);
+    let entropy: Vec<u64> = std::fs::read_to_string(run.dir.join("metrics.csv"))
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| l.contains(",reward/state_entropy,"))
+        .filter_map(|l| l.split(',').next()?.parse().ok())
+        .collect();
+    assert_eq!(entropy, vec![1024, 2048, 3072], "state entropy logged at");
+    assert!(run.agent_metric("reward/state_entropy") > 0.0);
+    assert_eq!(run.predictor("weights_version"), 0);
+    assert!(run.pid("agent").is_some_and(alive), "the agent died");
+}
+
+#[test]
 fn labelling_only_segments_reach_the_labeler_and_ppo_never_trains_on_them() {
     // 3 labelling-only segments after each rollout of 1024 steps, besides the 6 cut from it.
     let config = Run::config("oracle", 5000, 2_000_000, 0.02).replace(
