@@ -1,10 +1,17 @@
 //! The lever table of the report (issue 16): for a grid named `lever-<name>` (one setting changed
-//! against today's defaults, `deploy/experiments/lever-*.toml`), each of its conditions against
-//! the same condition, robot, seed and step budget in the `paper` grid (today's defaults), and
-//! both against PPO with the true reward.
+//! against a baseline, `deploy/experiments/lever-*.toml`), each of its conditions against the same
+//! condition, robot, seed and step budget in its baseline grid, and both against PPO with the true
+//! reward.
 //!
-//! - **ratio to PPO**: a run's final return divided by the IQM of the paper grid's PPO runs on its
-//!   robot; pooled over robots as the IQM of those ratios with a bootstrap CI stratified by robot.
+//! - **baseline**: the `paper` grid, unless another grid that is not a lever is strictly nearer:
+//!   its runs of the lever's robots, conditions, seeds and steps differ from the lever's runs in
+//!   fewer settings (the summaries' configs, resolved with the built-in defaults; counted on the
+//!   matched run that differs most, so a grid equal on one robot and far on another does not stand
+//!   in; a grid of the lever's very settings is a replicate, not a baseline; ties: more matched
+//!   runs): `parity` for a lever on the parity candidate.
+//! - **ratio to PPO**: a run's final return divided by the IQM of the baseline grid's PPO runs on
+//!   its robot (the `paper` grid's where the baseline has none: the same settings); pooled over
+//!   robots as the IQM of those ratios with a bootstrap CI stratified by robot.
 //!   The baseline's ratio is taken over the lever's seeds only, so both rows compare like with
 //!   like.
 //! - **P(lever > default)**: the probability that a run with the lever ends above a run without
@@ -16,8 +23,52 @@ use std::fmt::Write;
 use crate::stats::{self, Estimate, REPS, SEED};
 use crate::summary::Summary;
 
-/// The grid of today's defaults the levers are measured against.
+/// The grid of today's defaults: the levers' baseline unless another grid's settings are nearer.
 pub const BASELINE_GRID: &str = "paper";
+
+/// Whether `a` and `b` are runs of the same robot, condition, seed and step budget.
+fn same_run(a: &Summary, b: &Summary) -> bool {
+    a.robot == b.robot
+        && a.condition == b.condition
+        && a.seed == b.seed
+        && a.total_timesteps == b.total_timesteps
+}
+
+/// The grid the lever grid `grid` (its runs `runs`) is measured against; see the module's notes.
+fn baseline_grid<'a>(grid: &str, runs: &[&Summary], all: &'a [Summary]) -> Option<&'a str> {
+    // Per grid: the settings its runs differ in from the lever's on the run that differs most,
+    // and how many of the lever's runs it has.
+    let distance = |g: &str| -> Option<(usize, usize)> {
+        let diffs: Vec<usize> = runs
+            .iter()
+            .filter_map(|r| {
+                let b = all.iter().find(|b| b.grid == g && same_run(r, b))?;
+                crate::teachers::differing(&r.config, &b.config)
+            })
+            .collect();
+        Some((*diffs.iter().max()?, diffs.len()))
+    };
+    let paper = distance(BASELINE_GRID);
+    let grids: BTreeSet<&str> = all
+        .iter()
+        .map(|s| s.grid.as_str())
+        .filter(|g| *g != grid && *g != BASELINE_GRID && !g.starts_with("lever-"))
+        .collect();
+    // Another grid only where it is strictly nearer than the paper grid, and not the lever's own
+    // settings (a replicate; a lever switched outside the config, as an environment variable,
+    // looks like one of the paper grid, which then stays the baseline).
+    let nearest = grids
+        .into_iter()
+        .filter_map(|g| Some((distance(g)?, g)))
+        .filter(|((worst, _), _)| *worst > 0)
+        .min_by(|((w1, n1), _), ((w2, n2), _)| w1.cmp(w2).then(n2.cmp(n1)));
+    match (paper, nearest) {
+        (Some((p, _)), Some(((w, _), g))) if w < p => Some(g),
+        (None, Some((_, g))) => Some(g),
+        (Some(_), _) => Some(BASELINE_GRID),
+        (None, None) => None,
+    }
+}
 
 /// Per robot: the lever's and the baseline's final returns (same seeds) and PPO's IQM.
 struct Cell {
@@ -37,18 +88,20 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
         return None;
     }
     let conditions: BTreeSet<&str> = runs.iter().map(|s| s.condition.as_str()).collect();
+    let base_grid = baseline_grid(grid, runs, all)?;
     let mut md = String::new();
     let _ = writeln!(
         md,
-        "### The lever against today's defaults (grid `{grid}`)\n"
+        "### The lever against its baseline, grid `{base_grid}` (grid `{grid}`)\n"
     );
     let _ = writeln!(
         md,
         "Each condition with the lever against the same condition, robot, seed and step budget in grid \
-         `{BASELINE_GRID}` (today's defaults). Ratio to PPO: final return over the IQM of the `{BASELINE_GRID}` \
-         grid's PPO runs on the robot; pooled: IQM of the ratios over robots and seeds, 95 % bootstrap CI \
-         stratified by robot; the default's ratio over the lever's seeds only. P(lever > default): probability \
-         of improvement averaged over robots, 95 % CI.\n"
+         `{base_grid}` (the `{BASELINE_GRID}` grid unless a grid that is not a lever runs settings nearer the \
+         lever's: fewer differ on the run that differs most). Ratio to PPO: final return over the IQM of the `{base_grid}` grid's PPO runs on the robot \
+         (the `{BASELINE_GRID}` grid's where it has none); pooled: IQM of the ratios over robots and seeds, 95 % \
+         bootstrap CI stratified by robot; the default's ratio over the lever's seeds only. P(lever > \
+         default): probability of improvement averaged over robots, 95 % CI.\n"
     );
     let _ = writeln!(
         md,
@@ -58,7 +111,7 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
     let mut per_robot = String::new();
     let mut any = false;
     for condition in &conditions {
-        let cells = cells(runs, all, condition);
+        let cells = cells(runs, all, condition, base_grid);
         if cells.is_empty() {
             continue;
         }
@@ -128,7 +181,12 @@ fn returns(v: &[f64]) -> String {
 
 /// robot -> the lever's runs of `condition`, the baseline's on the same seeds and steps, PPO's
 /// IQM; robots without a baseline run or PPO are left out.
-fn cells(runs: &[&Summary], all: &[Summary], condition: &str) -> BTreeMap<String, Cell> {
+fn cells(
+    runs: &[&Summary],
+    all: &[Summary],
+    condition: &str,
+    base_grid: &str,
+) -> BTreeMap<String, Cell> {
     let mut out = BTreeMap::new();
     let robots: BTreeSet<&str> = runs
         .iter()
@@ -136,11 +194,16 @@ fn cells(runs: &[&Summary], all: &[Summary], condition: &str) -> BTreeMap<String
         .map(|s| s.robot.as_str())
         .collect();
     for robot in robots {
-        let ppo: Vec<f64> = all
-            .iter()
-            .filter(|s| s.grid == BASELINE_GRID && s.robot == robot && s.condition == "ppo")
-            .map(|s| s.final_return)
-            .collect();
+        let ppo_of = |g: &str| -> Vec<f64> {
+            all.iter()
+                .filter(|s| s.grid == g && s.robot == robot && s.condition == "ppo")
+                .map(|s| s.final_return)
+                .collect()
+        };
+        let mut ppo = ppo_of(base_grid);
+        if ppo.is_empty() {
+            ppo = ppo_of(BASELINE_GRID);
+        }
         if ppo.is_empty() {
             continue;
         }
@@ -152,13 +215,7 @@ fn cells(runs: &[&Summary], all: &[Summary], condition: &str) -> BTreeMap<String
             .collect();
         mine.sort_by_key(|s| s.seed);
         for s in mine {
-            if let Some(b) = all.iter().find(|b| {
-                b.grid == BASELINE_GRID
-                    && b.robot == robot
-                    && b.condition == condition
-                    && b.seed == s.seed
-                    && b.total_timesteps == s.total_timesteps
-            }) {
+            if let Some(b) = all.iter().find(|b| b.grid == base_grid && same_run(s, b)) {
                 lever.push(s.final_return);
                 baseline.push(b.final_return);
             }
@@ -181,8 +238,14 @@ fn cells(runs: &[&Summary], all: &[Summary], condition: &str) -> BTreeMap<String
 mod tests {
     use super::*;
 
+    /// A summary; a lever grid's runs change one setting (a baseline of the very same settings
+    /// would be a replicate).
     fn run(grid: &str, robot: &str, condition: &str, seed: u64, final_return: f64) -> Summary {
-        crate::summary::test_run(grid, robot, condition, seed, final_return)
+        let mut s = crate::summary::test_run(grid, robot, condition, seed, final_return);
+        if grid.starts_with("lever-") {
+            s.config = "[agent]\nuncertainty_bonus = 1.0\n".into();
+        }
+        s
     }
 
     #[test]
@@ -243,5 +306,62 @@ mod tests {
             "{md}"
         );
         assert!(!md.contains("1000000"), "{md}");
+    }
+
+    #[test]
+    fn a_lever_on_the_parity_settings_is_measured_against_the_parity_grid() {
+        let config = |bonus: f64, keep: bool| {
+            format!(
+                "[agent]\nuncertainty_bonus = {bonus}\n[predictor]\nkeep_freed_memory = {keep}\n"
+            )
+        };
+        let with = |grid: &str, robot: &str, condition: &str, seed: u64, r: f64, c: &str| {
+            let mut s = run(grid, robot, condition, seed, r);
+            s.config = c.to_string();
+            s
+        };
+        let (paper, parity, lever) = (config(0.0, false), config(0.0, true), config(1.0, true));
+        let mut all = Vec::new();
+        for seed in 1..=2 {
+            for robot in ["hopper", "ant"] {
+                all.push(with("paper", robot, "ppo", seed, 1000.0, &paper));
+                all.push(with("paper", robot, "rlhp-1400", seed, 100.0, &paper));
+                all.push(with("parity", robot, "rlhp-1400", seed, 900.0, &parity));
+                all.push(with("lever-b", robot, "rlhp-1400", seed, 500.0, &lever));
+            }
+            // A grid on the lever's settings on one robot and far from them on the other: the
+            // nearest on its worst robot is what counts (here parity, one setting off on both).
+            let far = "[agent]\nuncertainty_bonus = 1.0\n[agent.ppo]\nent_coef = 0.5\n[predictor]\nkeep_freed_memory = false\nepochs_per_round = 3\n";
+            all.push(with("mixed", "hopper", "rlhp-1400", seed, 1e4, &lever));
+            // The lever's very settings in another grid: a replicate, never the baseline.
+            for robot in ["hopper", "ant"] {
+                all.push(with("rerun", robot, "rlhp-1400", seed, 1e4, &lever));
+            }
+            all.push(with("mixed", "ant", "rlhp-1400", seed, 1e4, far));
+            // PPO under the parity settings on Ant only.
+            all.push(with("parity", "ant", "ppo", seed, 2000.0, &parity));
+        }
+        let lever_runs: Vec<&Summary> = all.iter().filter(|s| s.grid == "lever-b").collect();
+        let md = section("lever-b", &lever_runs, &all).unwrap();
+        assert!(md.contains("against its baseline, grid `parity`"), "{md}");
+        // Against parity's 900s the lever loses every pair (against paper's 100s it would win).
+        assert!(md.contains("| 0.00 [0.00, 0.00] |"), "{md}");
+        // Ant's PPO is the parity grid's own, Hopper's the paper grid's.
+        assert!(
+            md.contains("| rlhp-1400 | Ant | 500, 500 | 900, 900 | 2000 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| rlhp-1400 | Hopper | 500, 500 | 900, 900 | 1000 |"),
+            "{md}"
+        );
+        // A lever on the paper's settings is nearer the paper grid and measured against it.
+        for s in all.iter_mut().filter(|s| s.grid == "lever-b") {
+            s.config = config(1.0, false);
+        }
+        let lever_runs: Vec<&Summary> = all.iter().filter(|s| s.grid == "lever-b").collect();
+        let md = section("lever-b", &lever_runs, &all).unwrap();
+        assert!(md.contains("against its baseline, grid `paper`"), "{md}");
+        assert!(md.contains("| 1.00 [1.00, 1.00] |"), "{md}");
     }
 }

@@ -53,28 +53,52 @@ const CONDITION_KEYS: [&str; 9] = [
 /// The config's values by dotted key (tables flattened), without [`CONDITION_KEYS`] and what
 /// lies under them; `None` where the text is not TOML.
 fn settings(config: &str) -> Option<BTreeMap<String, toml::Value>> {
-    fn walk(prefix: &str, t: &toml::Table, out: &mut BTreeMap<String, toml::Value>) {
-        for (k, v) in t {
-            let key = if prefix.is_empty() {
-                k.clone()
-            } else {
-                format!("{prefix}.{k}")
-            };
-            if CONDITION_KEYS.contains(&key.as_str()) {
-                continue;
-            }
-            match v {
-                toml::Value::Table(inner) => walk(&key, inner, out),
-                other => {
-                    out.insert(key, other.clone());
-                }
+    let table: toml::Table = config.parse().ok()?;
+    let mut out = BTreeMap::new();
+    flatten("", &table, &CONDITION_KEYS, &mut out);
+    Some(out)
+}
+
+/// How many settings differ between two run configs, each resolved first (every field with its
+/// value, the built-in default where the text names none: a field a later commit added counts as
+/// its default in a run from before it), then compared field by field; `None` where either is not
+/// a config.
+pub(crate) fn differing(a: &str, b: &str) -> Option<usize> {
+    fn resolved(config: &str) -> Option<BTreeMap<String, toml::Value>> {
+        let text = rlhps_run::config::RunConfig::parse(config, "summary")
+            .ok()?
+            .to_toml();
+        let mut out = BTreeMap::new();
+        flatten("", &text.parse().ok()?, &[], &mut out);
+        Some(out)
+    }
+    let (a, b) = (resolved(a)?, resolved(b)?);
+    Some(
+        a.iter()
+            .filter(|(k, v)| b.get(*k).is_none_or(|w| w != *v))
+            .count(),
+    )
+}
+
+/// `t`'s values by dotted key under `prefix`, tables flattened, without `skip` and what lies
+/// under those keys.
+fn flatten(prefix: &str, t: &toml::Table, skip: &[&str], out: &mut BTreeMap<String, toml::Value>) {
+    for (k, v) in t {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        if skip.contains(&key.as_str()) {
+            continue;
+        }
+        match v {
+            toml::Value::Table(inner) => flatten(&key, inner, skip, out),
+            other => {
+                out.insert(key, other.clone());
             }
         }
     }
-    let table: toml::Table = config.parse().ok()?;
-    let mut out = BTreeMap::new();
-    walk("", &table, &mut out);
-    Some(out)
 }
 
 /// Whether runs of configs `a` and `b` may stand in for each other in one table: every setting
