@@ -122,7 +122,7 @@ impl Predictor {
         let existing = predictor.db.load_all()?;
         info!(labels = existing.len(), db = %run_dir.join(DB_FILE).display(), "predictor started");
         for p in &existing {
-            match to_pair(p) {
+            match to_pair(p, predictor.config.predictor.reward_actions) {
                 Ok(pair) => predictor.train_on(p.label_id, pair),
                 Err(e) => warn!(
                     label = p.label_id,
@@ -188,7 +188,7 @@ impl Predictor {
         let ack = match outcome {
             InsertOutcome::Inserted => {
                 self.count_inserted(stored);
-                if let Ok(pair) = to_pair(stored) {
+                if let Ok(pair) = to_pair(stored, self.config.predictor.reward_actions) {
                     self.train_on(stored.label_id, pair);
                 }
                 AckStatus::Stored

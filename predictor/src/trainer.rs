@@ -18,11 +18,19 @@ use rlhps_shared::reward_net::{
 use crate::db::StoredPreference;
 use crate::weights::spec;
 
-/// A stored label as training data.
-pub fn to_pair(p: &StoredPreference) -> anyhow::Result<LabeledPair> {
+/// A stored label as training data; with `actions` false its clips' actions are zeroed (the
+/// reward model of observations only, `predictor.reward_actions`).
+pub fn to_pair(p: &StoredPreference, actions: bool) -> anyhow::Result<LabeledPair> {
     let (len, o, a) = (p.len as usize, p.obs_dim as usize, p.act_dim as usize);
-    let left = Clip::new(p.left_obs.clone(), p.left_act.clone(), len, o, a)?;
-    let right = Clip::new(p.right_obs.clone(), p.right_act.clone(), len, o, a)?;
+    let act = |v: &Vec<f32>| {
+        if actions {
+            v.clone()
+        } else {
+            vec![0.0; v.len()]
+        }
+    };
+    let left = Clip::new(p.left_obs.clone(), act(&p.left_act), len, o, a)?;
+    let right = Clip::new(p.right_obs.clone(), act(&p.right_act), len, o, a)?;
     Ok(LabeledPair::new(left, right, p.z)?)
 }
 
@@ -167,10 +175,15 @@ impl Training {
             for _ in 0..p.epochs_per_round {
                 loss_value = trainer.train_epoch(&refs, p.batch_size, &mut rng)?;
             }
-            let flat = match &norm {
+            let mut flat = match &norm {
                 Some(n) => n.fold(&spec, &trainer.to_flat()?)?,
                 None => trainer.to_flat()?,
             };
+            if !p.reward_actions {
+                // Trained on zero actions, so these weights never learned anything; zeroed, the
+                // published net ignores whatever actions its readers give it.
+                spec.zero_action_weights(&mut flat);
+            }
             let val_refs: Vec<&LabeledPair> = val.iter().collect();
             let acc = if val_refs.is_empty() {
                 f64::NAN

@@ -568,6 +568,36 @@ fn standardised_inputs_train_and_publish_a_net_that_ranks_raw_clips_through_the_
     );
 }
 
+/// `predictor.reward_actions = false`: the saved and published members' first-layer weights on
+/// the action inputs are zero (the agent computes r(obs) alone) and the rest is trained.
+#[test]
+fn a_reward_model_of_observations_only_publishes_members_blind_to_actions() {
+    let config = Run::config("oracle", 5000, 2_000_000, 0.02) + "reward_actions = false\n";
+    let run = Run::start_with("obs-only", &config);
+    run.wait("the agent on a second round's weights", 120, |r| {
+        r.agent_metric("reward/weights_version") >= 2.0
+    });
+    let bytes = std::fs::read(run.dir.join("reward_ensemble.safetensors")).unwrap();
+    let saved = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    // Hopper: 11 observation and 3 action inputs; three members of 64 hidden units.
+    let (obs, input) = (11, 14);
+    for m in 0..3 {
+        let t = saved.tensor(&format!("member.{m}.fc1.weight")).unwrap();
+        assert_eq!(t.shape(), [64, input]);
+        let w: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        for row in w.chunks(input) {
+            assert!(row[obs..].iter().all(|&x| x == 0.0), "member {m}: {row:?}");
+            assert!(row[..obs].iter().any(|&x| x != 0.0), "member {m}: {row:?}");
+        }
+    }
+    let log = run.log("predictor");
+    assert!(log.contains("published weights"), "{log}");
+}
+
 #[test]
 fn a_round_interval_spaces_the_predictors_rounds_and_every_label_is_still_trained_on() {
     // 120 labels (the schedule's rounding leaves one or two undue at the end), a quarter up

@@ -107,6 +107,11 @@ pub struct PredictorConfig {
     /// learning: docs/RESULTS.md, `lever-predictor-malloc`). `RLHPS_PREDICTOR_MALLOC=keep` in the
     /// predictor's environment does the same for a run whose config leaves this false.
     pub keep_freed_memory: bool,
+    /// The reward model sees each step's action beside its observation (rl-teacher's
+    /// `r(obs, act)`). false: observations only: the predictor trains on clips whose actions are
+    /// zeroed and publishes members whose first-layer action weights are zero, so the agent, the
+    /// labeler and the estimator all compute `r(obs)`.
+    pub reward_actions: bool,
 }
 
 impl Default for PredictorConfig {
@@ -127,6 +132,7 @@ impl Default for PredictorConfig {
             normalize_inputs: false,
             round_interval_secs: 0.0,
             keep_freed_memory: false,
+            reward_actions: true,
         }
     }
 }

@@ -506,6 +506,33 @@ mod tests {
     }
 
     #[test]
+    fn zeroed_action_weights_make_every_member_blind_to_actions() {
+        let s = RewardNetSpec {
+            obs_dim: 3,
+            act_dim: 2,
+            hidden: 8,
+            members: 2,
+        };
+        let mut flat = RewardEnsemble::new(s.clone(), 5)
+            .unwrap()
+            .to_flat()
+            .unwrap();
+        let before = flat.clone();
+        s.zero_action_weights(&mut flat);
+        let net = RewardEnsemble::from_flat(s.clone(), &flat).unwrap();
+        let obs: Vec<f32> = (0..12).map(|i| (i as f32 * 0.7).sin()).collect();
+        let act: Vec<f32> = (0..8).map(|i| (i as f32 * 1.3).cos() * 3.0).collect();
+        let a = net.member_step_rewards(&obs, &act, 4).unwrap();
+        let b = net.member_step_rewards(&obs, &[0.0; 8], 4).unwrap();
+        assert_eq!(a, b);
+        // Only the action columns changed: 2 members x 8 rows x 2 inputs.
+        let changed = before.iter().zip(&flat).filter(|(x, y)| x != y).count();
+        assert_eq!(changed, 2 * 8 * 2);
+        let full = RewardEnsemble::from_flat(s, &before).unwrap();
+        assert_ne!(full.member_step_rewards(&obs, &act, 4).unwrap(), a);
+    }
+
+    #[test]
     fn from_flat_rejects_wrong_length_and_non_finite() {
         let s = spec(2, 1, 4, 2);
         let n = s.param_count();

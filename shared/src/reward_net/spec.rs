@@ -129,6 +129,21 @@ impl RewardNetSpec {
         self.checked_member_param_count().unwrap_or(usize::MAX)
     }
 
+    /// Sets every member's first-layer weights on the action inputs to zero in the flat
+    /// parameters `flat` (of length [`Self::param_count`]; anything else is left as it is): the
+    /// net then computes `r(obs)` alone, whatever actions it is given.
+    pub fn zero_action_weights(&self, flat: &mut [f32]) {
+        let (input, per_member) = (self.input_dim(), self.member_param_count());
+        if flat.len() != self.param_count() || per_member == 0 {
+            return;
+        }
+        for member in flat.chunks_mut(per_member) {
+            for row in member[..self.hidden * input].chunks_mut(input) {
+                row[self.obs_dim..].fill(0.0);
+            }
+        }
+    }
+
     /// Parameters of the whole ensemble: `members * member_param_count()`, the
     /// length of [`RewardEnsemble::to_flat`](super::RewardEnsemble::to_flat) (saturating, see
     /// [`Self::member_param_count`]).
