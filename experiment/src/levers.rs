@@ -27,7 +27,7 @@ use crate::summary::Summary;
 pub const BASELINE_GRID: &str = "paper";
 
 /// Whether `a` and `b` are runs of the same robot, condition, seed and step budget.
-fn same_run(a: &Summary, b: &Summary) -> bool {
+pub(crate) fn same_run(a: &Summary, b: &Summary) -> bool {
     a.robot == b.robot
         && a.condition == b.condition
         && a.seed == b.seed
@@ -36,14 +36,22 @@ fn same_run(a: &Summary, b: &Summary) -> bool {
 
 /// The grid the lever grid `grid` (its runs `runs`) is measured against; see the module's notes.
 fn baseline_grid<'a>(grid: &str, runs: &[&Summary], all: &'a [Summary]) -> Option<&'a str> {
+    // The lever's runs' settings, resolved once for every candidate grid.
+    let mine: Vec<(&Summary, _)> = runs
+        .iter()
+        .filter_map(|r| Some((*r, crate::teachers::resolved(&r.config)?)))
+        .collect();
     // Per grid: the settings its runs differ in from the lever's on the run that differs most,
     // and how many of the lever's runs it has.
     let distance = |g: &str| -> Option<(usize, usize)> {
-        let diffs: Vec<usize> = runs
+        let diffs: Vec<usize> = mine
             .iter()
-            .filter_map(|r| {
+            .filter_map(|(r, settings)| {
                 let b = all.iter().find(|b| b.grid == g && same_run(r, b))?;
-                crate::teachers::differing(&r.config, &b.config)
+                Some(crate::teachers::differing(
+                    settings,
+                    &crate::teachers::resolved(&b.config)?,
+                ))
             })
             .collect();
         Some((*diffs.iter().max()?, diffs.len()))

@@ -80,13 +80,7 @@ fn cells(runs: &[&Summary], all: &[Summary], condition: &str) -> BTreeMap<String
             .iter()
             .filter_map(|s| {
                 all.iter()
-                    .find(|b| {
-                        b.grid == BASELINE_GRID
-                            && b.robot == robot
-                            && b.condition == condition
-                            && b.seed == s.seed
-                            && b.total_timesteps == s.total_timesteps
-                    })
+                    .find(|b| b.grid == BASELINE_GRID && crate::levers::same_run(s, b))
                     .map(|b| (s.final_return, b.final_return))
             })
             .unzip();

@@ -59,25 +59,26 @@ fn settings(config: &str) -> Option<BTreeMap<String, toml::Value>> {
     Some(out)
 }
 
-/// How many settings differ between two run configs, each resolved first (every field with its
-/// value, the built-in default where the text names none: a field a later commit added counts as
-/// its default in a run from before it), then compared field by field; `None` where either is not
-/// a config.
-pub(crate) fn differing(a: &str, b: &str) -> Option<usize> {
-    fn resolved(config: &str) -> Option<BTreeMap<String, toml::Value>> {
-        let text = rlhps_run::config::RunConfig::parse(config, "summary")
-            .ok()?
-            .to_toml();
-        let mut out = BTreeMap::new();
-        flatten("", &text.parse().ok()?, &[], &mut out);
-        Some(out)
-    }
-    let (a, b) = (resolved(a)?, resolved(b)?);
-    Some(
-        a.iter()
-            .filter(|(k, v)| b.get(*k).is_none_or(|w| w != *v))
-            .count(),
-    )
+/// A run config's settings by dotted key, resolved first (every field with its value, the
+/// built-in default where the text names none: a field a later commit added counts as its default
+/// in a run from before it); `None` where the text is not a config.
+pub(crate) fn resolved(config: &str) -> Option<BTreeMap<String, toml::Value>> {
+    let text = rlhps_run::config::RunConfig::parse(config, "summary")
+        .ok()?
+        .to_toml();
+    let mut out = BTreeMap::new();
+    flatten("", &text.parse().ok()?, &[], &mut out);
+    Some(out)
+}
+
+/// How many of [`resolved`] settings `a` has that `b` lacks or holds another value of.
+pub(crate) fn differing(
+    a: &BTreeMap<String, toml::Value>,
+    b: &BTreeMap<String, toml::Value>,
+) -> usize {
+    a.iter()
+        .filter(|(k, v)| b.get(*k).is_none_or(|w| w != *v))
+        .count()
 }
 
 /// `t`'s values by dotted key under `prefix`, tables flattened, without `skip` and what lies
