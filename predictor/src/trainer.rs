@@ -152,6 +152,11 @@ impl Training {
             }
             untrained = 0;
             let started = Instant::now();
+            let epochs = if last_round.is_none() {
+                p.epochs_per_round.max(p.pretrain_epochs)
+            } else {
+                p.epochs_per_round
+            };
             last_round = Some(started);
             let normed = if p.normalize_inputs {
                 let fitted = InputNorm::fit(&spec, &train);
@@ -172,7 +177,7 @@ impl Training {
             };
             let refs: Vec<&LabeledPair> = train_set.iter().collect();
             let mut loss_value = f64::NAN;
-            for _ in 0..p.epochs_per_round {
+            for _ in 0..epochs {
                 loss_value = trainer.train_epoch(&refs, p.batch_size, &mut rng)?;
             }
             let mut flat = match &norm {
@@ -198,6 +203,7 @@ impl Training {
             info!(
                 labels = total,
                 train = train.len(),
+                epochs,
                 val = val.len(),
                 loss = format!("{loss_value:.4}"),
                 val_accuracy = format!("{acc:.3}"),

@@ -678,6 +678,59 @@ fn a_stopped_predictor_trains_a_last_round_on_the_labels_its_interval_held_back(
     );
 }
 
+/// `predictor.pretrain_epochs`: the first round waits for `min_labels` labels and trains that many
+/// epochs on them before any weights go out; every later round trains `epochs_per_round`.
+#[test]
+fn the_first_round_pretrains_on_the_first_labels_then_rounds_go_back_to_their_epochs() {
+    let config = Run::config("oracle", 200, 2_000_000, 0.25)
+        .replace("min_labels = 8", "min_labels = 40")
+        + "pretrain_epochs = 25\n";
+    let run = Run::start_with("pretrain-epochs", &config);
+    run.wait(
+        "a second round's weights and the agent training on them",
+        180,
+        |r| r.predictor("weights_version") >= 2 && r.agent_metric("reward/weights_version") >= 1.0,
+    );
+    let log = run.log("predictor");
+    let rounds: Vec<(u64, u64)> = log
+        .lines()
+        .filter(|l| l.contains("trained a round"))
+        .filter_map(|l| {
+            let field = |name: &str| -> Option<u64> {
+                l.split(&format!(" {name}="))
+                    .nth(1)?
+                    .split_whitespace()
+                    .next()?
+                    .parse()
+                    .ok()
+            };
+            Some((field("labels")?, field("epochs")?))
+        })
+        .collect();
+    assert!(
+        rounds.len() >= 2,
+        "rounds (labels, epochs): {rounds:?}\n{log}"
+    );
+    assert!(
+        rounds[0].0 >= 40 && rounds[0].1 == 25,
+        "the first round: {:?}\n{log}",
+        rounds[0]
+    );
+    assert!(
+        rounds[1..]
+            .iter()
+            .all(|&(labels, epochs)| epochs == 2 && labels > rounds[0].0),
+        "later rounds: {rounds:?}"
+    );
+    assert!(
+        log.contains(&format!(
+            "published weights version=1 labels={}",
+            rounds[0].0
+        )),
+        "the first weights are the pretrained round's: {log}"
+    );
+}
+
 /// Seconds since midnight of a tracing timestamp such as `2026-12-21T18:39:17.775238Z`.
 fn chrono_secs(stamp: &str) -> Option<f64> {
     let time = stamp.split('T').nth(1)?.trim_end_matches('Z');

@@ -90,6 +90,12 @@ pub struct PredictorConfig {
     pub val_fraction: f64,
     /// Labels needed before the first weights are published.
     pub min_labels: u64,
+    /// Epochs of the first round, when more than `epochs_per_round`: the reward model is trained
+    /// this long on the first `min_labels` labels before any weights go out, so that the agent's
+    /// first updates follow a fitted reward rather than a nearly untrained one (rl-teacher trains
+    /// its predictor 10,000 minibatch steps on its pretraining labels before the agent starts).
+    /// 0: the first round is like every other.
+    pub pretrain_epochs: usize,
     /// Decoupled weight decay of every member's Adam (AdamW: each step also shrinks every
     /// parameter by `learning_rate * weight_decay` of itself), >= 0; 0 is plain Adam.
     pub weight_decay: f64,
@@ -127,6 +133,7 @@ impl Default for PredictorConfig {
             epochs_per_round: 4,
             val_fraction: 0.2,
             min_labels: 16,
+            pretrain_epochs: 0,
             weight_decay: 0.0,
             engine: TrainingEngine::Candle,
             normalize_inputs: false,
