@@ -83,6 +83,19 @@ impl Training {
         // `norm`; a restart's saved (raw, published) weights start under the identity, a fresh
         // ensemble's initialisation under the first fit (so it is drawn on standardised inputs).
         let mut norm = (p.normalize_inputs && start.is_some()).then(|| InputNorm::identity(&spec));
+        // A fresh ensemble with `pretrain_epochs` waits for the schedule's up-front labels (or
+        // `min_labels`, if more) and trains that long on them first; a restart goes on from its
+        // saved weights with ordinary rounds.
+        let mut pretrain = (start.is_none() && p.pretrain_epochs > p.epochs_per_round)
+            .then_some(p.pretrain_epochs);
+        let first_labels = match pretrain {
+            Some(_) => config
+                .labeler
+                .schedule(config.agent.total_timesteps)
+                .map_or(0, |s| s.initial_labels())
+                .max(p.min_labels),
+            None => p.min_labels,
+        };
         let mut trainer = match start {
             Some(flat) => EnsembleTrainer::with_ensemble(
                 RewardEnsemble::from_flat(spec.clone(), &flat)?,
@@ -141,7 +154,12 @@ impl Training {
                 }
             }
             let total = (train.len() + val.len()) as u64;
-            if total < p.min_labels || train.is_empty() || untrained == 0 {
+            let needed = if last_round.is_none() {
+                first_labels
+            } else {
+                p.min_labels
+            };
+            if total < needed || train.is_empty() || untrained == 0 {
                 if stopping {
                     break;
                 }
@@ -152,11 +170,7 @@ impl Training {
             }
             untrained = 0;
             let started = Instant::now();
-            let epochs = if last_round.is_none() {
-                p.epochs_per_round.max(p.pretrain_epochs)
-            } else {
-                p.epochs_per_round
-            };
+            let epochs = pretrain.take().unwrap_or(p.epochs_per_round);
             last_round = Some(started);
             let normed = if p.normalize_inputs {
                 let fitted = InputNorm::fit(&spec, &train);

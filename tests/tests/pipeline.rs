@@ -678,56 +678,77 @@ fn a_stopped_predictor_trains_a_last_round_on_the_labels_its_interval_held_back(
     );
 }
 
-/// `predictor.pretrain_epochs`: the first round waits for `min_labels` labels and trains that many
-/// epochs on them before any weights go out; every later round trains `epochs_per_round`.
+/// `predictor.pretrain_epochs`: a fresh ensemble's first round waits for the schedule's up-front
+/// labels and trains that many epochs on them before any weights go out; every later round, and
+/// a restarted predictor's first (it goes on from its saved weights), trains `epochs_per_round`.
 #[test]
-fn the_first_round_pretrains_on_the_first_labels_then_rounds_go_back_to_their_epochs() {
-    let config = Run::config("oracle", 200, 2_000_000, 0.25)
-        .replace("min_labels = 8", "min_labels = 40")
-        + "pretrain_epochs = 25\n";
+fn the_first_round_pretrains_on_the_up_front_labels_then_rounds_go_back_to_their_epochs() {
+    // 200 labels, a quarter (50) up front; min_labels stays 8.
+    let config = Run::config("oracle", 200, 2_000_000, 0.25) + "pretrain_epochs = 25\n";
     let run = Run::start_with("pretrain-epochs", &config);
     run.wait(
         "a second round's weights and the agent training on them",
         180,
         |r| r.predictor("weights_version") >= 2 && r.agent_metric("reward/weights_version") >= 1.0,
     );
+    // (labels, epochs) of each "trained a round" line of `log`.
+    let rounds = |log: &str| -> Vec<(u64, u64)> {
+        log.lines()
+            .filter(|l| l.contains("trained a round"))
+            .filter_map(|l| {
+                let field = |name: &str| -> Option<u64> {
+                    l.split(&format!(" {name}="))
+                        .nth(1)?
+                        .split_whitespace()
+                        .next()?
+                        .parse()
+                        .ok()
+                };
+                Some((field("labels")?, field("epochs")?))
+            })
+            .collect()
+    };
     let log = run.log("predictor");
-    let rounds: Vec<(u64, u64)> = log
-        .lines()
-        .filter(|l| l.contains("trained a round"))
-        .filter_map(|l| {
-            let field = |name: &str| -> Option<u64> {
-                l.split(&format!(" {name}="))
-                    .nth(1)?
-                    .split_whitespace()
-                    .next()?
-                    .parse()
-                    .ok()
-            };
-            Some((field("labels")?, field("epochs")?))
-        })
-        .collect();
+    let first = rounds(&log);
     assert!(
-        rounds.len() >= 2,
-        "rounds (labels, epochs): {rounds:?}\n{log}"
+        first.len() >= 2,
+        "rounds (labels, epochs): {first:?}\n{log}"
     );
     assert!(
-        rounds[0].0 >= 40 && rounds[0].1 == 25,
-        "the first round: {:?}\n{log}",
-        rounds[0]
+        first[0].0 >= 50 && first[0].1 == 25,
+        "the first round waits for the 50 up-front labels and pretrains: {:?}\n{log}",
+        first[0]
     );
     assert!(
-        rounds[1..]
+        first[1..]
             .iter()
-            .all(|&(labels, epochs)| epochs == 2 && labels > rounds[0].0),
-        "later rounds: {rounds:?}"
+            .all(|&(labels, epochs)| epochs == 2 && labels > first[0].0),
+        "later rounds: {first:?}"
     );
     assert!(
         log.contains(&format!(
             "published weights version=1 labels={}",
-            rounds[0].0
+            first[0].0
         )),
         "the first weights are the pretrained round's: {log}"
+    );
+    // A restarted predictor goes on from its saved weights with ordinary rounds.
+    let version = run.predictor("weights_version");
+    let old = run.kill9("predictor");
+    run.wait_restarted("predictor", old);
+    run.wait("a round of the restarted predictor", 120, |r| {
+        r.log("predictor").matches("reward trainer ready").count() >= 2
+            && r.predictor("weights_version") > version
+    });
+    let log = run.log("predictor");
+    let restarted = log
+        .rsplit("reward trainer ready")
+        .next()
+        .unwrap_or_default();
+    let after = rounds(restarted);
+    assert!(
+        !after.is_empty() && after.iter().all(|&(_, epochs)| epochs == 2),
+        "the restarted predictor's rounds: {after:?}\n{log}"
     );
 }
 

@@ -90,10 +90,12 @@ pub struct PredictorConfig {
     pub val_fraction: f64,
     /// Labels needed before the first weights are published.
     pub min_labels: u64,
-    /// Epochs of the first round, when more than `epochs_per_round`: the reward model is trained
-    /// this long on the first `min_labels` labels before any weights go out, so that the agent's
-    /// first updates follow a fitted reward rather than a nearly untrained one (rl-teacher trains
-    /// its predictor 10,000 minibatch steps on its pretraining labels before the agent starts).
+    /// Epochs of a fresh ensemble's first round, when more than `epochs_per_round`: that round
+    /// waits for the label schedule's up-front labels (`labeler.total_labels *
+    /// labeler.initial_fraction`, or `min_labels` if more) and trains this long on them before any
+    /// weights go out, so that the agent's first updates follow a fitted reward rather than a
+    /// nearly untrained one (rl-teacher trains its predictor 10,000 minibatch steps on its
+    /// pretraining labels before the agent starts). A restart goes on from its saved weights.
     /// 0: the first round is like every other.
     pub pretrain_epochs: usize,
     /// Decoupled weight decay of every member's Adam (AdamW: each step also shrinks every
