@@ -50,7 +50,6 @@ impl Pipeline {
         )?;
         let notifier = services::segment_notifier(&node, run_dir)?;
         let weights = services::weights_subscriber(&node, run_dir)?;
-        let p = &trainer.config.predictor;
         let start = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_secs())
@@ -60,12 +59,7 @@ impl Pipeline {
             segments,
             notifier,
             weights,
-            spec: RewardNetSpec {
-                obs_dim,
-                act_dim,
-                hidden: p.hidden,
-                members: p.members,
-            },
+            spec: RewardNetSpec::of_run(&trainer.config),
             id_base: (start & 0xff_ffff_ffff) << 24,
             next_id: 0,
             rng: ChaCha8Rng::seed_from_u64(trainer.config.seed ^ start),

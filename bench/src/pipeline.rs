@@ -101,6 +101,7 @@ pub fn reward_forward(rounds: usize) -> anyhow::Result<(f64, f64)> {
         act_dim: 3,
         hidden: 64,
         members: 3,
+        activation: Default::default(),
     };
     let net = RewardEnsemble::new(spec, 1)?;
     let n = 2048;
@@ -139,6 +140,7 @@ pub fn predictor_round(pairs: usize, epochs: usize, rounds: usize) -> anyhow::Re
         act_dim: 3,
         hidden: 64,
         members: 3,
+        activation: Default::default(),
     };
     let (len, mut k) = (50, 0usize);
     let mut value = || {
@@ -261,6 +263,7 @@ fn latency(run: &Path, weights: bool, count: usize, polled: bool) -> anyhow::Res
         act_dim: act,
         hidden: 64,
         members: 3,
+        activation: Default::default(),
     };
     let len = if weights {
         spec.param_count()

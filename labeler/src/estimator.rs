@@ -509,6 +509,7 @@ mod tests {
             act_dim: ACT,
             hidden: 8,
             members: 2,
+            activation: Default::default(),
         };
         let ens = RewardEnsemble::new(spec, 3).unwrap();
         // A person judged 70 pairs by the first observation coordinate.

@@ -216,14 +216,9 @@ fn train_ensemble(
     train: &[usize],
     seed: u64,
 ) -> anyhow::Result<rlhps_shared::reward_net::RewardEnsemble> {
-    let (obs_dim, act_dim, _) = run.config.dims();
     let p = &run.config.predictor;
-    let spec = RewardNetSpec {
-        obs_dim,
-        act_dim,
-        hidden: p.hidden,
-        members: p.members,
-    };
+    let spec = RewardNetSpec::of_run(&run.config);
+    let (obs_dim, act_dim) = (spec.obs_dim, spec.act_dim);
     let loss = LabelLoss::from(p);
     let pairs = train
         .iter()

@@ -70,12 +70,7 @@ impl Ports {
             preferences,
             preference_notifier,
             weights,
-            spec: RewardNetSpec {
-                obs_dim,
-                act_dim,
-                hidden: config.predictor.hidden,
-                members: config.predictor.members,
-            },
+            spec: RewardNetSpec::of_run(config),
             objective: config.objective(),
             received: Received::default(),
         })

@@ -16,13 +16,7 @@ use rlhps_shared::reward_net::RewardNetSpec;
 
 /// The reward-net sizes for the run's robot.
 pub fn spec(config: &RunConfig) -> RewardNetSpec {
-    let (obs_dim, act_dim, _) = config.dims();
-    RewardNetSpec {
-        obs_dim,
-        act_dim,
-        hidden: config.predictor.hidden,
-        members: config.predictor.members,
-    }
+    RewardNetSpec::of_run(config)
 }
 
 /// Latest weights in the run folder.
@@ -179,6 +173,7 @@ mod tests {
             act_dim: 2,
             hidden: 4,
             members,
+            activation: Default::default(),
         }
     }
 

@@ -271,6 +271,7 @@ fn with_test_ensemble(text: &str) -> Trainer {
         act_dim: t.env.act_dim(),
         hidden: 16,
         members: 2,
+        activation: Default::default(),
     };
     t.ensemble = Some(RewardEnsemble::new(spec, 7).expect("ensemble"));
     t

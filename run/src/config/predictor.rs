@@ -35,6 +35,30 @@ pub enum TrainingEngine {
     Plain,
 }
 
+/// `[predictor] activation`: what follows each of a member's two hidden layers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RewardActivation {
+    /// LeakyReLU with negative slope 0.01 (rl-teacher's reward net): a member is a 64-64 MLP.
+    #[default]
+    LeakyRelu,
+    /// None (the identity): a member is a linear function of (obs, act), fitted as a product of
+    /// the same three layers (a deep linear network; same tensors, same wire format). A linear
+    /// reward extrapolates along the directions its labels ranked, where an MLP fitted to the
+    /// same labels can rank unseen behaviour arbitrarily (docs/RESULTS.md, issue 16).
+    Identity,
+}
+
+impl RewardActivation {
+    /// The activation's slope below zero: 0.01 for LeakyReLU, 1 for the identity.
+    pub fn negative_slope(self) -> f32 {
+        match self {
+            RewardActivation::LeakyRelu => 0.01,
+            RewardActivation::Identity => 1.0,
+        }
+    }
+}
+
 impl LabelLossKind {
     /// Every loss.
     pub const ALL: [LabelLossKind; 4] = [
@@ -72,6 +96,8 @@ pub struct PredictorConfig {
     pub members: usize,
     /// Hidden units of each member's two hidden layers.
     pub hidden: usize,
+    /// What follows each hidden layer: leaky-relu (the default) or identity (a linear reward).
+    pub activation: RewardActivation,
     /// Adam step size.
     pub learning_rate: f64,
     /// Loss: soft, rounded, margin or robust.
@@ -127,6 +153,7 @@ impl Default for PredictorConfig {
         Self {
             members: 3,
             hidden: 64,
+            activation: RewardActivation::LeakyRelu,
             learning_rate: 3e-4,
             loss: LabelLossKind::Soft,
             margin_scale: DEFAULT_MARGIN_SCALE,

@@ -203,9 +203,10 @@ impl RewardEnsemble {
             x.extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
         }
         let x = Tensor::from_vec(x, (n_steps, spec.input_dim()), &Device::Cpu)?;
+        let neg = spec.activation.negative_slope();
         self.members
             .iter()
-            .map(|m| Ok(forward(&detached(m), &x)?.flatten_all()?.to_vec1::<f32>()?))
+            .map(|m| Ok(forward(&detached(m), &x, neg)?.flatten_all()?.to_vec1::<f32>()?))
             .collect()
     }
 
@@ -224,7 +225,7 @@ impl RewardEnsemble {
         } else {
             detached(vars)
         };
-        let r = forward(&params, &batch.x)?;
+        let r = forward(&params, &batch.x, self.spec.activation.negative_slope())?;
         let r = r.reshape((2 * batch.n_pairs, batch.max_len))?;
         let r = match &batch.mask {
             Some(mask) => r.mul(mask)?,
@@ -285,7 +286,6 @@ impl PlainForward {
         n_steps: usize,
     ) -> Result<Vec<f32>, RewardNetError> {
         self.load(vars, spec)?;
-        let input = spec.input_dim();
         let mut r = vec![0f32; n_steps];
         for start in (0..n_steps).step_by(PLAIN_BLOCK) {
             let rows = PLAIN_BLOCK.min(n_steps - start);
@@ -296,7 +296,7 @@ impl PlainForward {
                 self.x
                     .extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
             }
-            self.run(spec.hidden, input, rows, &mut r[start..start + rows]);
+            self.run(spec, rows, &mut r[start..start + rows]);
         }
         if let Some(&bad) = r.iter().find(|v| !v.is_finite()) {
             return Err(RewardNetError::NonFiniteResult {
@@ -308,24 +308,24 @@ impl PlainForward {
     }
 
     /// `r[t]` for the `rows` inputs in `self.x`.
-    fn run(&mut self, hidden: usize, input: usize, rows: usize, r: &mut [f32]) {
+    fn run(&mut self, spec: &RewardNetSpec, rows: usize, r: &mut [f32]) {
+        let (hidden, input) = (spec.hidden, spec.input_dim());
+        let neg = spec.activation.negative_slope();
         dense_leaky(
             &mut self.h1,
             &self.b1,
             &self.x,
             &self.w1t,
-            rows,
-            input,
-            hidden,
+            (rows, input, hidden),
+            neg,
         );
         dense_leaky(
             &mut self.h2,
             &self.b2,
             &self.h1,
             &self.w2t,
-            rows,
-            hidden,
-            hidden,
+            (rows, hidden, hidden),
+            neg,
         );
         for (t, y) in r.iter_mut().enumerate().take(rows) {
             *y = self.b3 + crate::kernels::dot(&self.h2[t * hidden..(t + 1) * hidden], &self.w3);
@@ -333,15 +333,15 @@ impl PlainForward {
     }
 }
 
-/// `out = LeakyReLU(x W^T + b)` for `rows` inputs `x` (`[rows, k]`), `wt` = `W^T` (`[k, n]`).
+/// `out = LeakyReLU(x W^T + b)` with negative slope `neg` (1: no activation) for `rows` inputs
+/// `x` (`[rows, k]`), `wt` = `W^T` (`[k, n]`).
 pub(super) fn dense_leaky(
     out: &mut Vec<f32>,
     bias: &[f32],
     x: &[f32],
     wt: &[f32],
-    rows: usize,
-    k: usize,
-    n: usize,
+    (rows, k, n): (usize, usize, usize),
+    neg: f32,
 ) {
     out.clear();
     for _ in 0..rows {
@@ -350,9 +350,11 @@ pub(super) fn dense_leaky(
     crate::kernels::Gemm::rows(rows, k, n)
         .accumulate()
         .run(out, x, wt);
-    for v in out.iter_mut() {
-        if *v < 0.0 {
-            *v *= LEAKY_SLOPE;
+    if neg != 1.0 {
+        for v in out.iter_mut() {
+            if *v < 0.0 {
+                *v *= neg;
+            }
         }
     }
 }
@@ -363,17 +365,20 @@ fn detached(vars: &[Var; 6]) -> [Tensor; 6] {
 }
 
 /// One member's forward: `[rows, in] -> [rows, 1]`.
-fn forward(p: &[Tensor; 6], x: &Tensor) -> candle_core::Result<Tensor> {
-    let h = leaky_relu(&x.matmul(&p[0].t()?)?.broadcast_add(&p[1])?)?;
-    let h = leaky_relu(&h.matmul(&p[2].t()?)?.broadcast_add(&p[3])?)?;
+fn forward(p: &[Tensor; 6], x: &Tensor, neg: f32) -> candle_core::Result<Tensor> {
+    let h = leaky_relu(&x.matmul(&p[0].t()?)?.broadcast_add(&p[1])?, neg)?;
+    let h = leaky_relu(&h.matmul(&p[2].t()?)?.broadcast_add(&p[3])?, neg)?;
     h.matmul(&p[4].t()?)?.broadcast_add(&p[5])
 }
 
-/// `LeakyReLU(x) = x * s` with `s = 1` where `x >= 0` and [`LEAKY_SLOPE`]
-/// elsewhere; `s` is computed from a detached `x`, so the backward pass is a
-/// single multiply by `s`. NaN propagates.
-fn leaky_relu(x: &Tensor) -> candle_core::Result<Tensor> {
-    let slope = f64::from(LEAKY_SLOPE);
+/// `LeakyReLU(x) = x * s` with `s = 1` where `x >= 0` and `neg` (the negative slope,
+/// [`LEAKY_SLOPE`] or 1 for the identity) elsewhere; `s` is computed from a detached `x`, so the
+/// backward pass is a single multiply by `s`. NaN propagates.
+fn leaky_relu(x: &Tensor, neg: f32) -> candle_core::Result<Tensor> {
+    if neg == 1.0 {
+        return Ok(x.clone());
+    }
+    let slope = f64::from(neg);
     let s = x
         .detach()
         .ge(0f32)?
@@ -386,6 +391,9 @@ fn leaky_relu(x: &Tensor) -> candle_core::Result<Tensor> {
 mod tests {
     use super::*;
     use crate::reward_net::test_util::{normal_vec, spec};
+    use crate::config::RewardActivation;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
 
     /// Plain-Rust f64 forward of member `m` straight from the flat vector, in
     /// the documented order.
@@ -470,6 +478,57 @@ mod tests {
         }
     }
 
+    /// `activation = "identity"`: every member is an affine function of its input (on both the
+    /// plain forward and candle's graph), r(a x + (1 - a) y) = a r(x) + (1 - a) r(y); the
+    /// default LeakyReLU member is not.
+    #[test]
+    fn an_identity_activation_makes_every_member_affine_in_its_inputs() {
+        let (obs_dim, act_dim, n) = (8, 2, 64);
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let x = normal_vec(&mut rng, n * (obs_dim + act_dim));
+        let y = normal_vec(&mut rng, n * (obs_dim + act_dim));
+        let a = 2.5f32;
+        let mix: Vec<f32> = x.iter().zip(&y).map(|(x, y)| a * x + (1.0 - a) * y).collect();
+        let split = |v: &[f32]| -> (Vec<f32>, Vec<f32>) {
+            let (mut o, mut u) = (Vec::new(), Vec::new());
+            for row in v.chunks(obs_dim + act_dim) {
+                o.extend_from_slice(&row[..obs_dim]);
+                u.extend_from_slice(&row[obs_dim..]);
+            }
+            (o, u)
+        };
+        let worst_gap = |activation| {
+            let s = RewardNetSpec {
+                activation,
+                ..spec(obs_dim, act_dim, 64, 2)
+            };
+            let net = RewardEnsemble::new(s, 5).unwrap();
+            let mut worst = 0f32;
+            for graph in [false, true] {
+                let r = |v: &[f32]| {
+                    let (o, u) = split(v);
+                    if graph {
+                        net.member_step_rewards_graph(&o, &u, n).unwrap()
+                    } else {
+                        net.member_step_rewards(&o, &u, n).unwrap()
+                    }
+                };
+                let (rx, ry, rm) = (r(&x), r(&y), r(&mix));
+                for m in 0..2 {
+                    for t in 0..n {
+                        let want = a * rx[m][t] + (1.0 - a) * ry[m][t];
+                        worst = worst.max((rm[m][t] - want).abs() / (1e-3 + want.abs()));
+                    }
+                }
+            }
+            worst
+        };
+        let identity = worst_gap(RewardActivation::Identity);
+        assert!(identity < 1e-3, "identity: off affine by {identity}");
+        let leaky = worst_gap(RewardActivation::LeakyRelu);
+        assert!(leaky > 0.05, "LeakyReLU should not be affine: {leaky}");
+    }
+
     #[test]
     fn seeds_are_deterministic_and_distinct() {
         let s = spec(4, 2, 8, 3);
@@ -512,6 +571,7 @@ mod tests {
             act_dim: 2,
             hidden: 8,
             members: 2,
+            activation: Default::default(),
         };
         let mut flat = RewardEnsemble::new(s.clone(), 5)
             .unwrap()

@@ -172,6 +172,7 @@ mod tests {
             act_dim: 2,
             hidden: 8,
             members: 2,
+            activation: Default::default(),
         }
     }
 

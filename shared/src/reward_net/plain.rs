@@ -11,7 +11,7 @@
 //! `2 i + 1`.
 
 use super::ensemble::dense_leaky;
-use super::{LEAKY_SLOPE, LabelLoss, LabeledPair, RewardNetSpec};
+use super::{LabelLoss, LabeledPair, RewardNetSpec};
 use crate::kernels::{self, AdamStep, Gemm};
 
 /// A member's six parameters in PyTorch's layout (`fc1.weight` `[hidden, in]`, `fc1.bias`,
@@ -121,15 +121,22 @@ impl PlainStep {
         kernels::transpose(&p[0], hidden, input, &mut self.w1t);
         self.w2t.resize(hidden * hidden, 0.0);
         kernels::transpose(&p[2], hidden, hidden, &mut self.w2t);
-        dense_leaky(&mut self.h1, &p[1], &self.x, &self.w1t, rows, input, hidden);
+        let neg = spec.activation.negative_slope();
+        dense_leaky(
+            &mut self.h1,
+            &p[1],
+            &self.x,
+            &self.w1t,
+            (rows, input, hidden),
+            neg,
+        );
         dense_leaky(
             &mut self.h2,
             &p[3],
             &self.h1,
             &self.w2t,
-            rows,
-            hidden,
-            hidden,
+            (rows, hidden, hidden),
+            neg,
         );
         let b3 = p[5].first().copied().unwrap_or(0.0);
         self.r.clear();
@@ -180,7 +187,7 @@ impl PlainStep {
         self.d_h2.clear();
         for (&d, h) in self.d_r.iter().zip(self.h2.chunks_exact(hidden)) {
             self.d_h2
-                .extend(p[4].iter().zip(h).map(|(&w, &h)| d * w * slope(h)));
+                .extend(p[4].iter().zip(h).map(|(&w, &h)| d * w * slope(h, neg)));
         }
         // Second layer: dW2 = d_a2^T h1, db2, d_h1 = d_a2 W2 through the LeakyReLU.
         Gemm::transposed(hidden, rows, hidden).run(&mut g[2], &self.d_h2, &self.h1);
@@ -188,7 +195,7 @@ impl PlainStep {
         self.d_h1.resize(rows * hidden, 0.0);
         Gemm::rows(rows, hidden, hidden).run(&mut self.d_h1, &self.d_h2, &p[2]);
         for (d, &h) in self.d_h1.iter_mut().zip(&self.h1) {
-            *d *= slope(h);
+            *d *= slope(h, neg);
         }
         // First layer: dW1^T = x^T d_a1 (64 columns wide), then into PyTorch's layout.
         self.d_w1t.resize(input * hidden, 0.0);
@@ -223,9 +230,10 @@ impl PlainStep {
     }
 }
 
-/// The LeakyReLU's derivative from its output (the same sign as its input): 1 at or above 0.
-fn slope(h: f32) -> f32 {
-    if h >= 0.0 { 1.0 } else { LEAKY_SLOPE }
+/// The activation's derivative from its output (the same sign as its input): 1 at or above 0,
+/// the negative slope `neg` below (1 for the identity).
+fn slope(h: f32, neg: f32) -> f32 {
+    if h >= 0.0 { 1.0 } else { neg }
 }
 
 #[cfg(test)]
@@ -238,6 +246,7 @@ mod tests {
     use crate::reward_net::loss::{batch_loss, build_batch};
     use crate::reward_net::test_util::{normal_vec, spec};
     use crate::reward_net::{Clip, EnsembleTrainer};
+    use crate::config::RewardActivation;
 
     /// `count` pairs of Hopper-sized clips (some shorter than `len`, so that the clips of a
     /// minibatch differ in length) with answers of every kind: hard, scaled and ties.
@@ -282,7 +291,17 @@ mod tests {
 
     #[test]
     fn plain_loss_and_gradients_equal_the_candle_graph_for_every_loss() {
-        let s = spec(11, 3, 64, 2);
+        for activation in [RewardActivation::LeakyRelu, RewardActivation::Identity] {
+            let s = RewardNetSpec {
+                activation,
+                ..spec(11, 3, 64, 2)
+            };
+            plain_loss_and_gradients_equal_the_candle_graph(&s);
+        }
+    }
+
+    fn plain_loss_and_gradients_equal_the_candle_graph(s: &RewardNetSpec) {
+        let s = s.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let pairs = mixed_pairs(&mut rng, &s, 40, 50);
         let refs: Vec<&LabeledPair> = pairs.iter().collect();
@@ -314,7 +333,8 @@ mod tests {
                 let c = f64::from(candle_loss.to_scalar::<f32>().unwrap());
                 assert!(
                     (plain_loss - c).abs() <= 1e-6 + 1e-5 * c.abs(),
-                    "{loss:?} member {member}: loss {plain_loss} against candle's {c}"
+                    "{:?} {loss:?} member {member}: loss {plain_loss} against candle's {c}",
+                    s.activation
                 );
                 for (j, var) in t.ensemble().members[member].iter().enumerate() {
                     let g = grads
@@ -331,7 +351,8 @@ mod tests {
                         .fold(0f32, f32::max);
                     assert!(
                         worst <= 1.0,
-                        "{loss:?} member {member} tensor {j}: gradient off by {worst} tolerances"
+                        "{:?} {loss:?} member {member} tensor {j}: gradient off by {worst} tolerances",
+                        s.activation
                     );
                 }
             }

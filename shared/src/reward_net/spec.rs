@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use rlhps_run::config::RewardActivation;
+
 /// Errors of the reward net: validation failures and wrapped candle errors.
 #[derive(Debug, thiserror::Error)]
 pub enum RewardNetError {
@@ -114,9 +116,28 @@ pub struct RewardNetSpec {
     pub hidden: usize,
     /// Number of ensemble members (at least 1).
     pub members: usize,
+    /// What follows each hidden layer (`[predictor] activation`); absent in older specs:
+    /// LeakyReLU.
+    #[serde(default)]
+    pub activation: RewardActivation,
 }
 
 impl RewardNetSpec {
+    /// The run's reward net: its robot's observation and action sizes and the `[predictor]`
+    /// settings (width, members, activation). Every process that reads a run's weights builds
+    /// its spec here, so they all agree.
+    pub fn of_run(config: &rlhps_run::config::RunConfig) -> Self {
+        let (obs_dim, act_dim, _) = config.dims();
+        let p = &config.predictor;
+        RewardNetSpec {
+            obs_dim,
+            act_dim,
+            hidden: p.hidden,
+            members: p.members,
+            activation: p.activation,
+        }
+    }
+
     /// Input width of each member: `obs_dim + act_dim`.
     pub fn input_dim(&self) -> usize {
         self.obs_dim.saturating_add(self.act_dim)

@@ -13,6 +13,7 @@ pub(super) fn spec(obs_dim: usize, act_dim: usize, hidden: usize, members: usize
         act_dim,
         hidden,
         members,
+        activation: Default::default(),
     }
 }
 
