@@ -108,6 +108,7 @@ impl Training {
         trainer.set_engine(p.engine);
         info!(
             engine = ?p.engine,
+            activation = ?p.activation,
             loss = ?loss,
             normalize_inputs = p.normalize_inputs,
             round_interval_secs = p.round_interval_secs,

@@ -598,6 +598,77 @@ fn a_reward_model_of_observations_only_publishes_members_blind_to_actions() {
     assert!(log.contains("published weights"), "{log}");
 }
 
+/// `predictor.activation = "identity"`: the predictor trains a linear reward model, and the weights
+/// it saves, read with the run's spec as every process reads them, are affine in (obs, act); the
+/// same weights under LeakyReLU are not, so the activation is what makes them so.
+#[test]
+fn an_identity_activation_trains_and_publishes_a_linear_reward_model() {
+    use rlhps_shared::config::{RewardActivation, RunConfig};
+    use rlhps_shared::reward_net::{RewardEnsemble, RewardNetSpec};
+    let config = Run::config("oracle", 5000, 2_000_000, 0.02) + "activation = \"identity\"\n";
+    let run = Run::start_with("linear-reward", &config);
+    run.wait("the agent on a second round's weights", 120, |r| {
+        r.agent_metric("reward/weights_version") >= 2.0
+    });
+    let log = run.log("predictor");
+    assert!(log.contains("activation=Identity"), "{log}");
+    let config = RunConfig::load(&run.dir.join("config.toml")).unwrap();
+    let spec = RewardNetSpec::of_run(&config);
+    assert_eq!(spec.activation, RewardActivation::Identity);
+    let bytes = std::fs::read(run.dir.join("reward_ensemble.safetensors")).unwrap();
+    let saved = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut flat = Vec::new();
+    for (name, _) in spec.named_shapes().unwrap() {
+        let t = saved.tensor(&name).unwrap();
+        flat.extend(
+            t.data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+        );
+    }
+    // Hopper's 11 observations and 3 actions; two sets of steps and their mix a x + (1 - a) y.
+    let n = 32;
+    let obs_x: Vec<f32> = (0..n * 11)
+        .map(|i| ((i * 7919) % 97) as f32 / 20.0 - 2.4)
+        .collect();
+    let obs_y: Vec<f32> = (0..n * 11)
+        .map(|i| ((i * 104_729) % 89) as f32 / 18.0 - 2.5)
+        .collect();
+    let act_x: Vec<f32> = (0..n * 3)
+        .map(|i| ((i * 31) % 13) as f32 / 6.0 - 1.0)
+        .collect();
+    let act_y: Vec<f32> = (0..n * 3)
+        .map(|i| ((i * 17) % 11) as f32 / 5.0 - 1.0)
+        .collect();
+    let a = 3.0f32;
+    let mix = |x: &[f32], y: &[f32]| -> Vec<f32> {
+        x.iter()
+            .zip(y)
+            .map(|(x, y)| a * x + (1.0 - a) * y)
+            .collect()
+    };
+    let (obs_m, act_m) = (mix(&obs_x, &obs_y), mix(&act_x, &act_y));
+    let off_affine = |spec: RewardNetSpec| {
+        let net = RewardEnsemble::from_flat(spec, &flat).unwrap();
+        let rx = net.step_rewards(&obs_x, &act_x, n).unwrap();
+        let ry = net.step_rewards(&obs_y, &act_y, n).unwrap();
+        let rm = net.step_rewards(&obs_m, &act_m, n).unwrap();
+        (0..n)
+            .map(|t| {
+                let want = a * rx[t] + (1.0 - a) * ry[t];
+                (rm[t] - want).abs() / (1e-3 + want.abs())
+            })
+            .fold(0f32, f32::max)
+    };
+    let linear = off_affine(spec.clone());
+    assert!(linear < 1e-3, "the saved model is off affine by {linear}");
+    let leaky = off_affine(RewardNetSpec {
+        activation: RewardActivation::LeakyRelu,
+        ..spec
+    });
+    assert!(leaky > 1e-2, "under LeakyReLU the same weights: {leaky}");
+}
+
 #[test]
 fn a_round_interval_spaces_the_predictors_rounds_and_every_label_is_still_trained_on() {
     // 120 labels (the schedule's rounding leaves one or two undue at the end), a quarter up

@@ -206,7 +206,11 @@ impl RewardEnsemble {
         let neg = spec.activation.negative_slope();
         self.members
             .iter()
-            .map(|m| Ok(forward(&detached(m), &x, neg)?.flatten_all()?.to_vec1::<f32>()?))
+            .map(|m| {
+                Ok(forward(&detached(m), &x, neg)?
+                    .flatten_all()?
+                    .to_vec1::<f32>()?)
+            })
             .collect()
     }
 
@@ -390,8 +394,8 @@ fn leaky_relu(x: &Tensor, neg: f32) -> candle_core::Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::reward_net::test_util::{normal_vec, spec};
     use crate::config::RewardActivation;
+    use crate::reward_net::test_util::{normal_vec, spec};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -488,7 +492,11 @@ mod tests {
         let x = normal_vec(&mut rng, n * (obs_dim + act_dim));
         let y = normal_vec(&mut rng, n * (obs_dim + act_dim));
         let a = 2.5f32;
-        let mix: Vec<f32> = x.iter().zip(&y).map(|(x, y)| a * x + (1.0 - a) * y).collect();
+        let mix: Vec<f32> = x
+            .iter()
+            .zip(&y)
+            .map(|(x, y)| a * x + (1.0 - a) * y)
+            .collect();
         let split = |v: &[f32]| -> (Vec<f32>, Vec<f32>) {
             let (mut o, mut u) = (Vec::new(), Vec::new());
             for row in v.chunks(obs_dim + act_dim) {

@@ -242,11 +242,11 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     use super::*;
+    use crate::config::RewardActivation;
     use crate::config::TrainingEngine;
     use crate::reward_net::loss::{batch_loss, build_batch};
     use crate::reward_net::test_util::{normal_vec, spec};
     use crate::reward_net::{Clip, EnsembleTrainer};
-    use crate::config::RewardActivation;
 
     /// `count` pairs of Hopper-sized clips (some shorter than `len`, so that the clips of a
     /// minibatch differ in length) with answers of every kind: hard, scaled and ties.
