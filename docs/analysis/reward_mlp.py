@@ -39,7 +39,8 @@ TENSORS = ("fc1.weight", "fc1.bias", "fc2.weight", "fc2.bias", "out.weight", "ou
 
 def load_ensemble(path):
     """A saved reward ensemble (reward_ensemble.safetensors): its spec (a dict) and, per member,
-    the six parameters of `forward` as float32 arrays.
+    the six parameters of `forward` as float32 arrays, and a seventh entry, the activation's
+    negative slope, where the spec says `activation = "identity"` (a linear reward model: 1.0).
 
     Reads both formats the predictor has written: one tensor per member and layer, named
     `member.<m>.fc1.weight` ... `member.<m>.out.bias`, and the older single `flat` tensor (every
@@ -73,6 +74,8 @@ def load_ensemble(path):
     else:
         members = [[tensor(f"member.{k}.{name}", shape) for name, shape in zip(TENSORS, shapes)]
                    for k in range(m)]
+    if spec.get("activation", "leaky-relu") == "identity":
+        members = [parts + [1.0] for parts in members]
     return spec, members
 
 
@@ -91,11 +94,13 @@ def init(rng, i, h=64):
 
 
 def forward(p, x):
-    """r_hat of every step of x (..., dims), and what backward needs."""
+    """r_hat of every step of x (..., dims), and what backward needs. A seventh entry of p is the
+    activation's negative slope (`load_ensemble`: 1.0 for a linear model); without it LeakyReLU."""
+    act = leaky if len(p) < 7 else (lambda v: np.where(v > 0, v, p[6] * v))
     a1 = x @ p[0].T + p[1]
-    h1 = leaky(a1)
+    h1 = act(a1)
     a2 = h1 @ p[2].T + p[3]
-    h2 = leaky(a2)
+    h2 = act(a2)
     r = (h2 @ p[4].T + p[5])[..., 0]
     return r, (x, a1, h1, a2, h2)
 
