@@ -728,6 +728,14 @@ mod tests {
         let swimmer = RunConfig::load_for(&main_job, Some(Robot::Swimmer)).unwrap();
         assert_eq!(swimmer.agent.ppo.ent_coef, 0.01);
         assert!(!swimmer.predictor.keep_freed_memory);
+        assert_eq!(
+            swimmer.predictor.activation,
+            rlhps_run::config::RewardActivation::Identity
+        );
+        assert_eq!(
+            hopper.predictor.activation,
+            rlhps_run::config::RewardActivation::LeakyRelu
+        );
         let ant = RunConfig::load_for(&main_job, Some(Robot::Ant)).unwrap();
         assert_eq!(ant.agent.ppo.init_logstd, -1.0);
     }
