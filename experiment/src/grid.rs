@@ -692,12 +692,19 @@ mod tests {
     }
 
     /// `deploy/rlhps run` with no --config runs `deploy/configs/default.toml`; the parity grid's
-    /// binary-answer runs are the measurement of exactly that config on each robot, and the paper
+    /// binary-answer runs are the measurement of exactly that config on each robot (Swimmer's:
+    /// `lever-linear-reward`'s, the parity settings with a linear reward model), and the paper
     /// preset is the built-in default every other grid starts from.
     #[test]
     fn the_main_jobs_config_is_what_the_parity_grid_measured() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let parity = Grid::load(&root.join("deploy/experiments/parity.toml"), &root).unwrap();
+        // Swimmer's linear reward model was measured after the parity grid, on its settings.
+        let linear = Grid::load(
+            &root.join("deploy/experiments/lever-linear-reward.toml"),
+            &root,
+        )
+        .unwrap();
         let main_job = root.join("deploy/configs/default.toml");
         let paper = RunConfig::load(&root.join("deploy/configs/paper.toml")).unwrap();
         assert_eq!(
@@ -711,13 +718,18 @@ mod tests {
                 condition: "rlhp-1400".into(),
                 seed: 1,
             };
-            assert!(parity.runs.contains(&spec), "{}", spec.name());
+            let measured = if robot == Robot::Swimmer {
+                &linear
+            } else {
+                &parity
+            };
+            assert!(measured.runs.contains(&spec), "{}", spec.name());
             let mut job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
             // What `rlhps-agent init` sets for every pipeline run.
             job.agent.reward = rlhps_run::config::RewardSource::Learned;
             assert_eq!(
                 job,
-                parity.resolved_config(&spec).unwrap(),
+                measured.resolved_config(&spec).unwrap(),
                 "{}",
                 robot.name()
             );
