@@ -692,14 +692,15 @@ mod tests {
     }
 
     /// `deploy/rlhps run` with no --config runs `deploy/configs/default.toml`; the parity grid's
-    /// binary-answer runs are the measurement of exactly that config on each robot (Swimmer's:
-    /// `lever-linear-reward`'s, the parity settings with a linear reward model), and the paper
-    /// preset is the built-in default every other grid starts from.
+    /// binary-answer runs are the measurement of exactly that config on each robot (Swimmer's and
+    /// Walker2d's: `lever-linear-reward`'s, the parity settings with a linear reward model), and
+    /// the paper preset is the built-in default every other grid starts from.
     #[test]
     fn the_main_jobs_config_is_what_the_parity_grid_measured() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let parity = Grid::load(&root.join("deploy/experiments/parity.toml"), &root).unwrap();
-        // Swimmer's linear reward model was measured after the parity grid, on its settings.
+        // Swimmer's and Walker2d's linear reward model was measured after the parity grid, on
+        // its settings.
         let linear = Grid::load(
             &root.join("deploy/experiments/lever-linear-reward.toml"),
             &root,
@@ -718,7 +719,7 @@ mod tests {
                 condition: "rlhp-1400".into(),
                 seed: 1,
             };
-            let measured = if robot == Robot::Swimmer {
+            let measured = if matches!(robot, Robot::Swimmer | Robot::Walker2d) {
                 &linear
             } else {
                 &parity
@@ -747,6 +748,11 @@ mod tests {
         assert_eq!(
             hopper.predictor.activation,
             rlhps_run::config::RewardActivation::LeakyRelu
+        );
+        let walker = RunConfig::load_for(&main_job, Some(Robot::Walker2d)).unwrap();
+        assert_eq!(
+            walker.predictor.activation,
+            rlhps_run::config::RewardActivation::Identity
         );
         let ant = RunConfig::load_for(&main_job, Some(Robot::Ant)).unwrap();
         assert_eq!(ant.agent.ppo.init_logstd, -1.0);
