@@ -102,6 +102,7 @@ pub fn reward_forward(rounds: usize) -> anyhow::Result<(f64, f64)> {
         hidden: 64,
         members: 3,
         activation: Default::default(),
+        action_squares: false,
     };
     let net = RewardEnsemble::new(spec, 1)?;
     let n = 2048;
@@ -141,6 +142,7 @@ pub fn predictor_round(pairs: usize, epochs: usize, rounds: usize) -> anyhow::Re
         hidden: 64,
         members: 3,
         activation: Default::default(),
+        action_squares: false,
     };
     let (len, mut k) = (50, 0usize);
     let mut value = || {
@@ -264,6 +266,7 @@ fn latency(run: &Path, weights: bool, count: usize, polled: bool) -> anyhow::Res
         hidden: 64,
         members: 3,
         activation: Default::default(),
+        action_squares: false,
     };
     let len = if weights {
         spec.param_count()

@@ -510,6 +510,7 @@ mod tests {
             hidden: 8,
             members: 2,
             activation: Default::default(),
+            action_squares: false,
         };
         let ens = RewardEnsemble::new(spec, 3).unwrap();
         // A person judged 70 pairs by the first observation coordinate.

@@ -109,6 +109,7 @@ impl Training {
         info!(
             engine = ?p.engine,
             activation = ?p.activation,
+            action_squares = p.action_squares,
             loss = ?loss,
             normalize_inputs = p.normalize_inputs,
             round_interval_secs = p.round_interval_secs,

@@ -174,6 +174,7 @@ mod tests {
             hidden: 4,
             members,
             activation: Default::default(),
+            action_squares: false,
         }
     }
 

@@ -1,6 +1,6 @@
 //! The predictor's reward-model options through the real binaries, each test on its own run
 //! folder: standardised inputs, a reward of observations only, a linear reward model, the plain
-//! training engine, a round interval (and the last round on stop), pretraining on the up-front
+//! training engine, the actions' squares in its input, a round interval (and the last round on stop), pretraining on the up-front
 //! labels.
 
 use rlhps_tests::run::Run;
@@ -141,9 +141,39 @@ fn an_identity_activation_trains_and_publishes_a_linear_reward_model() {
     assert!(linear < 1e-3, "the saved model is off affine by {linear}");
     let leaky = off_affine(RewardNetSpec {
         activation: RewardActivation::LeakyRelu,
+        action_squares: false,
         ..spec
     });
     assert!(leaky > 1e-2, "under LeakyReLU the same weights: {leaky}");
+}
+
+/// `predictor.action_squares = true`: the saved members read obs, act and each action's square
+/// (Hopper: 11 + 3 + 3 inputs), the agent builds the same spec from the run's config and trains
+/// on the published weights (a reader with the narrower spec would refuse their length), and the
+/// published net ranks held-out clips.
+#[test]
+fn the_actions_squares_widen_the_reward_models_input_through_the_real_binaries() {
+    use rlhps_shared::config::RunConfig;
+    use rlhps_shared::reward_net::RewardNetSpec;
+    let config = Run::config("oracle", 5000, 2_000_000, 0.02)
+        + "activation = \"identity\"\naction_squares = true\n";
+    let run = Run::start_with("action-squares", &config);
+    run.wait("the agent on a third round's weights", 150, |r| {
+        r.agent_metric("reward/weights_version") >= 3.0
+    });
+    let log = run.log("predictor");
+    assert!(log.contains("action_squares=true"), "{log}");
+    let spec = RewardNetSpec::of_run(&RunConfig::load(&run.dir.join("config.toml")).unwrap());
+    assert!(spec.action_squares);
+    assert_eq!(spec.input_dim(), 17);
+    let bytes = std::fs::read(run.dir.join("reward_ensemble.safetensors")).unwrap();
+    let saved = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    for m in 0..3 {
+        let t = saved.tensor(&format!("member.{m}.fc1.weight")).unwrap();
+        assert_eq!(t.shape(), [64, 17], "member {m}");
+    }
+    let acc = run.status("predictor-status.json")["val_accuracy"].as_f64();
+    assert!(acc.is_some_and(|a| a >= 0.6), "held-out accuracy {acc:?}");
 }
 
 #[test]

@@ -272,6 +272,7 @@ fn with_test_ensemble(text: &str) -> Trainer {
         hidden: 16,
         members: 2,
         activation: Default::default(),
+        action_squares: false,
     };
     t.ensemble = Some(RewardEnsemble::new(spec, 7).expect("ensemble"));
     t

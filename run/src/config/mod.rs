@@ -503,6 +503,13 @@ impl RunConfig {
                 "members, hidden and batch_size must be at least 1 and val_fraction in [0, 0.9)",
             );
         }
+        if p.action_squares && p.normalize_inputs {
+            return invalid(
+                "predictor.action_squares / normalize_inputs",
+                "true / true".into(),
+                "the input normalisation does not fold the actions' squares: set one of them false",
+            );
+        }
         if !(p.margin_scale >= 0.0 && p.margin_scale.is_finite()) {
             return invalid(
                 "predictor.margin_scale",

@@ -98,6 +98,10 @@ pub struct PredictorConfig {
     pub hidden: usize,
     /// What follows each hidden layer: leaky-relu (the default) or identity (a linear reward).
     pub activation: RewardActivation,
+    /// The reward net's input carries each action's square after the actions, so a control cost
+    /// (`-c |a|^2`, which Gymnasium's rewards subtract: Ant 0.5, HalfCheetah 0.1) is a linear
+    /// function of the input; false (the default, rl-teacher's): obs and act only.
+    pub action_squares: bool,
     /// Adam step size.
     pub learning_rate: f64,
     /// Loss: soft, rounded, margin or robust.
@@ -154,6 +158,7 @@ impl Default for PredictorConfig {
             members: 3,
             hidden: 64,
             activation: RewardActivation::LeakyRelu,
+            action_squares: false,
             learning_rate: 3e-4,
             loss: LabelLossKind::Soft,
             margin_scale: DEFAULT_MARGIN_SCALE,

@@ -91,6 +91,24 @@ fn keep_freed_memory_is_off_by_default_and_round_trips() {
 }
 
 #[test]
+fn the_actions_squares_are_off_by_default_and_refused_with_input_normalisation() {
+    assert!(!RunConfig::default().predictor.action_squares);
+    let c = RunConfig::parse("[predictor]\naction_squares = true\n", "x").unwrap();
+    assert!(c.predictor.action_squares);
+    assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+    let e = RunConfig::parse(
+        "[predictor]\naction_squares = true\nnormalize_inputs = true\n",
+        "x",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("predictor.action_squares") && e.contains("set one of them false"),
+        "{e}"
+    );
+}
+
+#[test]
 fn the_training_engine_parses_round_trips_and_names_its_choices() {
     assert_eq!(
         RunConfig::default().predictor.engine,

@@ -199,8 +199,7 @@ impl RewardEnsemble {
         let spec = &self.spec;
         let mut x = Vec::with_capacity(n_steps * spec.input_dim());
         for t in 0..n_steps {
-            x.extend_from_slice(&obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
-            x.extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
+            spec.push_input(obs, act, t, &mut x);
         }
         let x = Tensor::from_vec(x, (n_steps, spec.input_dim()), &Device::Cpu)?;
         let neg = spec.activation.negative_slope();
@@ -295,10 +294,7 @@ impl PlainForward {
             let rows = PLAIN_BLOCK.min(n_steps - start);
             self.x.clear();
             for t in start..start + rows {
-                self.x
-                    .extend_from_slice(&obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
-                self.x
-                    .extend_from_slice(&act[t * spec.act_dim..(t + 1) * spec.act_dim]);
+                spec.push_input(obs, act, t, &mut self.x);
             }
             self.run(spec, rows, &mut r[start..start + rows]);
         }
@@ -452,6 +448,67 @@ mod tests {
     }
 
     #[test]
+    fn with_action_squares_a_member_reads_obs_act_and_each_actions_square() {
+        // The same flat parameters under a spec with squares on (obs, act) and under a spec
+        // without, whose "observation" is (obs, act) and whose "action" is each action squared:
+        // the same inputs in the same columns, so the same rewards, on both forwards.
+        let (o, k, n) = (5, 3, 300);
+        for activation in [RewardActivation::LeakyRelu, RewardActivation::Identity] {
+            let squares = RewardNetSpec {
+                activation,
+                action_squares: true,
+                ..spec(o, k, 16, 2)
+            };
+            let plain = RewardNetSpec {
+                activation,
+                ..spec(o + k, k, 16, 2)
+            };
+            assert_eq!(squares.input_dim(), o + 2 * k);
+            assert_eq!(squares.param_count(), plain.param_count());
+            let flat = RewardEnsemble::new(squares.clone(), 4)
+                .unwrap()
+                .to_flat()
+                .unwrap();
+            let a = RewardEnsemble::from_flat(squares, &flat).unwrap();
+            let b = RewardEnsemble::from_flat(plain, &flat).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(8);
+            let obs = normal_vec(&mut rng, n * o);
+            let act = normal_vec(&mut rng, n * k);
+            let (mut wide, mut sq) = (Vec::new(), Vec::new());
+            for t in 0..n {
+                wide.extend_from_slice(&obs[t * o..(t + 1) * o]);
+                wide.extend_from_slice(&act[t * k..(t + 1) * k]);
+                sq.extend(act[t * k..(t + 1) * k].iter().map(|v| v * v));
+            }
+            let ra = a.member_step_rewards(&obs, &act, n).unwrap();
+            let rb = b.member_step_rewards(&wide, &sq, n).unwrap();
+            let ga = a.member_step_rewards_graph(&obs, &act, n).unwrap();
+            for m in 0..2 {
+                for t in 0..n {
+                    let (x, y, g) = (ra[m][t], rb[m][t], ga[m][t]);
+                    assert!(
+                        (x - y).abs() <= 1e-6 * (1.0 + y.abs()),
+                        "{activation:?} {m} {t}: {x} {y}"
+                    );
+                    assert!(
+                        (x - g).abs() <= 1e-5 * (1.0 + g.abs()),
+                        "{activation:?} {m} {t}: {x} {g}"
+                    );
+                }
+            }
+            // Zeroing the action weights zeroes the squares' too: r(obs) alone.
+            let mut zeroed = flat.clone();
+            a.spec().zero_action_weights(&mut zeroed);
+            let z = RewardEnsemble::from_flat(a.spec().clone(), &zeroed).unwrap();
+            let other = normal_vec(&mut rng, n * k);
+            assert_eq!(
+                z.step_rewards(&obs, &act, n).unwrap(),
+                z.step_rewards(&obs, &other, n).unwrap()
+            );
+        }
+    }
+
+    #[test]
     fn plain_step_rewards_equal_the_candle_graph_at_every_robot_size() {
         // The robots' (obs, act) sizes, the default width and two others, row counts around the
         // plain forward's block (256) and a rollout's 2048.
@@ -580,6 +637,7 @@ mod tests {
             hidden: 8,
             members: 2,
             activation: Default::default(),
+            action_squares: false,
         };
         let mut flat = RewardEnsemble::new(s.clone(), 5)
             .unwrap()

@@ -173,6 +173,7 @@ mod tests {
             hidden: 8,
             members: 2,
             activation: Default::default(),
+            action_squares: false,
         }
     }
 

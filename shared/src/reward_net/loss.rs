@@ -178,10 +178,7 @@ pub(super) fn build_batch(
         for t in 0..clip.len {
             let row = k * max_len + t;
             let dst = &mut x[row * input..(row + 1) * input];
-            dst[..spec.obs_dim]
-                .copy_from_slice(&clip.obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
-            dst[spec.obs_dim..]
-                .copy_from_slice(&clip.act[t * spec.act_dim..(t + 1) * spec.act_dim]);
+            spec.write_input(&clip.obs, &clip.act, t, dst);
             if !equal {
                 mask[row] = 1.0;
             }

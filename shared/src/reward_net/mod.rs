@@ -35,7 +35,8 @@
 //! # Flat parameter order
 //! Member 0, then member 1, and so on; within a member:
 //! 1. `fc1.weight`, shape `[hidden, obs_dim + act_dim]`, row-major (`[out, in]`,
-//!    the input is `obs` followed by `act`);
+//!    the input is `obs` followed by `act`; with `action_squares`, `[hidden, obs_dim + 2 act_dim]`,
+//!    each action's square after the actions);
 //! 2. `fc1.bias`, `[hidden]`;
 //! 3. `fc2.weight`, `[hidden, hidden]`, row-major;
 //! 4. `fc2.bias`, `[hidden]`;

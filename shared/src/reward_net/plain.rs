@@ -107,10 +107,7 @@ impl PlainStep {
                 self.starts.push(rows);
                 self.lens.push(clip.len);
                 for t in 0..clip.len {
-                    self.x
-                        .extend_from_slice(&clip.obs[t * spec.obs_dim..(t + 1) * spec.obs_dim]);
-                    self.x
-                        .extend_from_slice(&clip.act[t * spec.act_dim..(t + 1) * spec.act_dim]);
+                    spec.push_input(&clip.obs, &clip.act, t, &mut self.x);
                 }
                 rows += clip.len;
             }
@@ -292,11 +289,14 @@ mod tests {
     #[test]
     fn plain_loss_and_gradients_equal_the_candle_graph_for_every_loss() {
         for activation in [RewardActivation::LeakyRelu, RewardActivation::Identity] {
-            let s = RewardNetSpec {
-                activation,
-                ..spec(11, 3, 64, 2)
-            };
-            plain_loss_and_gradients_equal_the_candle_graph(&s);
+            for action_squares in [false, true] {
+                let s = RewardNetSpec {
+                    activation,
+                    action_squares,
+                    ..spec(11, 3, 64, 2)
+                };
+                plain_loss_and_gradients_equal_the_candle_graph(&s);
+            }
         }
     }
 

@@ -120,6 +120,11 @@ pub struct RewardNetSpec {
     /// LeakyReLU.
     #[serde(default)]
     pub activation: RewardActivation,
+    /// The input carries each action's square after the actions (`[predictor] action_squares`),
+    /// so a control cost `-c |a|^2` is a linear function of the input; absent in older specs:
+    /// false.
+    #[serde(default)]
+    pub action_squares: bool,
 }
 
 impl RewardNetSpec {
@@ -135,16 +140,49 @@ impl RewardNetSpec {
             hidden: p.hidden,
             members: p.members,
             activation: p.activation,
+            action_squares: p.action_squares,
         }
     }
 
-    /// Input width of each member: `obs_dim + act_dim`.
+    /// Appends step `t`'s input row to `x`: its observation (of `obs`, `[.., obs_dim]`), its
+    /// action (of `act`, `[.., act_dim]`) and, with `action_squares`, each action's square. Every
+    /// forward, the trainer's and the agent's, builds its rows here.
+    pub fn push_input(&self, obs: &[f32], act: &[f32], t: usize, x: &mut Vec<f32>) {
+        let a = &act[t * self.act_dim..(t + 1) * self.act_dim];
+        x.extend_from_slice(&obs[t * self.obs_dim..(t + 1) * self.obs_dim]);
+        x.extend_from_slice(a);
+        if self.action_squares {
+            x.extend(a.iter().map(|v| v * v));
+        }
+    }
+
+    /// [`Self::push_input`] into `dst`, a row of [`Self::input_dim`] values.
+    pub fn write_input(&self, obs: &[f32], act: &[f32], t: usize, dst: &mut [f32]) {
+        let (o, k) = (self.obs_dim, self.act_dim);
+        let a = &act[t * k..(t + 1) * k];
+        dst[..o].copy_from_slice(&obs[t * o..(t + 1) * o]);
+        dst[o..o + k].copy_from_slice(a);
+        if self.action_squares {
+            for (d, v) in dst[o + k..].iter_mut().zip(a) {
+                *d = v * v;
+            }
+        }
+    }
+
+    /// Input width of each member: `obs_dim + act_dim`, plus `act_dim` with `action_squares`
+    /// (saturating; [`Self::validate`] rejects specs where this overflows).
     pub fn input_dim(&self) -> usize {
-        self.obs_dim.saturating_add(self.act_dim)
+        self.checked_input_dim().unwrap_or(usize::MAX)
+    }
+
+    /// `input_dim` with overflow checks.
+    fn checked_input_dim(&self) -> Option<usize> {
+        let squares = if self.action_squares { self.act_dim } else { 0 };
+        self.obs_dim.checked_add(self.act_dim)?.checked_add(squares)
     }
 
     /// Parameters of one member:
-    /// `in * h + h + h * h + h + h + 1` with `in = obs_dim + act_dim`, `h = hidden`
+    /// `in * h + h + h * h + h + h + 1` with `in` the [input width](Self::input_dim), `h = hidden`
     /// (saturating; [`Self::validate`] rejects specs where this overflows).
     pub fn member_param_count(&self) -> usize {
         self.checked_member_param_count().unwrap_or(usize::MAX)
@@ -152,7 +190,8 @@ impl RewardNetSpec {
 
     /// Sets every member's first-layer weights on the action inputs to zero in the flat
     /// parameters `flat` (of length [`Self::param_count`]; anything else is left as it is): the
-    /// net then computes `r(obs)` alone, whatever actions it is given.
+    /// net then computes `r(obs)` alone, whatever actions it is given (their squares' weights,
+    /// with `action_squares`, are zeroed too).
     pub fn zero_action_weights(&self, flat: &mut [f32]) {
         let (input, per_member) = (self.input_dim(), self.member_param_count());
         if flat.len() != self.param_count() || per_member == 0 {
@@ -181,7 +220,7 @@ impl RewardNetSpec {
                 reason,
             })
         };
-        if self.obs_dim.checked_add(self.act_dim).is_none() {
+        if self.checked_input_dim().is_none() {
             return fail("obs_dim + act_dim overflows usize");
         }
         if self.input_dim() == 0 {
@@ -213,7 +252,7 @@ impl RewardNetSpec {
 
     /// Shapes of one member's six tensors in flat order.
     fn member_shapes(&self) -> Option<[ParamShape; 6]> {
-        let input = self.obs_dim.checked_add(self.act_dim)?;
+        let input = self.checked_input_dim()?;
         let h = self.hidden;
         Some([
             ParamShape::matrix(h, input),

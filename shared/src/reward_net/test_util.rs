@@ -14,6 +14,7 @@ pub(super) fn spec(obs_dim: usize, act_dim: usize, hidden: usize, members: usize
         hidden,
         members,
         activation: Default::default(),
+        action_squares: false,
     }
 }
 

@@ -638,6 +638,60 @@ mod tests {
         );
     }
 
+    /// Held-out accuracy of a linear reward model (`activation = "identity"`) trained on hard
+    /// answers of a teacher whose reward is `w . obs - 0.5 |a|^2` (Ant's control cost), with and
+    /// without the actions' squares in its input. Each clip's actions have their own scale
+    /// (0.2-1.5), so the control cost decides most pairs.
+    fn control_cost_accuracy(action_squares: bool) -> f64 {
+        let (od, ad, len) = (4, 3, 30);
+        let s = RewardNetSpec {
+            activation: crate::config::RewardActivation::Identity,
+            action_squares,
+            ..spec(od, ad, 16, 3)
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        let w = normal_vec(&mut rng, od);
+        let make_clip = |rng: &mut ChaCha8Rng| {
+            let scale: f32 = rng.random_range(0.2..1.5);
+            let obs = normal_vec(rng, len * od);
+            let act: Vec<f32> = normal_vec(rng, len * ad)
+                .iter()
+                .map(|v| v * scale)
+                .collect();
+            let ret: f64 = (0..len)
+                .map(|t| {
+                    let o = &obs[t * od..(t + 1) * od];
+                    let a = &act[t * ad..(t + 1) * ad];
+                    let forward: f32 = o.iter().zip(&w).map(|(x, w)| x * w).sum();
+                    f64::from(forward - 0.5 * a.iter().map(|v| v * v).sum::<f32>())
+                })
+                .sum();
+            (Clip::new(obs, act, len, od, ad).unwrap(), ret)
+        };
+        let pairs: Vec<LabeledPair> = (0..400)
+            .map(|_| {
+                let (l, rl) = make_clip(&mut rng);
+                let (r, rr) = make_clip(&mut rng);
+                LabeledPair::new(l, r, if rl > rr { 1.0 } else { 0.0 }).unwrap()
+            })
+            .collect();
+        let refs: Vec<&LabeledPair> = pairs.iter().collect();
+        let (train, held_out) = refs.split_at(300);
+        let mut t = EnsembleTrainer::new(s, 5, 3e-3, LabelLoss::Soft).unwrap();
+        for _ in 0..40 {
+            t.train_epoch(train, 32, &mut rng).unwrap();
+        }
+        t.accuracy(held_out).unwrap()
+    }
+
+    #[test]
+    fn a_linear_model_learns_a_control_cost_only_from_the_actions_squares() {
+        let (with, without) = (control_cost_accuracy(true), control_cost_accuracy(false));
+        eprintln!("held-out accuracy: with squares {with:.3}, without {without:.3}");
+        assert!(with > 0.9, "with the actions' squares: {with}");
+        assert!(without < 0.75, "without them: {without}");
+    }
+
     #[test]
     fn learns_hidden_linear_reward_from_soft_labels() {
         let start = std::time::Instant::now();
