@@ -40,7 +40,9 @@ TENSORS = ("fc1.weight", "fc1.bias", "fc2.weight", "fc2.bias", "out.weight", "ou
 def load_ensemble(path):
     """A saved reward ensemble (reward_ensemble.safetensors): its spec (a dict) and, per member,
     the six parameters of `forward` as float32 arrays, and a seventh entry, the activation's
-    negative slope, where the spec says `activation = "identity"` (a linear reward model: 1.0).
+    negative slope, where the spec says `activation = "identity"` (a linear reward model: 1.0);
+    where it says `action_squares`, an eighth, the action count whose squares `forward` appends
+    to its (obs, act) rows (the slope then 0.01 or 1.0).
 
     Reads both formats the predictor has written: one tensor per member and layer, named
     `member.<m>.fc1.weight` ... `member.<m>.out.bias`, and the older single `flat` tensor (every
@@ -51,7 +53,8 @@ def load_ensemble(path):
     header = json.loads(b[8 : 8 + n])
     data = b[8 + n :]
     spec = json.loads(header["__metadata__"]["spec"])
-    i, h, m = spec["obs_dim"] + spec["act_dim"], spec["hidden"], spec["members"]
+    squares = spec["act_dim"] if spec.get("action_squares", False) else 0
+    i, h, m = spec["obs_dim"] + spec["act_dim"] + squares, spec["hidden"], spec["members"]
     shapes = ((h, i), (h,), (h, h), (h,), (1, h), (1,))
 
     def tensor(name, shape):
@@ -74,7 +77,10 @@ def load_ensemble(path):
     else:
         members = [[tensor(f"member.{k}.{name}", shape) for name, shape in zip(TENSORS, shapes)]
                    for k in range(m)]
-    if spec.get("activation", "leaky-relu") == "identity":
+    slope = 1.0 if spec.get("activation", "leaky-relu") == "identity" else 0.01
+    if squares:
+        members = [parts + [slope, squares] for parts in members]
+    elif slope == 1.0:
         members = [parts + [1.0] for parts in members]
     return spec, members
 
@@ -95,8 +101,12 @@ def init(rng, i, h=64):
 
 def forward(p, x):
     """r_hat of every step of x (..., dims), and what backward needs. A seventh entry of p is the
-    activation's negative slope (`load_ensemble`: 1.0 for a linear model); without it LeakyReLU."""
+    activation's negative slope (`load_ensemble`: 1.0 for a linear model); without it LeakyReLU.
+    An eighth is the action count k of a net that reads the actions' squares: each row of x is
+    (obs, act) and the squares of its last k columns are appended before the first layer."""
     act = leaky if len(p) < 7 else (lambda v: np.where(v > 0, v, p[6] * v))
+    if len(p) >= 8 and p[7]:
+        x = np.concatenate([x, x[..., -p[7]:] ** 2], -1)
     a1 = x @ p[0].T + p[1]
     h1 = act(a1)
     a2 = h1 @ p[2].T + p[3]

@@ -693,8 +693,9 @@ mod tests {
 
     /// `deploy/rlhps run` with no --config runs `deploy/configs/default.toml`; the parity grid's
     /// binary-answer runs are the measurement of exactly that config on each robot (Swimmer's and
-    /// Walker2d's: `lever-linear-reward`'s, the parity settings with a linear reward model), and
-    /// the paper preset is the built-in default every other grid starts from.
+    /// Walker2d's: `lever-linear-reward`'s, the parity settings with a linear reward model; Ant's:
+    /// `lever-action-squares`', a linear one that also reads the actions' squares), and the paper
+    /// preset is the built-in default every other grid starts from.
     #[test]
     fn the_main_jobs_config_is_what_the_parity_grid_measured() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -703,6 +704,11 @@ mod tests {
         // its settings.
         let linear = Grid::load(
             &root.join("deploy/experiments/lever-linear-reward.toml"),
+            &root,
+        )
+        .unwrap();
+        let squares = Grid::load(
+            &root.join("deploy/experiments/lever-action-squares.toml"),
             &root,
         )
         .unwrap();
@@ -719,10 +725,10 @@ mod tests {
                 condition: "rlhp-1400".into(),
                 seed: 1,
             };
-            let measured = if matches!(robot, Robot::Swimmer | Robot::Walker2d) {
-                &linear
-            } else {
-                &parity
+            let measured = match robot {
+                Robot::Swimmer | Robot::Walker2d => &linear,
+                Robot::Ant => &squares,
+                _ => &parity,
             };
             assert!(measured.runs.contains(&spec), "{}", spec.name());
             let mut job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
@@ -756,6 +762,11 @@ mod tests {
         );
         let ant = RunConfig::load_for(&main_job, Some(Robot::Ant)).unwrap();
         assert_eq!(ant.agent.ppo.init_logstd, -1.0);
+        assert!(ant.predictor.action_squares && !hopper.predictor.action_squares);
+        assert_eq!(
+            ant.predictor.activation,
+            rlhps_run::config::RewardActivation::Identity
+        );
     }
 
     #[test]

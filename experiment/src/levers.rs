@@ -8,7 +8,8 @@
 //!   fewer settings (the summaries' configs, resolved with the built-in defaults; counted on the
 //!   matched run that differs most, so a grid equal on one robot and far on another does not stand
 //!   in; a grid of the lever's very settings is a replicate, not a baseline; ties: more matched
-//!   runs): `parity` for a lever on the parity candidate.
+//!   runs): `parity` for a lever on the parity candidate. A lever grid that became a default
+//!   ([`DEFAULT_LEVERS`]) is a candidate too, its PPO runs those of the grid it was measured on.
 //! - **ratio to PPO**: a run's final return divided by the IQM of the baseline grid's PPO runs on
 //!   its robot (the `paper` grid's where the baseline has none: the same settings); pooled over
 //!   robots as the IQM of those ratios with a bootstrap CI stratified by robot.
@@ -25,6 +26,23 @@ use crate::summary::Summary;
 
 /// The grid of today's defaults: the levers' baseline unless another grid's settings are nearer.
 pub const BASELINE_GRID: &str = "paper";
+
+/// Lever grids whose settings became the main job's on some robots (`deploy/configs/default.toml`),
+/// each with the grid it was measured on: a baseline candidate like a grid that is not a lever, so
+/// a lever measured on top of one (Swimmer's entropy bonus on its linear reward model) is compared
+/// with it, and PPO's runs are that grid's (a lever grid runs none).
+pub const DEFAULT_LEVERS: [(&str, &str); 2] = [
+    ("lever-linear-reward", "parity"),
+    ("lever-action-squares", "parity"),
+];
+
+/// The grid a default lever was measured on ([`DEFAULT_LEVERS`]).
+fn measured_on(grid: &str) -> Option<&'static str> {
+    DEFAULT_LEVERS
+        .iter()
+        .find(|(lever, _)| *lever == grid)
+        .map(|(_, on)| *on)
+}
 
 /// Whether `a` and `b` are runs of the same robot, condition, seed and step budget.
 pub(crate) fn same_run(a: &Summary, b: &Summary) -> bool {
@@ -60,7 +78,11 @@ fn baseline_grid<'a>(grid: &str, runs: &[&Summary], all: &'a [Summary]) -> Optio
     let grids: BTreeSet<&str> = all
         .iter()
         .map(|s| s.grid.as_str())
-        .filter(|g| *g != grid && *g != BASELINE_GRID && !g.starts_with("lever-"))
+        .filter(|g| {
+            *g != grid
+                && *g != BASELINE_GRID
+                && (!g.starts_with("lever-") || measured_on(g).is_some())
+        })
         .collect();
     // Another grid only where it is strictly nearer than the paper grid, and not the lever's own
     // settings (a replicate; a lever switched outside the config, as an environment variable,
@@ -209,6 +231,9 @@ fn cells(
                 .collect()
         };
         let mut ppo = ppo_of(base_grid);
+        if let (true, Some(on)) = (ppo.is_empty(), measured_on(base_grid)) {
+            ppo = ppo_of(on);
+        }
         if ppo.is_empty() {
             ppo = ppo_of(BASELINE_GRID);
         }
@@ -371,5 +396,71 @@ mod tests {
         let md = section("lever-b", &lever_runs, &all).unwrap();
         assert!(md.contains("against its baseline, grid `paper`"), "{md}");
         assert!(md.contains("| 1.00 [1.00, 1.00] |"), "{md}");
+    }
+
+    /// A lever on top of a lever that became a default (`DEFAULT_LEVERS`) is measured against that
+    /// lever's grid, with the PPO of the grid it was measured on; any other lever grid, however
+    /// near, is never a baseline.
+    #[test]
+    fn a_lever_on_a_default_levers_settings_is_measured_against_that_lever() {
+        let (default_lever, on) = DEFAULT_LEVERS[0];
+        let config = |bonus: f64, keep: bool, ent: f64| {
+            format!(
+                "[agent]\nuncertainty_bonus = {bonus}\n[agent.ppo]\nent_coef = {ent}\n[predictor]\nkeep_freed_memory = {keep}\n"
+            )
+        };
+        let with = |grid: &str, condition: &str, seed: u64, r: f64, c: &str| {
+            let mut s = run(grid, "swimmer", condition, seed, r);
+            s.config = c.to_string();
+            s
+        };
+        let mut all = Vec::new();
+        for seed in 1..=3 {
+            let paper = config(0.0, false, 0.0);
+            all.push(with("paper", "ppo", seed, 80.0, &paper));
+            all.push(with("paper", "rlhp-1400", seed, 10.0, &paper));
+            all.push(with(on, "ppo", seed, 100.0, &config(0.0, true, 0.0)));
+            all.push(with(on, "rlhp-1400", seed, 20.0, &config(0.0, true, 0.0)));
+            all.push(with(
+                default_lever,
+                "rlhp-1400",
+                seed,
+                50.0,
+                &config(1.0, true, 0.0),
+            ));
+            all.push(with(
+                "lever-a-other",
+                "rlhp-1400",
+                seed,
+                1e4,
+                &config(1.0, true, 0.5),
+            ));
+            all.push(with(
+                "lever-b",
+                "rlhp-1400",
+                seed,
+                60.0,
+                &config(1.0, true, 0.3),
+            ));
+        }
+        let md = |all: &[Summary]| {
+            let lever_runs: Vec<&Summary> = all.iter().filter(|s| s.grid == "lever-b").collect();
+            section("lever-b", &lever_runs, all).unwrap()
+        };
+        let text = md(&all);
+        assert!(
+            text.contains(&format!("against its baseline, grid `{default_lever}`")),
+            "{text}"
+        );
+        // 60s against the default lever's 50s (not parity's 20s, nor the 1e4 of a lever grid as
+        // near that sorts first), over the PPO of the grid it was measured on (100, not the
+        // paper's 80).
+        assert!(
+            text.contains("| rlhp-1400 | Swimmer | 60, 60, 60 | 50, 50, 50 | 100 |"),
+            "{text}"
+        );
+        // Without that PPO, the paper grid's.
+        all.retain(|s| !(s.grid == on && s.condition == "ppo"));
+        assert!(md(&all).contains("| 50, 50, 50 | 80 |"), "{}", md(&all));
     }
 }
