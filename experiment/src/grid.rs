@@ -699,19 +699,14 @@ mod tests {
     #[test]
     fn the_main_jobs_config_is_what_the_parity_grid_measured() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        let parity = Grid::load(&root.join("deploy/experiments/parity.toml"), &root).unwrap();
-        // Swimmer's and Walker2d's linear reward model was measured after the parity grid, on
-        // its settings.
-        let linear = Grid::load(
-            &root.join("deploy/experiments/lever-linear-reward.toml"),
-            &root,
-        )
-        .unwrap();
-        let squares = Grid::load(
-            &root.join("deploy/experiments/lever-action-squares.toml"),
-            &root,
-        )
-        .unwrap();
+        let grid = |name: &str| {
+            let file = format!("deploy/experiments/{name}.toml");
+            Grid::load(&root.join(file), &root).unwrap()
+        };
+        // Swimmer's and Walker2d's linear reward model, and Ant's with the actions' squares, were
+        // measured after the parity grid, on its settings.
+        let (parity, linear) = (grid("parity"), grid("lever-linear-reward"));
+        let squares = grid("lever-action-squares");
         let main_job = root.join("deploy/configs/default.toml");
         let paper = RunConfig::load(&root.join("deploy/configs/paper.toml")).unwrap();
         assert_eq!(
@@ -747,26 +742,19 @@ mod tests {
         let swimmer = RunConfig::load_for(&main_job, Some(Robot::Swimmer)).unwrap();
         assert_eq!(swimmer.agent.ppo.ent_coef, 0.01);
         assert!(!swimmer.predictor.keep_freed_memory);
-        assert_eq!(
-            swimmer.predictor.activation,
-            rlhps_run::config::RewardActivation::Identity
-        );
-        assert_eq!(
-            hopper.predictor.activation,
-            rlhps_run::config::RewardActivation::LeakyRelu
-        );
-        let walker = RunConfig::load_for(&main_job, Some(Robot::Walker2d)).unwrap();
-        assert_eq!(
-            walker.predictor.activation,
-            rlhps_run::config::RewardActivation::Identity
-        );
         let ant = RunConfig::load_for(&main_job, Some(Robot::Ant)).unwrap();
         assert_eq!(ant.agent.ppo.init_logstd, -1.0);
         assert!(ant.predictor.action_squares && !hopper.predictor.action_squares);
-        assert_eq!(
-            ant.predictor.activation,
-            rlhps_run::config::RewardActivation::Identity
-        );
+        // A linear reward model on Swimmer, Walker2d and Ant; rl-teacher's MLP elsewhere.
+        for robot in Robot::ALL {
+            let job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
+            let linear = matches!(robot, Robot::Swimmer | Robot::Walker2d | Robot::Ant);
+            let want = match linear {
+                true => rlhps_run::config::RewardActivation::Identity,
+                false => rlhps_run::config::RewardActivation::LeakyRelu,
+            };
+            assert_eq!(job.predictor.activation, want, "{}", robot.name());
+        }
     }
 
     #[test]
