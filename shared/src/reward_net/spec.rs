@@ -148,12 +148,9 @@ impl RewardNetSpec {
     /// action (of `act`, `[.., act_dim]`) and, with `action_squares`, each action's square. Every
     /// forward, the trainer's and the agent's, builds its rows here.
     pub fn push_input(&self, obs: &[f32], act: &[f32], t: usize, x: &mut Vec<f32>) {
-        let a = &act[t * self.act_dim..(t + 1) * self.act_dim];
-        x.extend_from_slice(&obs[t * self.obs_dim..(t + 1) * self.obs_dim]);
-        x.extend_from_slice(a);
-        if self.action_squares {
-            x.extend(a.iter().map(|v| v * v));
-        }
+        let start = x.len();
+        x.resize(start + self.input_dim(), 0.0);
+        self.write_input(obs, act, t, &mut x[start..]);
     }
 
     /// [`Self::push_input`] into `dst`, a row of [`Self::input_dim`] values.
