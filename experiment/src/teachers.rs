@@ -36,9 +36,10 @@ fn parts(condition: &str) -> Option<(&'static str, u64, &'static str)> {
     }
 }
 
-/// Config keys a run's condition, robot and seed set (or that only the other labeler kind
-/// reads), left out when two runs' configs are compared: everything else must agree.
-const CONDITION_KEYS: [&str; 9] = [
+/// Config keys a run's condition, robot and seed set (or that only another labeler kind reads:
+/// the scaled rule, the person's page), left out when two runs' configs are compared: everything
+/// else must agree.
+const CONDITION_KEYS: [&str; 10] = [
     "env",
     "seed",
     "agent.total_timesteps",
@@ -48,16 +49,8 @@ const CONDITION_KEYS: [&str; 9] = [
     "labeler.teacher",
     "labeler.scaled_rule",
     "labeler.scaled_tau",
+    "labeler.human",
 ];
-
-/// The config's values by dotted key (tables flattened), without [`CONDITION_KEYS`] and what
-/// lies under them; `None` where the text is not TOML.
-fn settings(config: &str) -> Option<BTreeMap<String, toml::Value>> {
-    let table: toml::Table = config.parse().ok()?;
-    let mut out = BTreeMap::new();
-    flatten("", &table, &CONDITION_KEYS, &mut out);
-    Some(out)
-}
 
 /// A run config's settings by dotted key, resolved first (every field with its value, the
 /// built-in default where the text names none: a field a later commit added counts as its default
@@ -67,7 +60,7 @@ pub(crate) fn resolved(config: &str) -> Option<BTreeMap<String, toml::Value>> {
         .ok()?
         .to_toml();
     let mut out = BTreeMap::new();
-    flatten("", &text.parse().ok()?, &[], &mut out);
+    flatten("", &text.parse().ok()?, &mut out);
     Some(out)
 }
 
@@ -81,20 +74,16 @@ pub(crate) fn differing(
         .count()
 }
 
-/// `t`'s values by dotted key under `prefix`, tables flattened, without `skip` and what lies
-/// under those keys.
-fn flatten(prefix: &str, t: &toml::Table, skip: &[&str], out: &mut BTreeMap<String, toml::Value>) {
+/// `t`'s values by dotted key under `prefix`, tables flattened.
+fn flatten(prefix: &str, t: &toml::Table, out: &mut BTreeMap<String, toml::Value>) {
     for (k, v) in t {
         let key = if prefix.is_empty() {
             k.clone()
         } else {
             format!("{prefix}.{k}")
         };
-        if skip.contains(&key.as_str()) {
-            continue;
-        }
         match v {
-            toml::Value::Table(inner) => flatten(&key, inner, skip, out),
+            toml::Value::Table(inner) => flatten(&key, inner, out),
             other => {
                 out.insert(key, other.clone());
             }
@@ -102,14 +91,27 @@ fn flatten(prefix: &str, t: &toml::Table, skip: &[&str], out: &mut BTreeMap<Stri
     }
 }
 
-/// Whether runs of configs `a` and `b` may stand in for each other in one table: every setting
-/// both configs name, apart from what the condition sets, is equal (a setting only one of them
-/// names is one a later commit added with its default, which the other ran under unnamed).
+/// Whether runs of configs `a` and `b` may stand in for each other in one table: every setting,
+/// apart from what the condition sets, is equal once both are [`resolved`] (a setting a config
+/// does not name, e.g. one a later commit added, counts as its built-in default: a run from before
+/// `predictor.activation` existed ran the LeakyReLU net, and is no control for a linear one).
 pub(crate) fn comparable(a: &str, b: &str) -> bool {
-    match (settings(a), settings(b)) {
-        (Some(a), Some(b)) => a.iter().all(|(k, v)| b.get(k).is_none_or(|w| w == v)),
+    match (resolved(a), resolved(b)) {
+        (Some(a), Some(b)) => without_condition(a) == without_condition(b),
         _ => false,
     }
+}
+
+/// `settings` without [`CONDITION_KEYS`] and what lies under them.
+fn without_condition(settings: BTreeMap<String, toml::Value>) -> BTreeMap<String, toml::Value> {
+    settings
+        .into_iter()
+        .filter(|(k, _)| {
+            !CONDITION_KEYS
+                .iter()
+                .any(|c| k == c || k.strip_prefix(c).is_some_and(|rest| rest.starts_with('.')))
+        })
+        .collect()
 }
 
 /// robot -> (kind, teacher) -> final returns, for one label budget.
@@ -127,23 +129,35 @@ fn fmt(e: &Estimate, digits: usize, n: usize) -> String {
 }
 
 /// The markdown section for `grid` (its runs `runs`; `all` are every summary, for the perfect
-/// teacher's runs of another grid), or `None` when no condition of the grid names a teacher.
+/// teacher's runs of another grid), or `None` when no condition of the grid names a teacher and
+/// every budget of scaled answers has binary ones beside it, in the grid or a comparable control.
 pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String> {
-    let budgets: BTreeSet<u64> = runs
+    // A budget with a weak teacher, or one where the grid ran scaled answers only (so that its
+    // comparison with binary answers comes from a comparable control grid, e.g. `scaled-bt-soft`
+    // against the grids that ran the main job's RLHP; a scaled-only budget that finds no such
+    // control has nothing to compare: no table).
+    let label_runs: Vec<_> = runs.iter().filter_map(|s| parts(&s.condition)).collect();
+    let weak = |l: u64| label_runs.iter().any(|(_, m, t)| *m == l && *t != PERFECT);
+    let budgets: BTreeSet<u64> = label_runs
         .iter()
-        .filter_map(|s| parts(&s.condition))
-        .filter(|(_, _, t)| *t != PERFECT)
-        .map(|(_, l, _)| l)
+        .filter(|(kind, l, _)| {
+            weak(*l)
+                || (*kind == "scaled"
+                    && !label_runs.iter().any(|(k, m, _)| *k == "oracle" && m == l))
+        })
+        .map(|(_, l, _)| *l)
         .collect();
-    if budgets.is_empty() {
-        return None;
-    }
     let mut md = String::new();
     for budget in budgets {
         let (cells, borrowed) = cells(grid, runs, all, budget);
-        write_budget(&mut md, grid, budget, &cells, &borrowed);
+        let binary = cells
+            .values()
+            .any(|by| by.keys().any(|(k, _)| *k == "oracle"));
+        if weak(budget) || binary {
+            write_budget(&mut md, grid, budget, &cells, &borrowed);
+        }
     }
-    Some(md)
+    (!md.is_empty()).then_some(md)
 }
 
 /// The final returns by robot, kind and teacher at `budget`, and the grids the perfect teacher's
@@ -477,11 +491,13 @@ mod tests {
         // Another loss, or a setting a condition does not set: not comparable.
         let c = b.replace("robust", "soft");
         assert!(!comparable(a, &c));
-        let d = format!("{b}[agent]\nobjective = \"backflip\"\n");
-        let e = format!("{b}[agent]\nobjective = \"forward\"\n");
+        let d = format!("{b}[agent]\nsegment_len = 25\n");
+        let e = format!("{b}[agent]\nsegment_len = 50\n");
         assert!(!comparable(&d, &e));
-        // A setting one side does not name (added later, with its default): no objection.
-        assert!(comparable(&d, b));
+        // A setting one side does not name counts as its default: no objection where the other
+        // names the default, an objection where it names another value.
+        assert!(comparable(&e, b));
+        assert!(!comparable(&d, b));
         assert!(!comparable("not toml [", b));
     }
 
@@ -529,6 +545,69 @@ mod tests {
             !mistake.ends_with('*') && !mistake.ends_with("* |"),
             "{mistake}"
         );
+    }
+
+    #[test]
+    fn a_perfect_teacher_scaled_grid_is_compared_with_each_robots_comparable_rlhp() {
+        // As `scaled-bt-soft`: scaled answers only, perfect teacher, each robot on the settings
+        // of another control grid (Hopper: parity's; Swimmer: a linear reward model's).
+        let linear = "[predictor]\nactivation = \"identity\"\n";
+        let mut all = Vec::new();
+        for seed in 1..=3 {
+            let s = seed as f64;
+            for (grid, robot, cond, v, config) in [
+                ("scaled-soft", "hopper", "rlhps-1400", 100.0, ""),
+                ("scaled-soft", "swimmer", "rlhps-1400", 10.0, linear),
+                ("parity", "hopper", "rlhp-1400", 200.0, ""),
+                // Parity's Swimmer ran the MLP: not the control of a linear Swimmer.
+                ("parity", "swimmer", "rlhp-1400", -1e6, ""),
+                ("lever-linear", "swimmer", "rlhp-1400", 20.0, linear),
+                // A grid of another loss on the same seeds: never the control.
+                (
+                    "a-robust",
+                    "hopper",
+                    "rlhp-1400",
+                    1e6,
+                    "[predictor]\nloss = \"robust\"\n",
+                ),
+            ] {
+                let mut r = run(grid, robot, cond, seed, v + s);
+                r.config = config.into();
+                all.push(r);
+            }
+        }
+        let refs: Vec<&Summary> = all.iter().filter(|s| s.grid == "scaled-soft").collect();
+        let md = section("scaled-soft", &refs, &all).unwrap();
+        assert!(
+            md.contains("### Teachers at 1400 labels (grid `scaled-soft`)"),
+            "{md}"
+        );
+        assert!(
+            md.contains("are those of grid `lever-linear`, `parity`"),
+            "{md}"
+        );
+        assert!(!md.contains("a-robust"), "{md}");
+        // Each robot's scaled runs lose every pair to its control's binary ones.
+        for robot in ["**Hopper**", "**Swimmer**"] {
+            let perfect = md
+                .split(robot)
+                .nth(1)
+                .and_then(|t| t.lines().find(|l| l.starts_with("| perfect |")))
+                .unwrap();
+            assert!(perfect.ends_with("| 0.00 [0.00, 0.00] |"), "{perfect}");
+        }
+        let hopper = md.split("**Hopper**").nth(1).unwrap();
+        assert!(
+            hopper.contains("| perfect | 202 [201, 203] (n=3) | 102 [101, 103] (n=3) |"),
+            "{hopper}"
+        );
+        assert!(md.contains("**Pooled over 2 robots**"), "{md}");
+        // Without a comparable control (another loss), nothing to compare: no section.
+        let lone: Vec<&Summary> = all.iter().filter(|s| s.grid == "scaled-soft").collect();
+        assert!(section("scaled-soft", &lone, &[]).is_none());
+        // A grid that runs binary answers at the same budget keeps its comparisons elsewhere.
+        let paper: Vec<&Summary> = all.iter().filter(|s| s.grid == "parity").collect();
+        assert!(section("parity", &paper, &all).is_none());
     }
 
     #[test]
