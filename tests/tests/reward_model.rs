@@ -158,6 +158,12 @@ fn the_actions_squares_widen_the_reward_models_input_through_the_real_binaries()
     let config = Run::config("oracle", 5000, 2_000_000, 0.02)
         + "activation = \"identity\"\naction_squares = true\n";
     let run = Run::start_with("action-squares", &config);
+    // The held-out accuracy is judged on a round trained on 250 labels or more (its validation
+    // split some 50 pairs): at the third round, on a handful of held-out pairs, a clean-clone run
+    // once read 0.57.
+    run.wait("250 labels and an eighth round's weights", 180, |r| {
+        r.predictor("labels_trained_on") >= 250 && r.predictor("weights_version") >= 8
+    });
     run.wait("the agent on a third round's weights", 150, |r| {
         r.agent_metric("reward/weights_version") >= 3.0
     });
@@ -173,7 +179,8 @@ fn the_actions_squares_widen_the_reward_models_input_through_the_real_binaries()
         assert_eq!(t.shape(), [64, 17], "member {m}");
     }
     let acc = run.status("predictor-status.json")["val_accuracy"].as_f64();
-    assert!(acc.is_some_and(|a| a >= 0.6), "held-out accuracy {acc:?}");
+    println!("held-out accuracy {acc:?}");
+    assert!(acc.is_some_and(|a| a >= 0.8), "held-out accuracy {acc:?}");
 }
 
 #[test]
