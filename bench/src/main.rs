@@ -91,6 +91,10 @@ enum What {
         /// new labels came, the default).
         #[arg(long, default_value_t = 0.0)]
         round_interval: f64,
+        /// `[predictor] round_duty` in the three-process runs: the largest share of wall time
+        /// the predictor trains, in (0, 1] (1: back to back, the default).
+        #[arg(long, default_value_t = 1.0)]
+        round_duty: f64,
     },
     /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
     /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
@@ -481,11 +485,19 @@ fn bench_pipeline(
     iterations: usize,
     engine: rlhps_shared::config::TrainingEngine,
     round_interval: f64,
+    round_duty: f64,
 ) -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
     let bin_dir = exe.parent().context("binary folder")?.to_path_buf();
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let r = pipeline::run(&repo, &bin_dir, iterations, engine, round_interval)?;
+    let r = pipeline::run(
+        &repo,
+        &bin_dir,
+        iterations,
+        engine,
+        round_interval,
+        round_duty,
+    )?;
     if json {
         println!(
             "{}",
@@ -719,8 +731,9 @@ fn main() -> anyhow::Result<()> {
             iterations,
             engine,
             round_interval,
+            round_duty,
             ..
-        } => bench_pipeline(json, iterations, engine.into(), round_interval),
+        } => bench_pipeline(json, iterations, engine.into(), round_interval, round_duty),
         What::Person {
             json,
             every,

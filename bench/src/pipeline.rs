@@ -90,6 +90,8 @@ pub struct PipelineReport {
     pub predictor_engine: rlhps_shared::config::TrainingEngine,
     /// The predictor's `round_interval_secs` in the three-process runs.
     pub round_interval_secs: f64,
+    /// The predictor's `round_duty` in the three-process runs.
+    pub round_duty: f64,
 }
 
 /// Median milliseconds of one rollout's learned rewards, plain forward and candle graph,
@@ -475,16 +477,20 @@ pub fn run(
     iterations: usize,
     engine: rlhps_shared::config::TrainingEngine,
     round_interval: f64,
+    round_duty: f64,
 ) -> anyhow::Result<PipelineReport> {
     if !(round_interval >= 0.0 && round_interval.is_finite()) {
         bail!("--round-interval must be a finite number of seconds >= 0, not {round_interval}");
+    }
+    if !(round_duty > 0.0 && round_duty <= 1.0) {
+        bail!("--round-duty must be a share of wall time in (0, 1], not {round_duty}");
     }
     let engine_name = match engine {
         rlhps_shared::config::TrainingEngine::Candle => "candle",
         rlhps_shared::config::TrainingEngine::Plain => "plain",
     };
     let predictor = format!(
-        "[predictor]\nengine = \"{engine_name}\"\nround_interval_secs = {round_interval:?}\n"
+        "[predictor]\nengine = \"{engine_name}\"\nround_interval_secs = {round_interval:?}\nround_duty = {round_duty:?}\n"
     );
     let tmp: PathBuf =
         std::env::temp_dir().join(format!("rlhps-bench-pipeline-{}", std::process::id()));
@@ -584,5 +590,6 @@ pub fn run(
         iterations: timed,
         predictor_engine: engine,
         round_interval_secs: round_interval,
+        round_duty,
     })
 }

@@ -113,14 +113,15 @@ impl Training {
             loss = ?loss,
             normalize_inputs = p.normalize_inputs,
             round_interval_secs = p.round_interval_secs,
+            round_duty = p.round_duty,
             "reward trainer ready"
         );
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7072_6564);
         let (mut train, mut val): (Vec<LabeledPair>, Vec<LabeledPair>) = (Vec::new(), Vec::new());
         let interval = Duration::from_secs_f64(p.round_interval_secs);
-        // Labels not trained on yet, and when the last round started.
+        // Labels not trained on yet, when the last round started, and how long it took.
         let mut untrained = 0u64;
-        let mut last_round: Option<Instant> = None;
+        let mut last_round: Option<(Instant, Duration)> = None;
         let keep = |id: u64, pair, train: &mut Vec<LabeledPair>, val: &mut Vec<LabeledPair>| {
             if is_validation(id, p.val_fraction) {
                 val.push(pair)
@@ -167,13 +168,17 @@ impl Training {
                 }
                 continue;
             }
-            if !stopping && last_round.is_some_and(|t| t.elapsed() < interval) {
+            if !stopping
+                && last_round.is_some_and(|(t, took)| {
+                    t.elapsed() < next_round_after(took, interval, p.round_duty)
+                })
+            {
                 continue;
             }
             untrained = 0;
             let started = Instant::now();
             let epochs = pretrain.take().unwrap_or(p.epochs_per_round);
-            last_round = Some(started);
+            last_round = Some((started, Duration::ZERO));
             let normed = if p.normalize_inputs {
                 let fitted = InputNorm::fit(&spec, &train);
                 if let Some(old) = &norm {
@@ -216,6 +221,9 @@ impl Training {
             } else {
                 trainer.accuracy(&val_refs)?
             };
+            if let Some((_, took)) = last_round.as_mut() {
+                *took = started.elapsed();
+            }
             info!(
                 labels = total,
                 train = train.len(),
@@ -247,5 +255,35 @@ impl Training {
             }
         }
         Ok(())
+    }
+}
+
+/// The least time from one round's start to the next's: the interval, or the round's own length
+/// `took` over the duty (the share of wall time training may take), whichever is longer.
+fn next_round_after(took: Duration, interval: Duration, duty: f64) -> Duration {
+    let by_duty = if duty > 0.0 && duty < 1.0 {
+        Duration::try_from_secs_f64(took.as_secs_f64() / duty).unwrap_or(Duration::MAX)
+    } else {
+        took
+    };
+    interval.max(by_duty)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::next_round_after;
+    use std::time::Duration;
+
+    #[test]
+    fn a_duty_spaces_rounds_by_their_own_length_and_an_interval_is_a_floor() {
+        let ms = Duration::from_millis;
+        // Back to back: the next round may start as soon as this one ended.
+        assert_eq!(next_round_after(ms(300), Duration::ZERO, 1.0), ms(300));
+        // A quarter of the time: a 300 ms round is followed by 900 ms without one.
+        assert_eq!(next_round_after(ms(300), Duration::ZERO, 0.25), ms(1200));
+        // The interval holds where it is the longer, the duty where it is.
+        assert_eq!(next_round_after(ms(300), ms(5000), 0.25), ms(5000));
+        assert_eq!(next_round_after(ms(2000), ms(5000), 0.25), ms(8000));
+        assert_eq!(next_round_after(ms(2000), ms(5000), 1.0), ms(5000));
     }
 }

@@ -221,6 +221,54 @@ fn a_round_interval_spaces_the_predictors_rounds_and_every_label_is_still_traine
     }
 }
 
+#[test]
+fn a_round_duty_rests_the_predictor_a_multiple_of_each_round_and_every_label_is_still_trained_on() {
+    // Rounds of 10 epochs (tenths of a second to seconds at 50-120 labels) while labels keep coming:
+    // back to back, the next round would start within a second of the last one's end; at a duty
+    // of 0.1 it waits until ten times the last round's length has passed since that one began.
+    let config = Run::config("oracle", 120, 300_000, 0.25)
+        .replace("epochs_per_round = 2\n", "epochs_per_round = 10\n")
+        + "round_duty = 0.1\n";
+    let run = Run::start_with("round-duty", &config);
+    run.wait("the agent done and every label trained on", 300, |r| {
+        let labels = r.predictor("labels");
+        r.dir.join("agent-done.json").exists()
+            && labels >= 100
+            && labels >= r.labeler("labels_made")
+            && r.predictor("labels_trained_on") >= labels
+    });
+    let log = std::fs::read_to_string(run.dir.join("logs/predictor.log")).unwrap();
+    assert!(
+        log.contains("round_duty=0.1"),
+        "the predictor should say its duty: {log}"
+    );
+    // Each round's start (the log's stamp less its secs) and length.
+    let rounds: Vec<(f64, f64)> = log
+        .lines()
+        .filter(|l| l.contains("trained a round"))
+        .filter_map(|l| {
+            let stamp = chrono_secs(l.split_whitespace().next()?)?;
+            let secs: f64 = l.split("secs=\"").nth(1)?.split('"').next()?.parse().ok()?;
+            Some((stamp - secs, secs))
+        })
+        .collect();
+    assert!(rounds.len() >= 3, "rounds: {rounds:?}");
+    for w in rounds.windows(2) {
+        let ((start, took), (next, _)) = (w[0], w[1]);
+        // secs has two decimals: 0.005 of rounding, ten times over, and 0.01 for the stamps.
+        let least = (took - 0.005) / 0.1 - 0.01;
+        let gap = (next - start).rem_euclid(86_400.0);
+        assert!(
+            gap >= least,
+            "a round of {took} s was followed by the next {gap:.3} s after it began (duty 0.1: >= {least:.3}); rounds: {rounds:?}"
+        );
+    }
+    assert!(
+        rounds.iter().any(|&(_, took)| took >= 0.05),
+        "rounds too short for the duty to show: {rounds:?}"
+    );
+}
+
 /// A stop while the interval holds labels back: the predictor trains a last round on them before
 /// it exits, and saves and records it, so the run folder's reward model holds every stored label.
 #[test]

@@ -531,6 +531,13 @@ impl RunConfig {
                 "must be a finite number of seconds >= 0 (0: a round as soon as new labels came, the default)",
             );
         }
+        if !(p.round_duty > 0.0 && p.round_duty <= 1.0) {
+            return invalid(
+                "predictor.round_duty",
+                p.round_duty.to_string(),
+                "must be a share of wall time in (0, 1] (1: rounds back to back, the default; 0.25: a round of d seconds is followed by 3 d without one)",
+            );
+        }
         if !(p.robust_bound > 0.0 && p.robust_bound.is_finite()) {
             return invalid(
                 "predictor.robust_bound",

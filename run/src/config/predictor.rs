@@ -139,6 +139,12 @@ pub struct PredictorConfig {
     /// The least time in seconds from the start of one training round to the start of the next
     /// (labels arriving in between wait for it); 0: a round as soon as new labels came.
     pub round_interval_secs: f64,
+    /// The largest share of wall time the predictor may spend training, in (0, 1]: after a round
+    /// of `d` seconds the next starts no sooner than `d / round_duty` after that one started (and
+    /// no sooner than `round_interval_secs`). 1: back to back as labels come (the default). With
+    /// `engine = "plain"`, whose round costs a fraction of candle's, a duty of that fraction keeps
+    /// about candle's cadence of rounds on that fraction of its CPU.
+    pub round_duty: f64,
     /// Tell glibc's allocator to keep the memory candle frees (mmap threshold 32 MiB, trim
     /// threshold 1 GiB) instead of handing it back to the kernel after each step: the same maths,
     /// a candle round about 2.6x faster, so back-to-back rounds come more often (a change of
@@ -172,6 +178,7 @@ impl Default for PredictorConfig {
             engine: TrainingEngine::Candle,
             normalize_inputs: false,
             round_interval_secs: 0.0,
+            round_duty: 1.0,
             keep_freed_memory: false,
             reward_actions: true,
         }

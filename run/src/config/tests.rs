@@ -62,6 +62,23 @@ fn schedule_curve_and_weight_decay_parse_round_trip_and_bad_values_are_refused()
 }
 
 #[test]
+fn the_round_duty_parses_round_trips_and_shares_outside_zero_to_one_are_refused() {
+    assert_eq!(RunConfig::default().predictor.round_duty, 1.0);
+    let c = RunConfig::parse("[predictor]\nround_duty = 0.25\n", "x").unwrap();
+    assert_eq!(c.predictor.round_duty, 0.25);
+    assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+    for bad in ["0", "-0.5", "1.01", "inf", "nan"] {
+        let e = RunConfig::parse(&format!("[predictor]\nround_duty = {bad}\n"), "x")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("predictor.round_duty") && e.contains("(0, 1]"),
+            "{bad}: {e}"
+        );
+    }
+}
+
+#[test]
 fn the_round_interval_parses_round_trips_and_bad_values_are_refused() {
     assert_eq!(RunConfig::default().predictor.round_interval_secs, 0.0);
     let c = RunConfig::parse("[predictor]\nround_interval_secs = 4.5\n", "x").unwrap();
