@@ -95,6 +95,10 @@ enum What {
         /// the predictor trains, in (0, 1] (1: back to back, the default).
         #[arg(long, default_value_t = 1.0)]
         round_duty: f64,
+        /// `[predictor] round_every_labels` in the three-process runs: a round once this many
+        /// labels came since the last (0: as soon as any came, the default).
+        #[arg(long, default_value_t = 0)]
+        round_every_labels: u64,
     },
     /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
     /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
@@ -484,20 +488,12 @@ fn bench_pipeline(
     json: bool,
     iterations: usize,
     engine: rlhps_shared::config::TrainingEngine,
-    round_interval: f64,
-    round_duty: f64,
+    cadence: pipeline::Cadence,
 ) -> anyhow::Result<()> {
     let exe = std::env::current_exe()?;
     let bin_dir = exe.parent().context("binary folder")?.to_path_buf();
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let r = pipeline::run(
-        &repo,
-        &bin_dir,
-        iterations,
-        engine,
-        round_interval,
-        round_duty,
-    )?;
+    let r = pipeline::run(&repo, &bin_dir, iterations, engine, cadence)?;
     if json {
         println!(
             "{}",
@@ -732,8 +728,18 @@ fn main() -> anyhow::Result<()> {
             engine,
             round_interval,
             round_duty,
+            round_every_labels,
             ..
-        } => bench_pipeline(json, iterations, engine.into(), round_interval, round_duty),
+        } => bench_pipeline(
+            json,
+            iterations,
+            engine.into(),
+            pipeline::Cadence {
+                interval_secs: round_interval,
+                duty: round_duty,
+                every_labels: round_every_labels,
+            },
+        ),
         What::Person {
             json,
             every,

@@ -92,6 +92,17 @@ pub struct PipelineReport {
     pub round_interval_secs: f64,
     /// The predictor's `round_duty` in the three-process runs.
     pub round_duty: f64,
+    /// The predictor's `round_every_labels` in the three-process runs.
+    pub round_every_labels: u64,
+}
+
+/// When the predictor of the three-process runs trains its rounds (`[predictor]`'s
+/// `round_interval_secs`, `round_duty`, `round_every_labels`).
+#[derive(Debug, Clone, Copy)]
+pub struct Cadence {
+    pub interval_secs: f64,
+    pub duty: f64,
+    pub every_labels: u64,
 }
 
 /// Median milliseconds of one rollout's learned rewards, plain forward and candle graph,
@@ -476,9 +487,13 @@ pub fn run(
     bin_dir: &Path,
     iterations: usize,
     engine: rlhps_shared::config::TrainingEngine,
-    round_interval: f64,
-    round_duty: f64,
+    cadence: Cadence,
 ) -> anyhow::Result<PipelineReport> {
+    let Cadence {
+        interval_secs: round_interval,
+        duty: round_duty,
+        every_labels: round_every_labels,
+    } = cadence;
     if !(round_interval >= 0.0 && round_interval.is_finite()) {
         bail!("--round-interval must be a finite number of seconds >= 0, not {round_interval}");
     }
@@ -490,7 +505,7 @@ pub fn run(
         rlhps_shared::config::TrainingEngine::Plain => "plain",
     };
     let predictor = format!(
-        "[predictor]\nengine = \"{engine_name}\"\nround_interval_secs = {round_interval:?}\nround_duty = {round_duty:?}\n"
+        "[predictor]\nengine = \"{engine_name}\"\nround_interval_secs = {round_interval:?}\nround_duty = {round_duty:?}\nround_every_labels = {round_every_labels}\n"
     );
     let tmp: PathBuf =
         std::env::temp_dir().join(format!("rlhps-bench-pipeline-{}", std::process::id()));
@@ -591,5 +606,6 @@ pub fn run(
         predictor_engine: engine,
         round_interval_secs: round_interval,
         round_duty,
+        round_every_labels,
     })
 }

@@ -114,6 +114,7 @@ impl Training {
             normalize_inputs = p.normalize_inputs,
             round_interval_secs = p.round_interval_secs,
             round_duty = p.round_duty,
+            round_every_labels = p.round_every_labels,
             "reward trainer ready"
         );
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x7072_6564);
@@ -162,7 +163,14 @@ impl Training {
             } else {
                 p.min_labels
             };
-            if total < needed || train.is_empty() || untrained == 0 {
+            // After the first round, a round waits for `round_every_labels` new ones (a stop
+            // trains on whatever is left).
+            let new_needed = if last_round.is_none() || stopping {
+                1
+            } else {
+                p.round_every_labels.max(1)
+            };
+            if total < needed || train.is_empty() || untrained < new_needed {
                 if stopping {
                     break;
                 }

@@ -255,17 +255,60 @@ fn a_round_duty_rests_the_predictor_a_multiple_of_each_round_and_every_label_is_
     assert!(rounds.len() >= 3, "rounds: {rounds:?}");
     for w in rounds.windows(2) {
         let ((start, took), (next, _)) = (w[0], w[1]);
-        // secs has two decimals: 0.005 of rounding, ten times over, and 0.01 for the stamps.
-        let least = (took - 0.005) / 0.1 - 0.01;
+        // secs has two decimals (0.005 of rounding, ten times over), and a start is the log's
+        // stamp less secs, so a thread descheduled between the two on a loaded machine reads
+        // late: 0.9 of the wait still tells it from back-to-back rounds (about one round apart).
+        let least = 0.9 * (took - 0.005) / 0.1;
         let gap = (next - start).rem_euclid(86_400.0);
         assert!(
             gap >= least,
-            "a round of {took} s was followed by the next {gap:.3} s after it began (duty 0.1: >= {least:.3}); rounds: {rounds:?}"
+            "a round of {took} s was followed by the next {gap:.3} s after it began (duty 0.1: >= {least:.3}, 0.9 of ten times the round); rounds: {rounds:?}"
         );
     }
     assert!(
         rounds.iter().any(|&(_, took)| took >= 0.05),
         "rounds too short for the duty to show: {rounds:?}"
+    );
+}
+
+#[test]
+fn a_round_cadence_in_labels_trains_once_per_thirty_new_labels_and_a_stop_trains_the_rest() {
+    // 120 labels, 30 up front, the rest trickling in over 300k steps: back to back, the plain
+    // engine would train a round after nearly every new label.
+    let config =
+        Run::config("oracle", 120, 300_000, 0.25) + "engine = \"plain\"\nround_every_labels = 30\n";
+    let run = Run::start_with("round-every-labels", &config);
+    run.wait("the agent done and 100 labels stored", 240, |r| {
+        r.dir.join("agent-done.json").exists() && r.predictor("labels") >= 100
+    });
+    let out = run.deploy(&["stop", run.dir.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let log = run.log("predictor");
+    assert!(log.contains("round_every_labels=30"), "{log}");
+    // The label count of each round, in order.
+    let rounds: Vec<u64> = log
+        .lines()
+        .filter(|l| l.contains("trained a round"))
+        .filter_map(|l| l.split(" labels=").nth(1)?.split(' ').next()?.parse().ok())
+        .collect();
+    assert!(rounds.len() >= 3, "rounds at {rounds:?} labels: {log}");
+    for w in rounds.windows(2) {
+        assert!(
+            w[1] >= w[0] + 30,
+            "a round at {} labels after one at {}: {rounds:?}",
+            w[1],
+            w[0]
+        );
+    }
+    let stored = run.db_counts()["labels"].as_u64().unwrap_or(0);
+    assert_eq!(
+        run.predictor("labels_trained_on"),
+        stored,
+        "every stored label trained on by the round at the stop: {log}"
     );
 }
 

@@ -145,6 +145,12 @@ pub struct PredictorConfig {
     /// `engine = "plain"`, whose round costs a fraction of candle's, a duty of that fraction keeps
     /// about candle's cadence of rounds on that fraction of its CPU.
     pub round_duty: f64,
+    /// A round waits until at least this many labels came since the last one began (the first
+    /// round waits for `min_labels`; a stop trains on whatever is left); 0 or 1: a round as soon
+    /// as any new label came (the default). Unlike the back-to-back default, whose number of
+    /// rounds follows how long a round takes on the machine at hand, this cadence is the same on
+    /// an idle machine and a loaded one.
+    pub round_every_labels: u64,
     /// Tell glibc's allocator to keep the memory candle frees (mmap threshold 32 MiB, trim
     /// threshold 1 GiB) instead of handing it back to the kernel after each step: the same maths,
     /// a candle round about 2.6x faster, so back-to-back rounds come more often (a change of
@@ -179,6 +185,7 @@ impl Default for PredictorConfig {
             normalize_inputs: false,
             round_interval_secs: 0.0,
             round_duty: 1.0,
+            round_every_labels: 0,
             keep_freed_memory: false,
             reward_actions: true,
         }

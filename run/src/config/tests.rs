@@ -79,6 +79,18 @@ fn the_round_duty_parses_round_trips_and_shares_outside_zero_to_one_are_refused(
 }
 
 #[test]
+fn the_round_cadence_in_labels_parses_round_trips_and_is_off_by_default() {
+    assert_eq!(RunConfig::default().predictor.round_every_labels, 0);
+    let c = RunConfig::parse("[predictor]\nround_every_labels = 32\n", "x").unwrap();
+    assert_eq!(c.predictor.round_every_labels, 32);
+    assert_eq!(RunConfig::parse(&c.to_toml(), "round trip").unwrap(), c);
+    let e = RunConfig::parse("[predictor]\nround_every_labels = -3\n", "x")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("round_every_labels"), "{e}");
+}
+
+#[test]
 fn the_round_interval_parses_round_trips_and_bad_values_are_refused() {
     assert_eq!(RunConfig::default().predictor.round_interval_secs, 0.0);
     let c = RunConfig::parse("[predictor]\nround_interval_secs = 4.5\n", "x").unwrap();
