@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The agent's speed over whole runs (issue 18): a Hopper PPO run alone (true reward) against
-# three-process RLHPS runs (the synthetic scaled teacher, the run's default label budget) with the
-# predictor's default engine and with the plain engine spaced `round_interval_secs = 5` apart.
+# three-process runs of the main job (deploy/configs/default.toml: binary answers, 1,400 labels)
+# with its predictor (candle, rounds back to back, `keep_freed_memory`) and with the plain engine
+# training a round per 25 new labels (`round_every_labels = 25`).
 # `bench pipeline` times the first few updates of a run, where one predictor round more or less
 # decides the figure; this times every update of STEPS steps. Conditions alternate for ROUNDS
 # rounds; each line is the agent's steps / s over its run (steps over the span of its
@@ -34,12 +35,16 @@ run_one() { # condition round -> steps/s
   case "$c" in
     ppo) "$BIN/rlhps-agent" train --run "$dir" --env hopper --seed 1 --total-timesteps "$STEPS" \
            >"$WORK/$c-$2.log" 2>&1 ;;
-    candle|spaced)
-      printf '[predictor]\nengine = "%s"\nround_interval_secs = %s\n' \
-        "$([ "$c" = candle ] && echo candle || echo plain)" "$([ "$c" = candle ] && echo 0 || echo 5)" \
-        >"$WORK/$c.toml"
+    candle|cadence)
+      # The main job's config, with the cadence lever's two lines added to its [predictor].
+      if [ "$c" = candle ]; then
+        cp "$ROOT/deploy/configs/default.toml" "$WORK/$c.toml"
+      else
+        awk '{ print } /^\[predictor\]/ { print "engine = \"plain\"\nround_every_labels = 25" }' \
+          "$ROOT/deploy/configs/default.toml" >"$WORK/$c.toml"
+      fi
       RLHPS_BIN_DIR="$BIN" "$ROOT/deploy/rlhps" run --run "$dir" --env hopper --seed 1 \
-        --labeler scaled --steps "$STEPS" --config "$WORK/$c.toml" >"$WORK/$c-$2.log" 2>&1 &
+        --steps "$STEPS" --config "$WORK/$c.toml" >"$WORK/$c-$2.log" 2>&1 &
       local run_pid=$! cpu=0 pid t
       while kill -0 "$run_pid" 2>/dev/null; do
         pid="$(cat "$dir/pids/predictor.pid" 2>/dev/null || true)"
@@ -55,18 +60,18 @@ run_one() { # condition round -> steps/s
 
 declare -A ALL
 for r in $(seq "$ROUNDS"); do
-  for c in ppo candle spaced; do
+  for c in ppo candle cadence; do
     read -r v cpu <<<"$(run_one "$c" "$r")"
     [ -n "$v" ] || exit 1
     echo "round $r  $c  $v steps/s${cpu:+  predictor CPU $cpu s}"
     ALL[$c]="${ALL[$c]:-} $v"
   done
 done
-python3 - "${ALL[ppo]}" "${ALL[candle]}" "${ALL[spaced]}" <<'PY'
+python3 - "${ALL[ppo]}" "${ALL[candle]}" "${ALL[cadence]}" <<'PY'
 import statistics, sys
-ppo, candle, spaced = ([float(x) for x in a.split()] for a in sys.argv[1:])
-print(f"median steps/s: PPO alone {statistics.median(ppo):.0f}, pipeline candle {statistics.median(candle):.0f}, pipeline plain spaced 5 s {statistics.median(spaced):.0f}")
-for name, v in (("candle", candle), ("spaced", spaced)):
+ppo, candle, cadence = ([float(x) for x in a.split()] for a in sys.argv[1:])
+print(f"median steps/s: PPO alone {statistics.median(ppo):.0f}, pipeline (main job) {statistics.median(candle):.0f}, pipeline plain a round per 25 labels {statistics.median(cadence):.0f}")
+for name, v in (("candle", candle), ("cadence", cadence)):
     ratios = [x / p for x, p in zip(v, ppo)]
     print(f"{name}/PPO alone per round: {' '.join(f'{x:.3f}' for x in ratios)}; median {statistics.median(ratios):.3f}")
 PY
