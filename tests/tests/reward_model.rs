@@ -202,16 +202,7 @@ fn a_round_interval_spaces_the_predictors_rounds_and_every_label_is_still_traine
         log.contains("round_interval_secs=1.5"),
         "the predictor should say its round interval: {log}"
     );
-    // The rounds' start times: the log's timestamp of each "trained a round", less its secs.
-    let starts: Vec<f64> = log
-        .lines()
-        .filter(|l| l.contains("trained a round"))
-        .filter_map(|l| {
-            let stamp = chrono_secs(l.split_whitespace().next()?)?;
-            let secs: f64 = l.split("secs=\"").nth(1)?.split('"').next()?.parse().ok()?;
-            Some(stamp - secs)
-        })
-        .collect();
+    let starts: Vec<f64> = round_starts_and_secs(&log).iter().map(|r| r.0).collect();
     assert!(starts.len() >= 3, "rounds: {starts:?}");
     for w in starts.windows(2) {
         // Log stamps are microseconds and secs two decimals: 1.5 s less 0.01 of rounding (and a
@@ -242,16 +233,7 @@ fn a_round_duty_rests_the_predictor_a_multiple_of_each_round_and_every_label_is_
         log.contains("round_duty=0.1"),
         "the predictor should say its duty: {log}"
     );
-    // Each round's start (the log's stamp less its secs) and length.
-    let rounds: Vec<(f64, f64)> = log
-        .lines()
-        .filter(|l| l.contains("trained a round"))
-        .filter_map(|l| {
-            let stamp = chrono_secs(l.split_whitespace().next()?)?;
-            let secs: f64 = l.split("secs=\"").nth(1)?.split('"').next()?.parse().ok()?;
-            Some((stamp - secs, secs))
-        })
-        .collect();
+    let rounds = round_starts_and_secs(&log);
     assert!(rounds.len() >= 3, "rounds: {rounds:?}");
     for w in rounds.windows(2) {
         let ((start, took), (next, _)) = (w[0], w[1]);
@@ -426,6 +408,19 @@ fn the_first_round_pretrains_on_the_up_front_labels_then_rounds_go_back_to_their
         !after.is_empty() && after.iter().all(|&(_, epochs)| epochs == 2),
         "the restarted predictor's rounds: {after:?}\n{log}"
     );
+}
+
+/// Each "trained a round" line of a predictor log: the round's start (the line's stamp less its
+/// secs, in seconds of the day) and its secs.
+fn round_starts_and_secs(log: &str) -> Vec<(f64, f64)> {
+    log.lines()
+        .filter(|l| l.contains("trained a round"))
+        .filter_map(|l| {
+            let stamp = chrono_secs(l.split_whitespace().next()?)?;
+            let secs: f64 = l.split("secs=\"").nth(1)?.split('"').next()?.parse().ok()?;
+            Some((stamp - secs, secs))
+        })
+        .collect()
 }
 
 /// Seconds since midnight of a tracing timestamp such as `2026-12-21T18:39:17.775238Z`.
