@@ -99,6 +99,10 @@ enum What {
         /// labels came since the last (0: as soon as any came, the default).
         #[arg(long, default_value_t = 0)]
         round_every_labels: u64,
+        /// `[predictor] keep_freed_memory = true` in the three-process runs: candle's allocator
+        /// keeps what it frees, as the main job's default config sets on Hopper.
+        #[arg(long)]
+        keep_freed_memory: bool,
     },
     /// What a whole paced run costs a person: a real `--labeler human` run and a scripted person
     /// answering every `--every` seconds until the agent finishes; writes the timeline, its plot
@@ -729,6 +733,7 @@ fn main() -> anyhow::Result<()> {
             round_interval,
             round_duty,
             round_every_labels,
+            keep_freed_memory,
             ..
         } => bench_pipeline(
             json,
@@ -738,6 +743,7 @@ fn main() -> anyhow::Result<()> {
                 interval_secs: round_interval,
                 duty: round_duty,
                 every_labels: round_every_labels,
+                keep_freed_memory,
             },
         ),
         What::Person {

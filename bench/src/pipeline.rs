@@ -94,15 +94,19 @@ pub struct PipelineReport {
     pub round_duty: f64,
     /// The predictor's `round_every_labels` in the three-process runs.
     pub round_every_labels: u64,
+    /// The predictor's `keep_freed_memory` in the three-process runs (the main job's default).
+    pub keep_freed_memory: bool,
 }
 
 /// When the predictor of the three-process runs trains its rounds (`[predictor]`'s
-/// `round_interval_secs`, `round_duty`, `round_every_labels`).
+/// `round_interval_secs`, `round_duty`, `round_every_labels`) and whether candle's allocator keeps
+/// what it frees (`keep_freed_memory`, which makes each round faster, so more of them).
 #[derive(Debug, Clone, Copy)]
 pub struct Cadence {
     pub interval_secs: f64,
     pub duty: f64,
     pub every_labels: u64,
+    pub keep_freed_memory: bool,
 }
 
 /// Median milliseconds of one rollout's learned rewards, plain forward and candle graph,
@@ -493,6 +497,7 @@ pub fn run(
         interval_secs: round_interval,
         duty: round_duty,
         every_labels: round_every_labels,
+        keep_freed_memory,
     } = cadence;
     if !(round_interval >= 0.0 && round_interval.is_finite()) {
         bail!("--round-interval must be a finite number of seconds >= 0, not {round_interval}");
@@ -505,7 +510,7 @@ pub fn run(
         rlhps_shared::config::TrainingEngine::Plain => "plain",
     };
     let predictor = format!(
-        "[predictor]\nengine = \"{engine_name}\"\nround_interval_secs = {round_interval:?}\nround_duty = {round_duty:?}\nround_every_labels = {round_every_labels}\n"
+        "[predictor]\nengine = \"{engine_name}\"\nround_interval_secs = {round_interval:?}\nround_duty = {round_duty:?}\nround_every_labels = {round_every_labels}\nkeep_freed_memory = {keep_freed_memory}\n"
     );
     let tmp: PathBuf =
         std::env::temp_dir().join(format!("rlhps-bench-pipeline-{}", std::process::id()));
@@ -607,5 +612,6 @@ pub fn run(
         round_interval_secs: round_interval,
         round_duty,
         round_every_labels,
+        keep_freed_memory,
     })
 }
