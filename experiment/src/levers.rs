@@ -3,8 +3,9 @@
 //! condition, robot, seed and step budget in its baseline grid, and both against PPO with the true
 //! reward.
 //!
-//! - **baseline**: the `paper` grid, unless another grid that is not a lever is strictly nearer:
-//!   its runs of the lever's robots, conditions, seeds and steps differ from the lever's runs in
+//! - **baseline**, chosen per robot (a lever grid on the main job's settings has parity's runs as
+//!   Hopper's control and a linear reward model's as Walker2d's): the `paper` grid, unless another
+//!   grid that is not a lever is strictly nearer: its runs of the robot's conditions, seeds and steps differ from the lever's runs in
 //!   fewer settings (the summaries' configs, resolved with the built-in defaults; counted on the
 //!   matched run that differs most, so a grid equal on one robot and far on another does not stand
 //!   in; a grid of the lever's very settings is a replicate, not a baseline; ties: more matched
@@ -118,17 +119,45 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
         return None;
     }
     let conditions: BTreeSet<&str> = runs.iter().map(|s| s.condition.as_str()).collect();
-    let base_grid = baseline_grid(grid, runs, all)?;
+    // Each robot's own baseline: a lever grid may span robots whose nearest control differs (the
+    // main job's settings are parity's on Hopper, a linear reward model's on Walker2d).
+    let robots: BTreeSet<&str> = runs.iter().map(|s| s.robot.as_str()).collect();
+    let bases: BTreeMap<String, &str> = robots
+        .into_iter()
+        .filter_map(|robot| {
+            let mine: Vec<&Summary> = runs.iter().copied().filter(|s| s.robot == robot).collect();
+            Some((robot.to_string(), baseline_grid(grid, &mine, all)?))
+        })
+        .collect();
+    let distinct: BTreeSet<&str> = bases.values().copied().collect();
     let mut md = String::new();
+    let base_name = match distinct.iter().next() {
+        Some(only) if distinct.len() == 1 => {
+            let _ = writeln!(
+                md,
+                "### The lever against its baseline, grid `{only}` (grid `{grid}`)\n"
+            );
+            format!("grid `{only}`")
+        }
+        Some(_) => {
+            let each: Vec<String> = bases
+                .iter()
+                .map(|(robot, g)| format!("{} `{g}`", crate::cells::robot_title(robot)))
+                .collect();
+            let _ = writeln!(
+                md,
+                "### The lever against each robot's baseline (grid `{grid}`)\n\nBaselines: {}.\n",
+                each.join(", ")
+            );
+            "each robot's baseline grid".to_string()
+        }
+        None => return None,
+    };
     let _ = writeln!(
         md,
-        "### The lever against its baseline, grid `{base_grid}` (grid `{grid}`)\n"
-    );
-    let _ = writeln!(
-        md,
-        "Each condition with the lever against the same condition, robot, seed and step budget in grid \
-         `{base_grid}` (the `{BASELINE_GRID}` grid unless a grid that is not a lever runs settings nearer the \
-         lever's: fewer differ on the run that differs most). Ratio to PPO: final return over the IQM of the `{base_grid}` grid's PPO runs on the robot \
+        "Each condition with the lever against the same condition, robot, seed and step budget in {base_name} \
+         (the `{BASELINE_GRID}` grid unless a grid that is not a lever runs settings nearer the \
+         lever's on that robot: fewer differ on the run that differs most). Ratio to PPO: final return over the IQM of the baseline grid's PPO runs on the robot \
          (the `{BASELINE_GRID}` grid's where it has none); pooled: IQM of the ratios over robots and seeds, 95 % \
          bootstrap CI stratified by robot; the default's ratio over the lever's seeds only. P(lever > \
          default): probability of improvement averaged over robots, 95 % CI.\n"
@@ -141,7 +170,7 @@ pub fn section(grid: &str, runs: &[&Summary], all: &[Summary]) -> Option<String>
     let mut per_robot = String::new();
     let mut any = false;
     for condition in &conditions {
-        let cells = cells(runs, all, condition, base_grid);
+        let cells = cells(runs, all, condition, &bases);
         if cells.is_empty() {
             continue;
         }
@@ -209,13 +238,13 @@ fn returns(v: &[f64]) -> String {
         .join(", ")
 }
 
-/// robot -> the lever's runs of `condition`, the baseline's on the same seeds and steps, PPO's
-/// IQM; robots without a baseline run or PPO are left out.
+/// robot -> the lever's runs of `condition`, the baseline's (`bases`: each robot's baseline grid)
+/// on the same seeds and steps, PPO's IQM; robots without a baseline run or PPO are left out.
 fn cells(
     runs: &[&Summary],
     all: &[Summary],
     condition: &str,
-    base_grid: &str,
+    bases: &BTreeMap<String, &str>,
 ) -> BTreeMap<String, Cell> {
     let mut out = BTreeMap::new();
     let robots: BTreeSet<&str> = runs
@@ -224,6 +253,9 @@ fn cells(
         .map(|s| s.robot.as_str())
         .collect();
     for robot in robots {
+        let Some(&base_grid) = bases.get(robot) else {
+            continue;
+        };
         let ppo_of = |g: &str| -> Vec<f64> {
             all.iter()
                 .filter(|s| s.grid == g && s.robot == robot && s.condition == "ppo")
@@ -462,5 +494,86 @@ mod tests {
         // Without that PPO, the paper grid's.
         all.retain(|s| !(s.grid == on && s.condition == "ppo"));
         assert!(md(&all).contains("| 50, 50, 50 | 80 |"), "{}", md(&all));
+    }
+    /// A lever grid over robots whose controls live in different grids: each robot is measured
+    /// against its own nearest grid, and the header names each robot's.
+    #[test]
+    fn each_robot_is_measured_against_its_own_nearest_baseline() {
+        let (default_lever, on) = DEFAULT_LEVERS[0];
+        let config = |linear: bool, plain: bool| {
+            let activation = if linear { "identity" } else { "leaky-relu" };
+            let engine = if plain { "plain" } else { "candle" };
+            format!("[predictor]\nactivation = \"{activation}\"\nengine = \"{engine}\"\n")
+        };
+        let with = |grid: &str, robot: &str, condition: &str, seed: u64, r: f64, c: &str| {
+            let mut s = run(grid, robot, condition, seed, r);
+            s.config = c.to_string();
+            s
+        };
+        let mut all = Vec::new();
+        for seed in 1..=2 {
+            for robot in ["hopper", "walker2d"] {
+                all.push(with(on, robot, "ppo", seed, 1000.0, &config(false, false)));
+                all.push(with(
+                    on,
+                    robot,
+                    "rlhp-1400",
+                    seed,
+                    400.0,
+                    &config(false, false),
+                ));
+                all.push(with(
+                    default_lever,
+                    robot,
+                    "rlhp-1400",
+                    seed,
+                    600.0,
+                    &config(true, false),
+                ));
+            }
+            // The lever: the plain engine on the MLP for Hopper, on the linear model for Walker2d
+            // (each robot's main-job settings).
+            all.push(with(
+                "lever-c",
+                "hopper",
+                "rlhp-1400",
+                seed,
+                500.0,
+                &config(false, true),
+            ));
+            all.push(with(
+                "lever-c",
+                "walker2d",
+                "rlhp-1400",
+                seed,
+                500.0,
+                &config(true, true),
+            ));
+        }
+        let lever_runs: Vec<&Summary> = all.iter().filter(|s| s.grid == "lever-c").collect();
+        let md = section("lever-c", &lever_runs, &all).unwrap();
+        assert!(
+            md.contains("against each robot's baseline (grid `lever-c`)"),
+            "{md}"
+        );
+        assert!(
+            md.contains(&format!(
+                "Baselines: Hopper `{on}`, Walker2d `{default_lever}`."
+            )),
+            "{md}"
+        );
+        // Hopper against parity's 400s (wins), Walker2d against the linear model's 600s (loses),
+        // both over the PPO of the grid the default lever was measured on.
+        assert!(
+            md.contains("| rlhp-1400 | Hopper | 500, 500 | 400, 400 | 1000 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| rlhp-1400 | Walker2d | 500, 500 | 600, 600 | 1000 |"),
+            "{md}"
+        );
+        // P averaged over the two robots: 1 on Hopper, 0 on Walker2d.
+        assert!(md.contains("| rlhp-1400 | 2 (4) | 0.50 ["), "{md}");
+        assert!(md.contains("| 0.50 [0.50, 0.50] |"), "{md}");
     }
 }
