@@ -691,11 +691,11 @@ mod tests {
         assert_eq!(RunSpec::from_name("hopper__ppo__1"), None);
     }
 
-    /// `deploy/rlhps run` with no --config runs `deploy/configs/default.toml`; the parity grid's
-    /// binary-answer runs are the measurement of exactly that config on each robot (Swimmer's and
-    /// Walker2d's: `lever-linear-reward`'s, the parity settings with a linear reward model; Ant's:
-    /// `lever-action-squares`', a linear one that also reads the actions' squares), and the paper
-    /// preset is the built-in default every other grid starts from.
+    /// `deploy/rlhps run` with no --config runs `deploy/configs/default.toml`;
+    /// `lever-predictor-cadence`'s binary-answer runs are the measurement of exactly that config on
+    /// each robot (the parity settings, Swimmer's, Walker2d's and Ant's linear reward models, the
+    /// plain predictor a round per 25 labels), and the paper preset is the built-in default every
+    /// other grid starts from.
     #[test]
     fn the_main_jobs_config_is_what_the_parity_grid_measured() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
@@ -705,8 +705,9 @@ mod tests {
         };
         // Swimmer's and Walker2d's linear reward model, and Ant's with the actions' squares, were
         // measured after the parity grid, on its settings.
-        let (parity, linear) = (grid("parity"), grid("lever-linear-reward"));
-        let squares = grid("lever-action-squares");
+        // Since session 21 the predictor's cadence (plain engine, a round per 25 labels) on every
+        // robot: `lever-predictor-cadence` ran exactly the main job's config.
+        let cadence = grid("lever-predictor-cadence");
         let main_job = root.join("deploy/configs/default.toml");
         let paper = RunConfig::load(&root.join("deploy/configs/paper.toml")).unwrap();
         assert_eq!(
@@ -720,11 +721,7 @@ mod tests {
                 condition: "rlhp-1400".into(),
                 seed: 1,
             };
-            let measured = match robot {
-                Robot::Swimmer | Robot::Walker2d => &linear,
-                Robot::Ant => &squares,
-                _ => &parity,
-            };
+            let measured = &cadence;
             assert!(measured.runs.contains(&spec), "{}", spec.name());
             let mut job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
             // What `rlhps-agent init` sets for every pipeline run.
