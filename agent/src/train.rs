@@ -106,6 +106,12 @@ fn init_run(a: &InitArgs) -> anyhow::Result<()> {
         None => RunConfig::default(),
     };
     c.agent.reward = RewardSource::Learned;
+    if let Some(w) = &c.agent.reward_weights {
+        bail!(
+            "agent.reward_weights ({}) trains the agent alone on a frozen reward: run `rlhps-agent train --config <file>`, not the three-process `deploy/rlhps run`, or remove it",
+            w.display()
+        );
+    }
     apply_overrides(&mut c, a.env, a.seed, a.total_timesteps);
     if let Some(l) = a.labels {
         c.labeler.total_labels = l;
@@ -173,6 +179,11 @@ pub struct TrainArgs {
     /// Reward the learner trains on, overriding the config (default: the config's, "true").
     #[arg(long, value_enum)]
     pub reward: Option<RewardArg>,
+    /// Train alone on a frozen learned reward: a saved ensemble (a run folder's
+    /// reward_ensemble.safetensors, its net as the config's [predictor] describes), no predictor
+    /// or labeler; implies --reward learned (the config's `agent.reward_weights`).
+    #[arg(long)]
+    pub reward_weights: Option<PathBuf>,
     /// Stop after this many iterations of this invocation (tests and benchmarks).
     #[arg(long, hide = true)]
     pub max_iterations: Option<u64>,
@@ -315,6 +326,20 @@ fn resolve_config(args: &TrainArgs, run: &Path) -> anyhow::Result<RunConfig> {
         Some(RewardArg::Learned) => config.agent.reward = RewardSource::Learned,
         None => {}
     }
+    if let Some(w) = &args.reward_weights {
+        if args.resume {
+            bail!("--resume keeps the run's own frozen reward: drop --reward-weights");
+        }
+        config.agent.reward_weights = Some(w.clone());
+        if args.reward.is_none() {
+            config.agent.reward = RewardSource::Learned;
+        }
+    }
+    // The run folder's config must not depend on where a process starts (resume elsewhere).
+    if let Some(w) = config.agent.reward_weights.as_mut() {
+        *w = std::path::absolute(&*w)
+            .with_context(|| format!("resolving agent.reward_weights {}", w.display()))?;
+    }
     config.validate()?;
     Ok(config)
 }
@@ -367,7 +392,23 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     }
     std::fs::write(run.join(rlhps_shared::dir::CONFIG), config.to_toml())
         .with_context(|| format!("writing {}/config.toml", run.display()))?;
-    let learned = config.agent.reward == RewardSource::Learned;
+    // A frozen learned reward: the saved ensemble, loaded once; the agent runs alone.
+    let frozen = match &config.agent.reward_weights {
+        Some(path) if config.agent.reward == RewardSource::Learned => {
+            let spec = rlhps_shared::reward_net::RewardNetSpec::of_run(&config);
+            let w = rlhps_shared::reward_net::saved::load_frozen(path, &spec)?;
+            trainer.ensemble = Some(
+                rlhps_shared::reward_net::RewardEnsemble::from_flat(spec, &w.flat)
+                    .with_context(|| format!("agent.reward_weights {}", path.display()))?,
+            );
+            trainer.ensemble_version = w.version;
+            info!(reward_weights = %path.display(), version = w.version,
+                  labels_trained_on = w.labels_trained_on, "training on a frozen learned reward, no predictor");
+            true
+        }
+        _ => false,
+    };
+    let learned = config.agent.reward == RewardSource::Learned && !frozen;
     if learned && std::env::var(BENCH_TRUE_REWARD_ENV).is_ok_and(|v| v == "1") {
         tracing::warn!(
             "{BENCH_TRUE_REWARD_ENV}=1: a benchmark's control, PPO trains on the true reward"
@@ -483,6 +524,10 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
         ran += 1;
         let sps = (trainer.global_step - start_step) as f64 / start.elapsed().as_secs_f64();
         log_iteration(&mut metrics, &report, sps, &trainer)?;
+        if frozen {
+            metrics.record("reward/weights_version", trainer.ensemble_version as f64);
+            metrics.dump(trainer.global_step)?;
+        }
         if let Some(p) = &pipeline {
             metrics.record("reward/weights_version", trainer.ensemble_version as f64);
             metrics.record("reward/segments_published", p.published as f64);

@@ -115,6 +115,9 @@ pub struct Grid {
 pub enum Condition {
     /// PPO with the environment's true reward, the agent alone.
     Ppo,
+    /// PPO on a frozen learned reward, the agent alone: the saved ensemble the run config's
+    /// `agent.reward_weights` names (set in the grid's `[config]` or `[robot_config.<robot>]`).
+    Frozen,
     /// The three-process pipeline with a labeler kind and a label budget.
     Pipeline {
         /// `oracle` (RLHP), `scaled` (RLHPS) or `estimator` (RLHPS with Demo).
@@ -135,12 +138,15 @@ impl Condition {
     pub fn parse(name: &str) -> anyhow::Result<Condition> {
         let bad = || {
             anyhow::anyhow!(
-                "unknown condition '{name}': use ppo, rlhp-<labels>, rlhps-<labels> or demo<percent>-<labels> (e.g. demo30-1400), optionally followed by -<teacher> with teacher one of {} (noisy-slider not after rlhp)",
+                "unknown condition '{name}': use ppo, frozen, rlhp-<labels>, rlhps-<labels> or demo<percent>-<labels> (e.g. demo30-1400), optionally followed by -<teacher> with teacher one of {} (noisy-slider not after rlhp)",
                 TEACHER_PRESETS.join(", ")
             )
         };
         if name == "ppo" {
             return Ok(Condition::Ppo);
+        }
+        if name == "frozen" {
+            return Ok(Condition::Frozen);
         }
         let (head, rest) = name.split_once('-').ok_or_else(bad)?;
         let (labels, teacher) = match rest.split_once('-') {
@@ -198,11 +204,17 @@ impl Condition {
         }
     }
 
+    /// Whether the agent runs alone (no labeler, no predictor): PPO and a frozen reward.
+    pub fn agent_alone(&self) -> bool {
+        matches!(self, Condition::Ppo | Condition::Frozen)
+    }
+
     /// The run-config fields this condition sets (merged over the grid's `[config]`).
     pub fn config_fields(&self) -> toml::Table {
         let mut t = toml::Table::new();
         match self {
             Condition::Ppo => set(&mut t, &["agent", "reward"], "true".into()),
+            Condition::Frozen => set(&mut t, &["agent", "reward"], "learned".into()),
             Condition::Pipeline {
                 kind,
                 predict_share,
@@ -241,6 +253,16 @@ fn set(t: &mut toml::Table, path: &[&str], value: toml::Value) {
         cur = entry.as_table_mut().expect("just made a table");
     }
     cur.insert((*last).to_string(), value);
+}
+
+/// A relative `agent.reward_weights` of a grid file, taken from `root` (the runs start elsewhere).
+fn absolute_weights(t: &mut toml::Table, root: &Path) {
+    if let Some(toml::Value::String(w)) =
+        t.get_mut("agent").and_then(|a| a.get_mut("reward_weights"))
+        && Path::new(w.as_str()).is_relative()
+    {
+        *w = root.join(w.as_str()).display().to_string();
+    }
 }
 
 /// Merges `over` into `base`, table by table (values of `over` win).
@@ -391,6 +413,10 @@ impl Grid {
         } else {
             root.join(file.folder)
         };
+        let (mut config, mut robot_config) = (file.config, file.robot_config);
+        for t in std::iter::once(&mut config).chain(robot_config.values_mut()) {
+            absolute_weights(t, root);
+        }
         let grid = Grid {
             results: root.join("results"),
             name,
@@ -398,8 +424,8 @@ impl Grid {
             steps: file.steps,
             runs: runs.into_iter().map(|(_, _, _, s)| s).collect(),
             stall_minutes: file.stall_minutes.unwrap_or(DEFAULT_STALL_MINUTES).max(1),
-            config: file.config,
-            robot_config: file.robot_config,
+            config,
+            robot_config,
         };
         grid.check_configs()
             .with_context(|| format!("grid {}", path.display()))?;
@@ -423,6 +449,16 @@ impl Grid {
             set(&mut t, &["labeler", "kind"], kind.name().into());
             let labels = i64::try_from(labels).context("the label budget is too large")?;
             set(&mut t, &["labeler", "total_labels"], labels.into());
+        }
+        if spec.parsed() == Condition::Frozen
+            && t.get("agent")
+                .and_then(|a| a.get("reward_weights"))
+                .is_none()
+        {
+            bail!(
+                "{}: condition frozen trains on a saved reward: set agent.reward_weights in the grid's [config] or [robot_config.<robot>] to a reward_ensemble.safetensors",
+                spec.name()
+            );
         }
         let text = toml::to_string(&t).context("the run config as TOML")?;
         Ok(RunConfig::parse(
@@ -477,317 +513,18 @@ impl Grid {
         if let Some(r) = self.robot_config.get(&spec.robot) {
             merge(&mut t, r);
         }
-        merge(&mut t, &spec.parsed().config_fields());
+        let condition = spec.parsed();
+        merge(&mut t, &condition.config_fields());
+        // The grid's frozen reward is its frozen runs' only: PPO beside them trains on the true
+        // reward with the same settings otherwise.
+        if condition != Condition::Frozen
+            && let Some(toml::Value::Table(agent)) = t.get_mut("agent")
+        {
+            agent.remove("reward_weights");
+        }
         t
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn parses_the_papers_conditions() {
-        assert_eq!(Condition::parse("ppo").unwrap(), Condition::Ppo);
-        assert_eq!(
-            Condition::parse("rlhp-700").unwrap(),
-            Condition::Pipeline {
-                kind: LabelerKind::Oracle,
-                labels: 700,
-                predict_share: None,
-                teacher: None
-            }
-        );
-        assert_eq!(
-            Condition::parse("rlhps-1400").unwrap(),
-            Condition::Pipeline {
-                kind: LabelerKind::Scaled,
-                labels: 1400,
-                predict_share: None,
-                teacher: None
-            }
-        );
-        assert_eq!(
-            Condition::parse("demo30-1400").unwrap(),
-            Condition::Pipeline {
-                kind: LabelerKind::Estimator,
-                labels: 1400,
-                predict_share: Some(0.3),
-                teacher: None
-            }
-        );
-        for bad in [
-            "rlhp",
-            "rlhp-0",
-            "rlhpx-700",
-            "demo-1400",
-            "demo100-1400",
-            "ppo-1",
-        ] {
-            assert!(Condition::parse(bad).is_err(), "{bad}");
-        }
-    }
-
-    #[test]
-    fn demo_conditions_pass_the_estimator_through_the_config() {
-        let t = Condition::parse("demo50-1400").unwrap().config_fields();
-        let text = toml::to_string(&t).unwrap();
-        let back: toml::Table = toml::from_str(&text).unwrap();
-        assert_eq!(back["labeler"]["kind"].as_str(), Some("estimator"));
-        assert_eq!(
-            back["labeler"]["estimator"]["base"].as_str(),
-            Some("scaled")
-        );
-        assert_eq!(
-            back["labeler"]["estimator"]["predict_share"].as_float(),
-            Some(0.5)
-        );
-    }
-
-    #[test]
-    fn a_condition_can_name_a_teacher_preset() {
-        for preset in TEACHER_PRESETS {
-            let c = Condition::parse(&format!("rlhps-1400-{preset}")).unwrap();
-            assert_eq!(
-                c,
-                Condition::Pipeline {
-                    kind: LabelerKind::Scaled,
-                    labels: 1400,
-                    predict_share: None,
-                    teacher: Some(preset)
-                }
-            );
-            let text = toml::to_string(&c.config_fields()).unwrap();
-            let back: toml::Table = toml::from_str(&text).unwrap();
-            assert_eq!(back["labeler"]["teacher"]["preset"].as_str(), Some(preset));
-        }
-        assert_eq!(
-            Condition::parse("rlhp-700-mistake").unwrap(),
-            Condition::Pipeline {
-                kind: LabelerKind::Oracle,
-                labels: 700,
-                predict_share: None,
-                teacher: Some("mistake")
-            }
-        );
-        let demo = Condition::parse("demo30-1400-myopic")
-            .unwrap()
-            .config_fields();
-        assert_eq!(
-            demo["labeler"]["teacher"]["preset"].as_str(),
-            Some("myopic")
-        );
-        assert_eq!(demo["labeler"]["kind"].as_str(), Some("estimator"));
-        // Without a teacher nothing is set for rlhp and rlhps (today's configs).
-        assert!(
-            Condition::parse("rlhps-1400")
-                .unwrap()
-                .config_fields()
-                .is_empty()
-        );
-        for bad in [
-            "rlhp-1400-noisy-slider",
-            "rlhps-1400-sloppy",
-            "rlhps-1400-",
-            "ppo-stoc",
-            "rlhps-stoc",
-        ] {
-            let e = Condition::parse(bad).unwrap_err().to_string();
-            assert!(e.contains("noisy-slider"), "{bad}: {e}");
-        }
-        // A run folder name keeps the whole condition.
-        let s = RunSpec::from_name("hopper__rlhps-1400-noisy-slider__s2").unwrap();
-        assert_eq!(s.condition, "rlhps-1400-noisy-slider");
-        assert!(matches!(
-            s.parsed(),
-            Condition::Pipeline {
-                teacher: Some("noisy-slider"),
-                ..
-            }
-        ));
-    }
-
-    #[test]
-    fn a_committed_summary_stands_for_a_run_whose_folder_is_gone() {
-        let root = std::env::temp_dir().join(format!("rlhps-grid-kept-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
-        std::fs::create_dir_all(root.join("results/g")).unwrap();
-        let file = root.join("g.toml");
-        std::fs::write(
-            &file,
-            "name = \"g\"\nfolder = \"runs/g\"\nsteps = 4096\nrobots = [\"hopper\"]\nconditions = [\"ppo\"]\nseeds = [1, 2]\n",
-        )
-        .unwrap();
-        let g = Grid::load(&file, &root).unwrap();
-        std::fs::write(root.join("results/g/hopper__ppo__s1.json"), "{}").unwrap();
-        assert!(g.kept_summary(&g.runs[0]).is_some());
-        assert!(g.kept_summary(&g.runs[1]).is_none(), "no summary: run it");
-        // A run folder here decides by itself (it may be a newer attempt).
-        std::fs::create_dir_all(g.run_dir(&g.runs[0])).unwrap();
-        assert!(g.kept_summary(&g.runs[0]).is_none());
-        let _ = std::fs::remove_dir_all(&root);
-    }
-
-    #[test]
-    fn a_robots_config_applies_to_its_runs_only_and_is_checked() {
-        let root = std::env::temp_dir().join(format!("rlhps-grid-robot-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
-        std::fs::create_dir_all(&root).unwrap();
-        let file = root.join("g.toml");
-        let head = "name = \"g\"\nfolder = \"runs/g\"\nsteps = 4096\nrobots = [\"hopper\", \"ant\"]\nconditions = [\"ppo\", \"rlhp-700\"]\nseeds = [1]\n[config]\nagent.ppo.ent_coef = 0.01\nagent.ppo.init_logstd = -0.5\n";
-        std::fs::write(
-            &file,
-            format!("{head}[robot_config.ant]\nagent.ppo.init_logstd = -1.0\nagent.reward = \"learned\"\n"),
-        )
-        .unwrap();
-        let g = Grid::load(&file, &root).unwrap();
-        let spec = |name: &str| RunSpec::from_name(name).unwrap();
-        let ant_ppo = g.resolved_config(&spec("ant__ppo__s1")).unwrap();
-        assert_eq!(
-            ant_ppo.agent.ppo.init_logstd, -1.0,
-            "the robot's over the grid's"
-        );
-        assert_eq!(ant_ppo.agent.ppo.ent_coef, 0.01, "the grid's still there");
-        assert_eq!(
-            ant_ppo.agent.reward,
-            rlhps_run::config::RewardSource::True,
-            "the condition's over the robot's"
-        );
-        let ant_rlhp = g.resolved_config(&spec("ant__rlhp-700__s1")).unwrap();
-        assert_eq!(ant_rlhp.agent.ppo.init_logstd, -1.0);
-        for name in ["hopper__ppo__s1", "hopper__rlhp-700__s1"] {
-            let c = g.resolved_config(&spec(name)).unwrap();
-            assert_eq!(
-                c.agent.ppo.init_logstd, -0.5,
-                "{name}: another robot's is not applied"
-            );
-            assert_eq!(c.agent.ppo.ent_coef, 0.01);
-        }
-        std::fs::write(&file, format!("{head}[robot_config.antt]\nseed = 2\n")).unwrap();
-        let err = format!("{:#}", Grid::load(&file, &root).unwrap_err());
-        assert!(err.contains("[robot_config.antt] names no robot"), "{err}");
-        assert!(err.contains("ant"), "{err}");
-        std::fs::write(
-            &file,
-            format!("{head}[robot_config.ant]\nagent.ppo.init_logstd = \"gentle\"\n"),
-        )
-        .unwrap();
-        let err = format!("{:#}", Grid::load(&file, &root).unwrap_err());
-        assert!(err.contains("on ant"), "{err}");
-        assert!(err.contains("init_logstd"), "{err}");
-        let _ = std::fs::remove_dir_all(&root);
-    }
-
-    #[test]
-    fn names_round_trip() {
-        let s = RunSpec {
-            robot: "hopper".into(),
-            condition: "rlhps-1400".into(),
-            seed: 3,
-        };
-        assert_eq!(s.name(), "hopper__rlhps-1400__s3");
-        assert_eq!(RunSpec::from_name(&s.name()), Some(s));
-        assert_eq!(RunSpec::from_name("hopper__ppo"), None);
-        assert_eq!(RunSpec::from_name("hopper__ppo__1"), None);
-    }
-
-    /// `deploy/rlhps run` with no --config runs `deploy/configs/default.toml`;
-    /// `lever-predictor-cadence`'s binary-answer runs are the measurement of exactly that config on
-    /// each robot (the parity settings, Swimmer's, Walker2d's and Ant's linear reward models, the
-    /// plain predictor a round per 25 labels), and the paper preset is the built-in default every
-    /// other grid starts from.
-    #[test]
-    fn the_main_jobs_config_is_what_the_parity_grid_measured() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        let grid = |name: &str| {
-            let file = format!("deploy/experiments/{name}.toml");
-            Grid::load(&root.join(file), &root).unwrap()
-        };
-        // Swimmer's and Walker2d's linear reward model, and Ant's with the actions' squares, were
-        // measured after the parity grid, on its settings.
-        // Since session 21 the predictor's cadence (plain engine, a round per 25 labels) on every
-        // robot: `lever-predictor-cadence` ran exactly the main job's config.
-        let cadence = grid("lever-predictor-cadence");
-        let main_job = root.join("deploy/configs/default.toml");
-        let paper = RunConfig::load(&root.join("deploy/configs/paper.toml")).unwrap();
-        assert_eq!(
-            paper,
-            RunConfig::default(),
-            "the paper preset is the built-in default"
-        );
-        for robot in Robot::ALL {
-            let spec = RunSpec {
-                robot: robot.name().into(),
-                condition: "rlhp-1400".into(),
-                seed: 1,
-            };
-            let measured = &cadence;
-            assert!(measured.runs.contains(&spec), "{}", spec.name());
-            let mut job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
-            // What `rlhps-agent init` sets for every pipeline run.
-            job.agent.reward = rlhps_run::config::RewardSource::Learned;
-            assert_eq!(
-                job,
-                measured.resolved_config(&spec).unwrap(),
-                "{}",
-                robot.name()
-            );
-            assert_eq!(job.labeler.kind, LabelerKind::Oracle);
-        }
-        let hopper = RunConfig::load_for(&main_job, Some(Robot::Hopper)).unwrap();
-        assert!(hopper.predictor.keep_freed_memory && hopper.agent.ppo == paper.agent.ppo);
-        let swimmer = RunConfig::load_for(&main_job, Some(Robot::Swimmer)).unwrap();
-        assert_eq!(swimmer.agent.ppo.ent_coef, 0.01);
-        assert!(!swimmer.predictor.keep_freed_memory);
-        let ant = RunConfig::load_for(&main_job, Some(Robot::Ant)).unwrap();
-        assert_eq!(ant.agent.ppo.init_logstd, -1.0);
-        assert!(ant.predictor.action_squares && !hopper.predictor.action_squares);
-        // A linear reward model on Swimmer, Walker2d and Ant; rl-teacher's MLP elsewhere.
-        for robot in Robot::ALL {
-            let job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
-            let linear = matches!(robot, Robot::Swimmer | Robot::Walker2d | Robot::Ant);
-            let want = match linear {
-                true => rlhps_run::config::RewardActivation::Identity,
-                false => rlhps_run::config::RewardActivation::LeakyRelu,
-            };
-            assert_eq!(job.predictor.activation, want, "{}", robot.name());
-        }
-    }
-
-    #[test]
-    fn the_shipped_grids_load() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        let paper = Grid::load(&root.join("deploy/experiments/paper.toml"), &root).unwrap();
-        assert_eq!(paper.name, "paper");
-        assert_eq!(paper.steps, 1_000_000);
-        // 5 robots x 7 conditions x 3 seeds + 2 robots x 4 label conditions x 2 more seeds +
-        // Swimmer's 3 conditions x 5 more seeds.
-        assert_eq!(paper.runs.len(), 5 * 7 * 3 + 2 * 4 * 2 + 3 * 5);
-        assert_eq!(paper.runs[0].seed, 1);
-        assert_eq!(paper.runs.last().unwrap().seed, 8);
-        assert!(paper.folder.ends_with("runs/paper"));
-        let smoke = Grid::load(&root.join("deploy/experiments/smoke.toml"), &root).unwrap();
-        assert!(smoke.runs.len() >= 2);
-        let teachers = Grid::load(&root.join("deploy/experiments/teachers.toml"), &root).unwrap();
-        // 2 robots x 3 seeds x (rlhp and rlhps under 5 presets + rlhps under noisy-slider); the
-        // perfect teacher's runs are the paper grid's.
-        assert_eq!(teachers.runs.len(), 2 * 3 * (2 * 5 + 1));
-        assert_eq!(teachers.steps, 1_000_000);
-        let spec = RunSpec::from_name("halfcheetah__rlhps-1400-noisy-slider__s3").unwrap();
-        assert!(teachers.runs.contains(&spec));
-        assert_eq!(
-            teachers.run_config(&spec)["labeler"]["teacher"]["preset"].as_str(),
-            Some("noisy-slider")
-        );
-    }
-
-    #[test]
-    fn merges_condition_over_grid_config() {
-        let mut base: toml::Table =
-            toml::from_str("[agent]\nreward = \"learned\"\n[agent.ppo]\nnum_steps = 1024\n")
-                .unwrap();
-        merge(&mut base, &Condition::Ppo.config_fields());
-        assert_eq!(base["agent"]["reward"].as_str(), Some("true"));
-        assert_eq!(base["agent"]["ppo"]["num_steps"].as_integer(), Some(1024));
-    }
-}
+mod tests;

@@ -134,7 +134,7 @@ fn command(grid: &Grid, spec: &RunSpec, setup: &Setup) -> anyhow::Result<Command
     let seed = spec.seed.to_string();
     let mut cmd;
     match spec.parsed() {
-        Condition::Ppo => {
+        Condition::Ppo | Condition::Frozen => {
             cmd = Command::new(setup.bin_dir.join("rlhps-agent"));
             cmd.arg("train").arg("--run").arg(&dir).arg("--quiet");
             if dir.join(rlhps_run::dir::CHECKPOINT).is_file()

@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write;
 
-use crate::grid::{Condition, Grid, RunSpec};
+use crate::grid::{Grid, RunSpec};
 use crate::progress;
 use crate::state::{Outcome, StateDir};
 
@@ -76,7 +76,7 @@ fn summary_secs_of(file: &std::path::Path) -> Option<f64> {
 
 /// The key runs are timed by: the robot and whether it is the pipeline.
 fn kind_key(spec: &RunSpec) -> (String, bool) {
-    (spec.robot.clone(), !matches!(spec.parsed(), Condition::Ppo))
+    (spec.robot.clone(), !spec.parsed().agent_alone())
 }
 
 /// The status report of a grid, as printed by `--status`; runs submitted to Slurm (`--slurm`)

@@ -101,6 +101,12 @@ pub struct AgentConfig {
     pub reward: RewardSource,
     /// How the ensemble's predicted reward is turned into the learner's reward.
     pub learned_reward: LearnedRewardTransform,
+    /// A frozen learned reward (with `reward = "learned"`): a saved ensemble
+    /// (`reward_ensemble.safetensors` of a run folder, its net as `[predictor]` describes) that
+    /// the agent loads at start and trains on alone, no predictor, no labeler, no segments sent.
+    /// A relative path is taken from the working directory of `rlhps-agent train`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reward_weights: Option<std::path::PathBuf>,
     /// Steps per segment published to the labeler (learned reward only).
     pub segment_len: usize,
     /// Segments sampled from each rollout (learned reward only).
@@ -200,6 +206,7 @@ impl Default for AgentConfig {
             checkpoint_every: 10,
             reward: RewardSource::True,
             learned_reward: LearnedRewardTransform::Sigmoid,
+            reward_weights: None,
             segment_len: 50,
             segments_per_rollout: 8,
             explore_segments: 0,
@@ -310,6 +317,15 @@ impl RunConfig {
         }
         let ppo = &self.agent.ppo;
         let invalid = |field, value: String, fix| Err(ConfigError::Invalid { field, value, fix });
+        if let Some(w) = &self.agent.reward_weights
+            && self.agent.reward != RewardSource::Learned
+        {
+            return invalid(
+                "agent.reward_weights",
+                format!("{} with reward = \"true\"", w.display()),
+                "a frozen reward is a learned one: set agent.reward = \"learned\", or remove agent.reward_weights",
+            );
+        }
         if ppo.num_steps == 0
             || ppo.num_minibatches == 0
             || !ppo.num_steps.is_multiple_of(ppo.num_minibatches)

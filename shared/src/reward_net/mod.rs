@@ -21,6 +21,8 @@
 //!   and folded into the first layer for publishing (the agent's net is unchanged).
 //! - `trainer`: [`EnsembleTrainer`], one Adam per member, bootstrap-resampled epochs,
 //!   loss and held-out accuracy.
+//! - [`saved`]: the ensemble on disk (`reward_ensemble.safetensors`, named tensors and their
+//!   spec): the predictor's latest weights, an agent's frozen reward.
 //!
 //! Modules import downwards only: `spec` <- `clip` <- `loss` <- `ensemble` <- `trainer`;
 //! `input_norm` uses `spec` and `clip` only.
@@ -73,6 +75,7 @@ mod ensemble;
 mod input_norm;
 mod loss;
 mod plain;
+pub mod saved;
 mod spec;
 #[cfg(test)]
 mod test_util;
