@@ -111,6 +111,7 @@ impl Explorer {
             }
             self.raw.act.extend(clipped.iter().map(|&x| x as f32));
             let s = self.env.step(&clipped, &mut self.next_obs_raw)?;
+            self.raw.push_next(&self.next_obs_raw);
             self.steps += 1;
             self.raw.true_rewards.push(s.reward);
             if let Some(o) = objective {

@@ -224,11 +224,12 @@ impl Pipeline {
             .loan_slice_uninit(header.payload_len())
             .map_err(|e| services::send_err("segments", e))?;
         *sample.user_header_mut() = header;
-        // Written in place into the loaned shared memory: observations, actions, true
-        // rewards, qpos, the objective's values (the wire's payload order), no intermediate
-        // buffer.
+        // Written in place into the loaned shared memory: observations (the ones the learned
+        // reward reads, `agent.reward_obs`), actions, true rewards, qpos, the objective's values
+        // (the wire's payload order), no intermediate buffer.
+        let obs = raw.reward_obs(trainer.config.agent.reward_obs);
         let parts = (
-            &raw.obs[s * obs_dim..(s + len) * obs_dim],
+            &obs[s * obs_dim..(s + len) * obs_dim],
             &raw.act[s * act_dim..(s + len) * act_dim],
             &raw.true_rewards[range],
             &raw.qpos[s * nq..(s + len) * nq],

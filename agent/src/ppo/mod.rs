@@ -12,7 +12,7 @@ use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use rlhps_shared::config::{LearnedRewardTransform, RewardSource, RunConfig};
+use rlhps_shared::config::{LearnedRewardTransform, RewardObs, RewardSource, RunConfig};
 use rlhps_shared::envs::{Env, EnvState};
 use rlhps_shared::reward_net::RewardEnsemble;
 
@@ -120,6 +120,9 @@ type FinalObs = (usize, Vec<f32>);
 pub struct RawSteps {
     /// Raw (unnormalised) observation at step t, `[T, obs_dim]`.
     pub obs: Vec<f32>,
+    /// Raw observation step t led to, `[T, obs_dim]`: `obs[t + 1]` inside an episode, the
+    /// episode's final observation (before the reset) where step t ended it.
+    pub next_obs: Vec<f32>,
     /// Action applied (clipped to the box) at step t, `[T, act_dim]`.
     pub act: Vec<f32>,
     /// qpos before step t, `[T, nq]`.
@@ -139,6 +142,7 @@ pub struct RawSteps {
 impl RawSteps {
     pub(crate) fn clear(&mut self) {
         self.obs.clear();
+        self.next_obs.clear();
         self.act.clear();
         self.qpos.clear();
         self.true_rewards.clear();
@@ -152,6 +156,19 @@ impl RawSteps {
     pub(crate) fn push_state(&mut self, obs_raw: &[f64], qpos: &[f64]) {
         self.obs.extend(obs_raw.iter().map(|&x| x as f32));
         self.qpos.extend(qpos.iter().map(|&x| x as f32));
+    }
+
+    /// Records the observation the step just taken led to (call right after `env.step`).
+    pub(crate) fn push_next(&mut self, obs_raw: &[f64]) {
+        self.next_obs.extend(obs_raw.iter().map(|&x| x as f32));
+    }
+
+    /// The observations the learned reward reads for every step, `[T, obs_dim]`.
+    pub fn reward_obs(&self, which: RewardObs) -> &[f32] {
+        match which {
+            RewardObs::Before => &self.obs,
+            RewardObs::After => &self.next_obs,
+        }
     }
 }
 
@@ -432,6 +449,7 @@ impl Trainer {
             }
             self.raw.act.extend(clipped.iter().map(|&x| x as f32));
             let s = self.env.step(&clipped, &mut self.next_obs_raw)?;
+            self.raw.push_next(&self.next_obs_raw);
             self.episode_return += s.reward;
             self.episode_x_velocity += s.x_velocity;
             self.episode_length += 1;
@@ -513,18 +531,15 @@ impl Trainer {
                 // with running statistics (Christiano et al. normalise the predictor's output),
                 // plus the members' disagreement when the exploration bonus is on (`bonus`).
                 let agent = &self.config.agent;
+                let obs = self.raw.reward_obs(agent.reward_obs);
                 let (r, extra) = match bonus::weight(
                     agent.uncertainty_bonus,
                     agent.uncertainty_halflife,
                     self.global_step,
                 ) {
-                    None => (
-                        ensemble.step_rewards(&self.raw.obs, &self.raw.act, n)?,
-                        vec![],
-                    ),
+                    None => (ensemble.step_rewards(obs, &self.raw.act, n)?, vec![]),
                     Some(beta) => {
-                        let members =
-                            ensemble.member_step_rewards(&self.raw.obs, &self.raw.act, n)?;
+                        let members = ensemble.member_step_rewards(obs, &self.raw.act, n)?;
                         let (mean, spread) = bonus::mean_and_spread(&members);
                         let extra = spread.iter().map(|s| (beta * f64::from(*s)) as f32);
                         (mean, extra.collect())

@@ -331,3 +331,44 @@ fn unsupervised_pre_training_trains_on_the_state_entropy_without_a_reward_model_
     let got: Vec<f64> = truth.buffer.rewards.iter().map(|&r| f64::from(r)).collect();
     assert_eq!(got.len(), truth.raw.true_rewards.len());
 }
+
+#[test]
+fn with_reward_obs_after_the_learned_reward_reads_the_state_each_step_led_to() {
+    // Two learned-reward trainers from the same seed and ensemble, one reading o_t (the
+    // default), one o_{t+1}. The first rollout is the same steps; each trainer's reward
+    // statistics are those of the ensemble on its own observations, and next_obs is obs shifted
+    // by one inside an episode and the final observation (not the reset one) where it ended.
+    let text = "env = \"hopper\"\n[agent]\nreward = \"learned\"\ntotal_timesteps = 4096\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\n";
+    let mut before = with_test_ensemble(text);
+    let mut after =
+        with_test_ensemble(&text.replace("[agent]\n", "[agent]\nreward_obs = \"after\"\n"));
+    let b = before.iterate().expect("iterate").learned.expect("stats");
+    let a = after.iterate().expect("iterate").learned.expect("stats");
+    let raw = after.raw();
+    assert_eq!(raw.obs, before.raw().obs, "the same first rollout");
+    let d = after.env.obs_dim();
+    let n = raw.done.len();
+    assert_eq!(raw.next_obs.len(), n * d);
+    let ends: Vec<usize> = (0..n - 1).filter(|&t| raw.done[t]).collect();
+    assert!(
+        !ends.is_empty(),
+        "a 512-step Hopper rollout of a random policy ends episodes"
+    );
+    for t in 0..n - 1 {
+        let (next, following) = (
+            &raw.next_obs[t * d..(t + 1) * d],
+            &raw.obs[(t + 1) * d..(t + 2) * d],
+        );
+        assert_eq!(next == following, !raw.done[t], "step {t}");
+    }
+    let mean = |obs: &[f32]| {
+        let e = after.ensemble.as_ref().expect("ensemble");
+        let r = e.step_rewards(obs, &raw.act, n).expect("rewards");
+        r.iter().map(|&x| f64::from(x)).sum::<f64>() / n as f64
+    };
+    assert!((a.raw_mean - mean(&raw.next_obs)).abs() < 1e-9, "{a:?}");
+    assert!((b.raw_mean - mean(&raw.obs)).abs() < 1e-9, "{b:?}");
+    assert!((a.raw_mean - b.raw_mean).abs() > 1e-6);
+    assert_eq!(raw.reward_obs(RewardObs::After), &raw.next_obs[..]);
+    assert_eq!(raw.reward_obs(RewardObs::Before), &raw.obs[..]);
+}

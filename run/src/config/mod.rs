@@ -74,6 +74,21 @@ pub enum LearnedRewardTransform {
     Softplus,
 }
 
+/// Which observation of a step the learned reward reads (`[agent] reward_obs`): the reward model
+/// scores `(o, a_t)` for every step of a clip and of a rollout, `o` the step's observation before
+/// its action or the one it led to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardObs {
+    /// `o_t`, the state the action was taken in (rl-teacher's and the paper's). The default.
+    #[default]
+    Before,
+    /// `o_{t+1}`, the state the action led to (before an episode's reset): Gymnasium's rewards are
+    /// of the transition (the forward velocity over the step, the health after it), which a
+    /// function of `o_t` can only see one step late.
+    After,
+}
+
 /// Whether the agent waits for the labels its schedule has due (`[agent] pace`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -107,6 +122,9 @@ pub struct AgentConfig {
     /// A relative path is taken from the working directory of `rlhps-agent train`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reward_weights: Option<std::path::PathBuf>,
+    /// The observation of each step the learned reward reads, in the clips the agent sends and in
+    /// its rollouts: `before` (o_t) or `after` (o_{t+1}).
+    pub reward_obs: RewardObs,
     /// Steps per segment published to the labeler (learned reward only).
     pub segment_len: usize,
     /// Segments sampled from each rollout (learned reward only).
@@ -207,6 +225,7 @@ impl Default for AgentConfig {
             reward: RewardSource::True,
             learned_reward: LearnedRewardTransform::Sigmoid,
             reward_weights: None,
+            reward_obs: RewardObs::Before,
             segment_len: 50,
             segments_per_rollout: 8,
             explore_segments: 0,
