@@ -127,7 +127,8 @@ fn init_run(a: &InitArgs) -> anyhow::Result<()> {
     c.validate()?;
     std::fs::create_dir_all(&a.run).with_context(|| format!("creating {}", a.run.display()))?;
     own_model(&mut c, &a.run)?;
-    std::fs::write(&path, c.to_toml()).with_context(|| format!("writing {}", path.display()))?;
+    rlhps_shared::files::write_text_atomic(&path, &c.to_toml())
+        .with_context(|| format!("writing {}", path.display()))?;
     println!("{}", c.labeler.kind.name());
     Ok(())
 }
@@ -390,7 +391,8 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
         dir::clear_done(&run)
             .with_context(|| format!("removing {}", run.join(dir::AGENT_DONE).display()))?;
     }
-    std::fs::write(run.join(rlhps_shared::dir::CONFIG), config.to_toml())
+    // Atomically: the labeler and predictor of a resumed run read it while the agent starts.
+    rlhps_shared::files::write_text_atomic(&run.join(rlhps_shared::dir::CONFIG), &config.to_toml())
         .with_context(|| format!("writing {}/config.toml", run.display()))?;
     // A frozen learned reward: the saved ensemble, loaded once; the agent runs alone.
     let frozen = match &config.agent.reward_weights {
