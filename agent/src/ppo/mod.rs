@@ -674,6 +674,14 @@ fn learned_rewards(
     for &x in r {
         rms.update(&[f64::from(x)]);
     }
+    let bonus = |t: usize| extra.get(t).map_or(0.0, |&b| f64::from(b));
+    if transform == LearnedRewardTransform::Raw {
+        return r
+            .iter()
+            .enumerate()
+            .map(|(t, &x)| f64::from(x) + bonus(t))
+            .collect();
+    }
     let (m, sd) = if transform == LearnedRewardTransform::SigmoidRollout {
         let k = r.len().max(1) as f64;
         let m = r.iter().map(|&x| f64::from(x)).sum::<f64>() / k;
@@ -685,7 +693,7 @@ fn learned_rewards(
     r.iter()
         .enumerate()
         .map(|(t, &x)| {
-            let z = (f64::from(x) + extra.get(t).map_or(0.0, |&b| f64::from(b)) - m) / sd;
+            let z = (f64::from(x) + bonus(t) - m) / sd;
             squash(z, transform)
         })
         .collect()
@@ -694,7 +702,7 @@ fn learned_rewards(
 /// A standardised reward `z` through the learned reward's transform.
 fn squash(z: f64, transform: LearnedRewardTransform) -> f64 {
     match transform {
-        LearnedRewardTransform::Standardize => z,
+        LearnedRewardTransform::Standardize | LearnedRewardTransform::Raw => z,
         // ln(1 + e^z), written so that it neither overflows nor loses digits for large |z|.
         LearnedRewardTransform::Softplus => z.max(0.0) + (-z.abs()).exp().ln_1p(),
         LearnedRewardTransform::Sigmoid | LearnedRewardTransform::SigmoidRollout => {

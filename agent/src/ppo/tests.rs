@@ -89,6 +89,19 @@ fn learned_reward_transforms_use_running_or_rollout_statistics() {
         (far[3] - 2.0 * far[2]).abs() < 0.1,
         "linear above the mean: {far:?}"
     );
+    // Raw: the predictions plus the bonus as they are, whatever the history, while the running
+    // statistics still follow them (the metrics report them).
+    let before = sp.count;
+    let raw = learned_rewards(
+        &[-40.0, 0.0, 3.5],
+        &[0.5, 0.0, -0.5],
+        &mut sp,
+        LearnedRewardTransform::Raw,
+    );
+    assert_eq!(raw, vec![-39.5, 0.0, 3.0]);
+    assert!((sp.count - before - 3.0).abs() < 1e-9);
+    let cfg = RunConfig::parse("[agent]\nlearned_reward = \"raw\"\n", "test").expect("raw parses");
+    assert_eq!(cfg.agent.learned_reward, LearnedRewardTransform::Raw);
     let cfg = RunConfig::parse("[agent]\nlearned_reward = \"softplus\"\n", "test")
         .expect("softplus parses");
     assert_eq!(cfg.agent.learned_reward, LearnedRewardTransform::Softplus);

@@ -72,6 +72,12 @@ pub enum LearnedRewardTransform {
     /// flat above the history's mean, so a state better than the ones seen so far keeps being
     /// worth more in proportion, as a faster gait is under the true reward.
     Softplus,
+    /// The ensemble's prediction as it is, no running standardisation (PPO's own reward scaling,
+    /// `agent.ppo.normalize_reward`, still applies): the hand-over closest to what PPO does with
+    /// the true reward. A preference-trained reward is known only up to an offset, so on robots
+    /// that terminate its zero decides whether living pays; meant for Swimmer and HalfCheetah,
+    /// and for a frozen reward built on a known scale.
+    Raw,
 }
 
 /// Which observation of a step the learned reward reads (`[agent] reward_obs`): the reward model
