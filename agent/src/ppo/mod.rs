@@ -676,11 +676,7 @@ fn learned_rewards(
     }
     let bonus = |t: usize| extra.get(t).map_or(0.0, |&b| f64::from(b));
     if transform == LearnedRewardTransform::Raw {
-        return r
-            .iter()
-            .enumerate()
-            .map(|(t, &x)| f64::from(x) + bonus(t))
-            .collect();
+        return (0..r.len()).map(|t| f64::from(r[t]) + bonus(t)).collect();
     }
     let (m, sd) = if transform == LearnedRewardTransform::SigmoidRollout {
         let k = r.len().max(1) as f64;
