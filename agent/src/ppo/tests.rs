@@ -2,6 +2,7 @@
 //! variance.
 
 use super::*;
+use rlhps_shared::config::RewardObs;
 
 #[test]
 fn learned_reward_transforms_use_running_or_rollout_statistics() {
@@ -346,17 +347,21 @@ fn unsupervised_pre_training_trains_on_the_state_entropy_without_a_reward_model_
 }
 
 #[test]
-fn with_reward_obs_after_the_learned_reward_reads_the_state_each_step_led_to() {
-    // Two learned-reward trainers from the same seed and ensemble, one reading o_t (the
-    // default), one o_{t+1}. The first rollout is the same steps; each trainer's reward
+fn with_reward_obs_after_or_mean_the_learned_reward_reads_the_state_each_step_led_to_or_the_midpoint()
+ {
+    // Three learned-reward trainers from the same seed and ensemble, reading o_t (the
+    // default), o_{t+1}, and their mean. The first rollout is the same steps; each trainer's reward
     // statistics are those of the ensemble on its own observations, and next_obs is obs shifted
     // by one inside an episode and the final observation (not the reset one) where it ended.
     let text = "env = \"hopper\"\n[agent]\nreward = \"learned\"\ntotal_timesteps = 4096\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\n";
     let mut before = with_test_ensemble(text);
     let mut after =
         with_test_ensemble(&text.replace("[agent]\n", "[agent]\nreward_obs = \"after\"\n"));
+    let mut midpoint =
+        with_test_ensemble(&text.replace("[agent]\n", "[agent]\nreward_obs = \"mean\"\n"));
     let b = before.iterate().expect("iterate").learned.expect("stats");
     let a = after.iterate().expect("iterate").learned.expect("stats");
+    let m = midpoint.iterate().expect("iterate").learned.expect("stats");
     let raw = after.raw();
     assert_eq!(raw.obs, before.raw().obs, "the same first rollout");
     let d = after.env.obs_dim();
@@ -384,4 +389,22 @@ fn with_reward_obs_after_the_learned_reward_reads_the_state_each_step_led_to() {
     assert!((a.raw_mean - b.raw_mean).abs() > 1e-6);
     assert_eq!(raw.reward_obs(RewardObs::After), &raw.next_obs[..]);
     assert_eq!(raw.reward_obs(RewardObs::Before), &raw.obs[..]);
+    // The midpoint: the same first rollout, each step's (o_t + o_{t+1}) / 2 by hand, the final
+    // observation (not the reset one) where a step ended its episode, and the reward of that.
+    let mid = midpoint.raw();
+    assert_eq!(mid.obs, raw.obs, "the same first rollout");
+    let by_hand: Vec<f32> = (0..n * d)
+        .map(|i| 0.5 * (raw.obs[i] + raw.next_obs[i]))
+        .collect();
+    assert_eq!(mid.reward_obs(RewardObs::Mean), &by_hand[..]);
+    let t = ends[0];
+    assert_ne!(
+        mid.mid_obs[t * d..(t + 1) * d],
+        (0..d)
+            .map(|k| 0.5 * (raw.obs[t * d + k] + raw.obs[(t + 1) * d + k]))
+            .collect::<Vec<f32>>()[..],
+        "an episode's last step is not averaged with the reset observation"
+    );
+    assert!((m.raw_mean - mean(&by_hand)).abs() < 1e-9, "{m:?}");
+    assert!((m.raw_mean - a.raw_mean).abs() > 1e-6 && (m.raw_mean - b.raw_mean).abs() > 1e-6);
 }

@@ -82,7 +82,7 @@ pub enum LearnedRewardTransform {
 
 /// Which observation of a step the learned reward reads (`[agent] reward_obs`): the reward model
 /// scores `(o, a_t)` for every step of a clip and of a rollout, `o` the step's observation before
-/// its action or the one it led to.
+/// its action, the one it led to, or their mean.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RewardObs {
@@ -93,6 +93,11 @@ pub enum RewardObs {
     /// of the transition (the forward velocity over the step, the health after it), which a
     /// function of `o_t` can only see one step late.
     After,
+    /// `(o_t + o_{t+1}) / 2`, the step's midpoint: a velocity read there is the trapezoid rule's
+    /// estimate of the mean velocity over the step, which is what Gymnasium's forward reward is
+    /// (the displacement over the step divided by its duration); either end alone misses the
+    /// action's effect within the step (Swimmer: R^2 0.97 at either end, 0.999 at the midpoint).
+    Mean,
 }
 
 /// Whether the agent waits for the labels its schedule has due (`[agent] pace`).
