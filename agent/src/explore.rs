@@ -128,6 +128,7 @@ impl Explorer {
                 self.env.reset(&mut self.next_obs_raw)?;
             }
         }
+        self.raw.finish(trainer.config.agent.reward_obs);
         Ok(ExploreSegment {
             noise_scale,
             crosses_reset,

@@ -436,6 +436,7 @@ impl Trainer {
             self.next_obs.copy_from_slice(&norm_buf);
             self.next_done = done;
         }
+        self.raw.finish(self.config.agent.reward_obs);
         Ok((episodes, final_obs))
     }
 

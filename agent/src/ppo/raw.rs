@@ -10,7 +10,8 @@ pub struct RawSteps {
     /// Raw observation step t led to, `[T, obs_dim]`: `obs[t + 1]` inside an episode, the
     /// episode's final observation (before the reset) where step t ended it.
     pub next_obs: Vec<f32>,
-    /// `(obs[t] + next_obs[t]) / 2`, the step's midpoint, `[T, obs_dim]`.
+    /// `(obs[t] + next_obs[t]) / 2`, the step's midpoint, `[T, obs_dim]`: filled by
+    /// [`RawSteps::finish`] when the learned reward reads it, empty otherwise.
     pub mid_obs: Vec<f32>,
     /// Action applied (clipped to the box) at step t, `[T, act_dim]`.
     pub act: Vec<f32>,
@@ -50,10 +51,19 @@ impl RawSteps {
 
     /// Records the observation the step just taken led to (call right after `env.step`).
     pub(crate) fn push_next(&mut self, obs_raw: &[f64]) {
-        let start = self.obs.len() - obs_raw.len();
-        for (k, &x) in obs_raw.iter().enumerate() {
-            self.next_obs.push(x as f32);
-            self.mid_obs.push(0.5 * (self.obs[start + k] + x as f32));
+        self.next_obs.extend(obs_raw.iter().map(|&x| x as f32));
+    }
+
+    /// Ends a rollout's recording: the midpoints, once, when the learned reward reads them.
+    pub(crate) fn finish(&mut self, which: RewardObs) {
+        self.mid_obs.clear();
+        if which == RewardObs::Mean {
+            let mid = self
+                .obs
+                .iter()
+                .zip(&self.next_obs)
+                .map(|(&a, &b)| 0.5 * (a + b));
+            self.mid_obs.extend(mid);
         }
     }
 
