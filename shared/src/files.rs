@@ -5,10 +5,8 @@ use std::path::Path;
 /// Writes `value` as pretty JSON to `path` through a temporary file and a rename, so a reader
 /// (`deploy/rlhps status`, the tests) never sees half a file. Errors are returned, not logged.
 pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> std::io::Result<()> {
-    let tmp = path.with_extension("json.tmp");
     let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, path)
+    write_text_atomic(path, &text)
 }
 
 /// Writes `text` to `path` through a temporary file beside it and a rename, so a process that
