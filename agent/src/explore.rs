@@ -111,7 +111,7 @@ impl Explorer {
             }
             self.raw.act.extend(clipped.iter().map(|&x| x as f32));
             let s = self.env.step(&clipped, &mut self.next_obs_raw)?;
-            self.raw.push_next(&self.next_obs_raw);
+            self.raw.push_next(&self.next_obs_raw, self.env.qpos());
             self.steps += 1;
             self.raw.true_rewards.push(s.reward);
             if let Some(o) = objective {
@@ -128,7 +128,9 @@ impl Explorer {
                 self.env.reset(&mut self.next_obs_raw)?;
             }
         }
-        self.raw.finish(trainer.config.agent.reward_obs);
+        let agent = &trainer.config.agent;
+        let dt = agent.reward_displacement.then(|| self.env.dt());
+        self.raw.finish(agent.reward_obs, dt);
         Ok(ExploreSegment {
             noise_scale,
             crosses_reset,

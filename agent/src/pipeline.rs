@@ -40,7 +40,8 @@ impl Pipeline {
     /// Opens the agent's ports in the run's domain.
     pub fn open(run_dir: &Path, trainer: &Trainer) -> anyhow::Result<Self> {
         let node = services::node(run_dir, "agent")?;
-        let (obs_dim, act_dim, nq) = trainer.config.dims();
+        let (_, act_dim, nq) = trainer.config.dims();
+        let obs_dim = trainer.config.reward_obs_dim();
         let len = trainer.config.agent.segment_len;
         let objective = usize::from(trainer.config.objective().is_some());
         let segments = services::segment_publisher(
@@ -193,7 +194,8 @@ impl Pipeline {
         flags: u32,
         trainer: &Trainer,
     ) -> anyhow::Result<()> {
-        let (obs_dim, act_dim, nq) = trainer.config.dims();
+        let (_, act_dim, nq) = trainer.config.dims();
+        let obs_dim = trainer.config.reward_obs_dim();
         let objective = trainer.config.objective();
         let range = s..s + len;
         let true_return: f64 = raw.true_rewards[range.clone()].iter().sum();
@@ -225,9 +227,9 @@ impl Pipeline {
             .map_err(|e| services::send_err("segments", e))?;
         *sample.user_header_mut() = header;
         // Written in place into the loaned shared memory: observations (the ones the learned
-        // reward reads, `agent.reward_obs`), actions, true rewards, qpos, the objective's values
-        // (the wire's payload order), no intermediate buffer.
-        let obs = raw.reward_obs(trainer.config.agent.reward_obs);
+        // reward reads, `agent.reward_obs` and `reward_displacement`), actions, true rewards, qpos,
+        // the objective's values (the wire's payload order), no intermediate buffer.
+        let obs = raw.reward_obs();
         let parts = (
             &obs[s * obs_dim..(s + len) * obs_dim],
             &raw.act[s * act_dim..(s + len) * act_dim],

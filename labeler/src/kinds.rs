@@ -116,7 +116,7 @@ pub fn build(
                 base != LabelerKind::Estimator,
                 "the estimator's base cannot be the estimator"
             );
-            let (obs_dim, act_dim, _) = config.dims();
+            let (obs_dim, act_dim) = (config.reward_obs_dim(), config.dims().1);
             Box::new(crate::estimator::Estimator::new(
                 e.clone(),
                 build(base, config, run_dir, outbox)?,

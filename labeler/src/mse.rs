@@ -152,7 +152,7 @@ pub fn predictions(
     anyhow::ensure!(n >= 10, "only {n} synthetic labels: too few to split");
     let (test, train) = split(n, test_share, seed);
     let (test, train) = (&test[..], &train[..]);
-    let (obs_dim, _, _) = run.config.dims();
+    let obs_dim = run.config.reward_obs_dim();
     let ensemble = match features {
         EstimatorFeatures::Returns => None,
         EstimatorFeatures::Clip => Some(train_ensemble(run, train, seed)?),

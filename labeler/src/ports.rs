@@ -50,7 +50,7 @@ pub struct Ports {
 impl Ports {
     /// Opens the ports of a labeler named `name` in `run_dir`'s domain.
     pub fn open(run_dir: &Path, config: &RunConfig, name: &str) -> anyhow::Result<Self> {
-        let (obs_dim, act_dim, _) = config.dims();
+        let (obs_dim, act_dim) = (config.reward_obs_dim(), config.dims().1);
         let node = services::node(run_dir, name)?;
         let segments = services::segment_subscriber(&node, run_dir)?;
         let segment_listener = services::segment_listener(&node, run_dir)?;

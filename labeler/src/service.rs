@@ -321,7 +321,7 @@ fn message(
     a: Answer,
     teacher: &str,
 ) -> anyhow::Result<Pending> {
-    let (obs_dim, act_dim, _) = config.dims();
+    let (obs_dim, act_dim) = (config.reward_obs_dim(), config.dims().1);
     let mut payload = Vec::with_capacity(2 * left.len * (obs_dim + act_dim));
     payload.extend_from_slice(&left.obs);
     payload.extend_from_slice(&left.act);

@@ -143,7 +143,7 @@ impl Predictor {
 
     /// Stores, acks or refuses every preference that arrived; true when any did.
     pub fn receive_preferences(&mut self) -> anyhow::Result<bool> {
-        let (obs_dim, act_dim, _) = self.config.dims();
+        let (obs_dim, act_dim) = (self.config.reward_obs_dim(), self.config.dims().1);
         let mut changed = false;
         while let Some(incoming) = self.ports.next_preference() {
             changed = true;

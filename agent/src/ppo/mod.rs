@@ -395,7 +395,7 @@ impl Trainer {
             }
             self.raw.act.extend(clipped.iter().map(|&x| x as f32));
             let s = self.env.step(&clipped, &mut self.next_obs_raw)?;
-            self.raw.push_next(&self.next_obs_raw);
+            self.raw.push_next(&self.next_obs_raw, self.env.qpos());
             self.episode_return += s.reward;
             self.episode_x_velocity += s.x_velocity;
             self.episode_length += 1;
@@ -436,7 +436,9 @@ impl Trainer {
             self.next_obs.copy_from_slice(&norm_buf);
             self.next_done = done;
         }
-        self.raw.finish(self.config.agent.reward_obs);
+        let agent = &self.config.agent;
+        let dt = agent.reward_displacement.then(|| self.env.dt());
+        self.raw.finish(agent.reward_obs, dt);
         Ok((episodes, final_obs))
     }
 
@@ -478,7 +480,7 @@ impl Trainer {
                 // with running statistics (Christiano et al. normalise the predictor's output),
                 // plus the members' disagreement when the exploration bonus is on (`bonus`).
                 let agent = &self.config.agent;
-                let obs = self.raw.reward_obs(agent.reward_obs);
+                let obs = self.raw.reward_obs();
                 let (r, extra) = match bonus::weight(
                     agent.uncertainty_bonus,
                     agent.uncertainty_halflife,

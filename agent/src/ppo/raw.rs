@@ -10,13 +10,17 @@ pub struct RawSteps {
     /// Raw observation step t led to, `[T, obs_dim]`: `obs[t + 1]` inside an episode, the
     /// episode's final observation (before the reset) where step t ended it.
     pub next_obs: Vec<f32>,
-    /// `(obs[t] + next_obs[t]) / 2`, the step's midpoint, `[T, obs_dim]`: filled by
-    /// [`RawSteps::finish`] when the learned reward reads it, empty otherwise.
-    pub mid_obs: Vec<f32>,
+    /// The rows the learned reward reads when they are neither `obs` nor `next_obs` as recorded,
+    /// filled by [`RawSteps::finish`]: the step's midpoint `(obs[t] + next_obs[t]) / 2` with
+    /// `reward_obs = "mean"`, and with `reward_displacement` each row followed by the step's
+    /// displacement `(next_qpos[t] - qpos[t]) / dt`, `[T, obs_dim (+ nq)]`; empty otherwise.
+    pub reward_rows: Vec<f32>,
     /// Action applied (clipped to the box) at step t, `[T, act_dim]`.
     pub act: Vec<f32>,
     /// qpos before step t, `[T, nq]`.
     pub qpos: Vec<f32>,
+    /// qpos after step t (before an episode's reset), `[T, nq]`.
+    pub next_qpos: Vec<f32>,
     /// True reward of step t.
     pub true_rewards: Vec<f64>,
     /// The objective's value of step t (`rlhps_run::objective`; empty without an objective).
@@ -27,15 +31,18 @@ pub struct RawSteps {
     pub done: Vec<bool>,
     /// Global step counter after step t.
     pub agent_step: Vec<u64>,
+    /// What [`RawSteps::finish`] was told the learned reward reads.
+    reads: RewardObs,
 }
 
 impl RawSteps {
     pub(crate) fn clear(&mut self) {
         self.obs.clear();
         self.next_obs.clear();
-        self.mid_obs.clear();
+        self.reward_rows.clear();
         self.act.clear();
         self.qpos.clear();
+        self.next_qpos.clear();
         self.true_rewards.clear();
         self.objective.clear();
         self.terminated.clear();
@@ -49,30 +56,61 @@ impl RawSteps {
         self.qpos.extend(qpos.iter().map(|&x| x as f32));
     }
 
-    /// Records the observation the step just taken led to (call right after `env.step`).
-    pub(crate) fn push_next(&mut self, obs_raw: &[f64]) {
+    /// Records the state the step just taken led to, its observation and qpos (call right after
+    /// `env.step`, before any reset).
+    pub(crate) fn push_next(&mut self, obs_raw: &[f64], qpos: &[f64]) {
         self.next_obs.extend(obs_raw.iter().map(|&x| x as f32));
+        self.next_qpos.extend(qpos.iter().map(|&x| x as f32));
     }
 
-    /// Ends a rollout's recording: the midpoints, once, when the learned reward reads them.
-    pub(crate) fn finish(&mut self, which: RewardObs) {
-        self.mid_obs.clear();
-        if which == RewardObs::Mean {
-            let mid = self
-                .obs
-                .iter()
-                .zip(&self.next_obs)
-                .map(|(&a, &b)| 0.5 * (a + b));
-            self.mid_obs.extend(mid);
+    /// Ends a rollout's recording: the rows the learned reward reads, once, when they are not
+    /// `obs` or `next_obs` as recorded (`which` is `Mean`, or `displacement_dt` is the step's
+    /// duration in seconds with `reward_displacement`).
+    pub(crate) fn finish(&mut self, which: RewardObs, displacement_dt: Option<f64>) {
+        self.reads = which;
+        self.reward_rows.clear();
+        let Some(dt) = displacement_dt else {
+            if which == RewardObs::Mean {
+                let mid = self
+                    .obs
+                    .iter()
+                    .zip(&self.next_obs)
+                    .map(|(&a, &b)| 0.5 * (a + b));
+                self.reward_rows.extend(mid);
+            }
+            return;
+        };
+        let n = self.done.len();
+        if n == 0 {
+            return;
+        }
+        let (d, nq) = (self.obs.len() / n, self.qpos.len() / n);
+        let inv_dt = (1.0 / dt) as f32;
+        self.reward_rows.reserve(n * (d + nq));
+        for t in 0..n {
+            let (o, o2) = (&self.obs[t * d..][..d], &self.next_obs[t * d..][..d]);
+            match which {
+                RewardObs::Before => self.reward_rows.extend_from_slice(o),
+                RewardObs::After => self.reward_rows.extend_from_slice(o2),
+                RewardObs::Mean => self
+                    .reward_rows
+                    .extend(o.iter().zip(o2).map(|(&a, &b)| 0.5 * (a + b))),
+            }
+            let (q, q2) = (&self.qpos[t * nq..][..nq], &self.next_qpos[t * nq..][..nq]);
+            self.reward_rows
+                .extend(q.iter().zip(q2).map(|(&a, &b)| (b - a) * inv_dt));
         }
     }
 
-    /// The observations the learned reward reads for every step, `[T, obs_dim]`.
-    pub fn reward_obs(&self, which: RewardObs) -> &[f32] {
-        match which {
-            RewardObs::Before => &self.obs,
+    /// The rows the learned reward reads for every step, `[T, reward_obs_dim]`
+    /// (`RunConfig::reward_obs_dim`), as the last [`RawSteps::finish`] set them.
+    pub fn reward_obs(&self) -> &[f32] {
+        if !self.reward_rows.is_empty() || self.reads == RewardObs::Mean {
+            return &self.reward_rows;
+        }
+        match self.reads {
             RewardObs::After => &self.next_obs,
-            RewardObs::Mean => &self.mid_obs,
+            _ => &self.obs,
         }
     }
 }

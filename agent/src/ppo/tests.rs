@@ -2,7 +2,6 @@
 //! variance.
 
 use super::*;
-use rlhps_shared::config::RewardObs;
 
 #[test]
 fn learned_reward_transforms_use_running_or_rollout_statistics() {
@@ -281,7 +280,7 @@ fn a_trainer_with_the_exploration_bonus_pays_the_ensembles_disagreement_and_with
 fn with_test_ensemble(text: &str) -> Trainer {
     let mut t = Trainer::new(RunConfig::parse(text, "test").expect("config")).expect("trainer");
     let spec = rlhps_shared::reward_net::RewardNetSpec {
-        obs_dim: t.env.obs_dim(),
+        obs_dim: t.config.reward_obs_dim(),
         act_dim: t.env.act_dim(),
         hidden: 16,
         members: 2,
@@ -387,8 +386,8 @@ fn with_reward_obs_after_or_mean_the_learned_reward_reads_the_state_each_step_le
     assert!((a.raw_mean - mean(&raw.next_obs)).abs() < 1e-9, "{a:?}");
     assert!((b.raw_mean - mean(&raw.obs)).abs() < 1e-9, "{b:?}");
     assert!((a.raw_mean - b.raw_mean).abs() > 1e-6);
-    assert_eq!(raw.reward_obs(RewardObs::After), &raw.next_obs[..]);
-    assert_eq!(raw.reward_obs(RewardObs::Before), &raw.obs[..]);
+    assert_eq!(raw.reward_obs(), &raw.next_obs[..]);
+    assert_eq!(before.raw().reward_obs(), &raw.obs[..]);
     // The midpoint: the same first rollout, each step's (o_t + o_{t+1}) / 2 by hand, the final
     // observation (not the reset one) where a step ended its episode, and the reward of that.
     let mid = midpoint.raw();
@@ -396,10 +395,10 @@ fn with_reward_obs_after_or_mean_the_learned_reward_reads_the_state_each_step_le
     let by_hand: Vec<f32> = (0..n * d)
         .map(|i| 0.5 * (raw.obs[i] + raw.next_obs[i]))
         .collect();
-    assert_eq!(mid.reward_obs(RewardObs::Mean), &by_hand[..]);
+    assert_eq!(mid.reward_obs(), &by_hand[..]);
     let t = ends[0];
     assert_ne!(
-        mid.mid_obs[t * d..(t + 1) * d],
+        mid.reward_rows[t * d..(t + 1) * d],
         (0..d)
             .map(|k| 0.5 * (raw.obs[t * d + k] + raw.obs[(t + 1) * d + k]))
             .collect::<Vec<f32>>()[..],
@@ -407,4 +406,63 @@ fn with_reward_obs_after_or_mean_the_learned_reward_reads_the_state_each_step_le
     );
     assert!((m.raw_mean - mean(&by_hand)).abs() < 1e-9, "{m:?}");
     assert!((m.raw_mean - a.raw_mean).abs() > 1e-6 && (m.raw_mean - b.raw_mean).abs() > 1e-6);
+}
+
+#[test]
+fn with_reward_displacement_each_row_carries_the_steps_mean_velocity_of_every_position() {
+    // The same first rollout read at the midpoint with and without the displacement: each row is
+    // the midpoint followed by (qpos_{t+1} - qpos_t) / dt, the state after an episode's last step
+    // (not the reset one) where a step ended it, and its first column is Gymnasium's x_velocity,
+    // the forward reward's term (Hopper: reward = x_velocity + 1 - 1e-3 |a|^2 while healthy).
+    let text = "env = \"hopper\"\nseed = 3\n[agent]\nreward = \"learned\"\nreward_obs = \"mean\"\ntotal_timesteps = 4096\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\n";
+    let mut mid = with_test_ensemble(text);
+    let mut disp = with_test_ensemble(&text.replace(
+        "reward_obs = \"mean\"\n",
+        "reward_obs = \"mean\"\nreward_displacement = true\n",
+    ));
+    let (m, s) = (
+        mid.iterate().expect("iterate").learned.expect("stats"),
+        disp.iterate().expect("iterate").learned.expect("stats"),
+    );
+    let (raw, d, nq) = (disp.raw(), disp.env.obs_dim(), disp.env.qpos().len());
+    assert_eq!(raw.obs, mid.raw().obs, "the same first rollout");
+    assert_eq!(disp.config.reward_obs_dim(), d + nq);
+    let n = raw.done.len();
+    let rows = raw.reward_obs();
+    assert_eq!(rows.len(), n * (d + nq));
+    let dt = disp.env.dt() as f32;
+    assert!((dt - 0.008).abs() < 1e-9, "Hopper's dt: 0.002 s x 4 frames");
+    let mut ends = 0;
+    for t in 0..n {
+        let row = &rows[t * (d + nq)..][..d + nq];
+        assert_eq!(&row[..d], &mid.raw().reward_obs()[t * d..][..d], "step {t}");
+        for k in 0..nq {
+            let by_hand = (raw.next_qpos[t * nq + k] - raw.qpos[t * nq + k]) / dt;
+            assert!((row[d + k] - by_hand).abs() <= 1e-4 * by_hand.abs().max(1.0));
+        }
+        if t + 1 < n {
+            let following = &raw.qpos[(t + 1) * nq..][..nq];
+            assert_eq!(&raw.next_qpos[t * nq..][..nq] == following, !raw.done[t]);
+        }
+        ends += usize::from(raw.done[t]);
+        // x_velocity = the forward reward; the rest of a living step's reward is 1 - ctrl cost.
+        if !raw.terminated[t] {
+            let ctrl: f32 = raw.act[t * 3..][..3].iter().map(|a| 1e-3 * a * a).sum();
+            let reward = row[d] + 1.0 - ctrl;
+            let truth = raw.true_rewards[t] as f32;
+            assert!(
+                (reward - truth).abs() < 1e-3,
+                "step {t}: {reward} vs {truth}"
+            );
+        }
+    }
+    assert!(
+        ends > 0,
+        "a random Hopper policy ends episodes in 512 steps"
+    );
+    let e = disp.ensemble.as_ref().expect("ensemble");
+    let r = e.step_rewards(rows, &raw.act, n).expect("rewards");
+    let by_rows = r.iter().map(|&x| f64::from(x)).sum::<f64>() / n as f64;
+    assert!((s.raw_mean - by_rows).abs() < 1e-9, "{s:?}");
+    assert!((s.raw_mean - m.raw_mean).abs() > 1e-6);
 }

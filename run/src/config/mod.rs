@@ -134,8 +134,15 @@ pub struct AgentConfig {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reward_weights: Option<std::path::PathBuf>,
     /// The observation of each step the learned reward reads, in the clips the agent sends and in
-    /// its rollouts: `before` (o_t) or `after` (o_{t+1}).
+    /// its rollouts: `before` (o_t), `after` (o_{t+1}) or `mean` (their midpoint).
     pub reward_obs: RewardObs,
+    /// The learned reward (and the clips sent) also reads the step's displacement,
+    /// `(qpos_{t+1} - qpos_t) / dt`, after the observation: every position's mean velocity over
+    /// the step, which Gymnasium's forward reward is made of (`x_velocity`, the root's), and which
+    /// no function of the observations at the step's ends gives exactly (they leave out x and
+    /// carry the velocities at the instants). The input widens by the robot's `nq`
+    /// ([`RunConfig::reward_obs_dim`]); off by default (rl-teacher's and the paper's input).
+    pub reward_displacement: bool,
     /// Steps per segment published to the labeler (learned reward only).
     pub segment_len: usize,
     /// Segments sampled from each rollout (learned reward only).
@@ -237,6 +244,7 @@ impl Default for AgentConfig {
             learned_reward: LearnedRewardTransform::Sigmoid,
             reward_weights: None,
             reward_obs: RewardObs::Before,
+            reward_displacement: false,
             segment_len: 50,
             segments_per_rollout: 8,
             explore_segments: 0,
@@ -309,6 +317,17 @@ impl RunConfig {
     /// `(obs_dim, act_dim, nq)` of the run's robot under its `[env_options]`.
     pub fn dims(&self) -> (usize, usize, usize) {
         self.env_options.dims(self.env)
+    }
+
+    /// Width of the observation rows the learned reward reads, in the clips and in the agent's
+    /// rollouts: the observation's, plus `nq` with `agent.reward_displacement`.
+    pub fn reward_obs_dim(&self) -> usize {
+        let (obs_dim, _, nq) = self.dims();
+        if self.agent.reward_displacement {
+            obs_dim + nq
+        } else {
+            obs_dim
+        }
     }
 
     /// The run's robot constants: Gymnasium's v5 defaults with `[env_options]` over them.

@@ -132,10 +132,10 @@ impl RewardNetSpec {
     /// settings (width, members, activation). Every process that reads a run's weights builds
     /// its spec here, so they all agree.
     pub fn of_run(config: &rlhps_run::config::RunConfig) -> Self {
-        let (obs_dim, act_dim, _) = config.dims();
+        let (_, act_dim, _) = config.dims();
         let p = &config.predictor;
         RewardNetSpec {
-            obs_dim,
+            obs_dim: config.reward_obs_dim(),
             act_dim,
             hidden: p.hidden,
             members: p.members,
