@@ -27,7 +27,7 @@ use rand_distr::StandardNormal;
 use rlhps_shared::config::RunConfig;
 use rlhps_shared::envs::Env;
 
-use crate::ppo::{RawSteps, Trainer};
+use crate::ppo::{RawSteps, RewardRows, Trainer};
 
 /// Mixed into the run's seed for the explorer's environment and noise (the learner's streams are
 /// untouched, so a run with exploration trains on exactly the steps it would have without).
@@ -128,9 +128,8 @@ impl Explorer {
                 self.env.reset(&mut self.next_obs_raw)?;
             }
         }
-        let agent = &trainer.config.agent;
-        let dt = agent.reward_displacement.then(|| self.env.dt());
-        self.raw.finish(agent.reward_obs, dt);
+        let rows = RewardRows::of(&trainer.config.agent, &self.env);
+        self.raw.finish(&rows);
         Ok(ExploreSegment {
             noise_scale,
             crosses_reset,

@@ -150,6 +150,17 @@ impl Robot {
         }
     }
 
+    /// nv, the number of generalised velocities (qvel's length; Ant's free joint has one fewer
+    /// than its qpos, the quaternion's), known without loading MuJoCo; `envs::tests` checks it.
+    pub fn nv(self) -> usize {
+        match self {
+            Robot::Hopper => 6,
+            Robot::Walker2d | Robot::HalfCheetah => 9,
+            Robot::Swimmer => 5,
+            Robot::Ant => 14,
+        }
+    }
+
     /// Gymnasium v5 constants of this robot.
     pub fn spec(self) -> RobotSpec {
         match self {

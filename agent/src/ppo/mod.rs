@@ -30,6 +30,7 @@ mod raw;
 mod update;
 
 pub use raw::RawSteps;
+pub(crate) use raw::RewardRows;
 
 /// Episodes the "recent return" is averaged over (CleanRL's and the last 100).
 pub const RECENT_EPISODES: usize = 100;
@@ -436,9 +437,8 @@ impl Trainer {
             self.next_obs.copy_from_slice(&norm_buf);
             self.next_done = done;
         }
-        let agent = &self.config.agent;
-        let dt = agent.reward_displacement.then(|| self.env.dt());
-        self.raw.finish(agent.reward_obs, dt);
+        let rows = RewardRows::of(&self.config.agent, &self.env);
+        self.raw.finish(&rows);
         Ok((episodes, final_obs))
     }
 

@@ -12,8 +12,9 @@ pub struct RawSteps {
     pub next_obs: Vec<f32>,
     /// The rows the learned reward reads when they are neither `obs` nor `next_obs` as recorded,
     /// filled by [`RawSteps::finish`]: the step's midpoint `(obs[t] + next_obs[t]) / 2` with
-    /// `reward_obs = "mean"`, and with `reward_displacement` each row followed by the step's
-    /// displacement `(next_qpos[t] - qpos[t]) / dt`, `[T, obs_dim (+ nq)]`; empty otherwise.
+    /// `reward_obs = "mean"`, the step as a whole with `"step"` (`RewardObs::Step`), and with
+    /// `reward_displacement` each row followed by the step's displacement
+    /// `(next_qpos[t] - qpos[t]) / dt`, `[T, reward_obs_dim]`; empty otherwise.
     pub reward_rows: Vec<f32>,
     /// Action applied (clipped to the box) at step t, `[T, act_dim]`.
     pub act: Vec<f32>,
@@ -33,6 +34,38 @@ pub struct RawSteps {
     pub agent_step: Vec<u64>,
     /// What [`RawSteps::finish`] was told the learned reward reads.
     reads: RewardObs,
+}
+
+/// What the learned reward reads of each step (`[agent] reward_obs`, `reward_displacement`) and
+/// the robot's sizes the rows are built with.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RewardRows {
+    /// `agent.reward_obs`.
+    pub obs: RewardObs,
+    /// `agent.reward_displacement`.
+    pub displacement: bool,
+    /// Seconds per environment step.
+    pub dt: f64,
+    /// How many of qpos's first entries the observation leaves out.
+    pub skip_qpos: usize,
+    /// qvel's length.
+    pub nv: usize,
+}
+
+impl RewardRows {
+    /// The rows `agent` asks for, on `env`'s robot.
+    pub(crate) fn of(
+        agent: &rlhps_shared::config::AgentConfig,
+        env: &rlhps_shared::envs::Env,
+    ) -> Self {
+        RewardRows {
+            obs: agent.reward_obs,
+            displacement: agent.reward_displacement,
+            dt: env.dt(),
+            skip_qpos: env.obs_skip_qpos(),
+            nv: env.qvel().len(),
+        }
+    }
 }
 
 impl RawSteps {
@@ -64,48 +97,53 @@ impl RawSteps {
     }
 
     /// Ends a rollout's recording: the rows the learned reward reads, once, when they are not
-    /// `obs` or `next_obs` as recorded (`which` is `Mean`, or `displacement_dt` is the step's
-    /// duration in seconds with `reward_displacement`).
-    pub(crate) fn finish(&mut self, which: RewardObs, displacement_dt: Option<f64>) {
-        self.reads = which;
+    /// `obs` or `next_obs` as recorded (`reads` is `Mean` or `Step`, or `reads.displacement`).
+    pub(crate) fn finish(&mut self, reads: &RewardRows) {
+        self.reads = reads.obs;
         self.reward_rows.clear();
-        let Some(dt) = displacement_dt else {
-            if which == RewardObs::Mean {
-                let mid = self
-                    .obs
-                    .iter()
-                    .zip(&self.next_obs)
-                    .map(|(&a, &b)| 0.5 * (a + b));
-                self.reward_rows.extend(mid);
-            }
-            return;
-        };
         let n = self.done.len();
-        if n == 0 {
+        if n == 0
+            || (reads.obs != RewardObs::Mean && reads.obs != RewardObs::Step && !reads.displacement)
+        {
             return;
         }
         let (d, nq) = (self.obs.len() / n, self.qpos.len() / n);
-        let inv_dt = (1.0 / dt) as f32;
-        self.reward_rows.reserve(n * (d + nq));
+        let inv_dt = (1.0 / reads.dt) as f32;
+        let mid = |a: &[f32], b: &[f32], out: &mut Vec<f32>| {
+            out.extend(a.iter().zip(b).map(|(&x, &y)| 0.5 * (x + y)));
+        };
+        let rate = |a: &[f32], b: &[f32], out: &mut Vec<f32>| {
+            out.extend(a.iter().zip(b).map(|(&x, &y)| (y - x) * inv_dt));
+        };
         for t in 0..n {
             let (o, o2) = (&self.obs[t * d..][..d], &self.next_obs[t * d..][..d]);
-            match which {
-                RewardObs::Before => self.reward_rows.extend_from_slice(o),
-                RewardObs::After => self.reward_rows.extend_from_slice(o2),
-                RewardObs::Mean => self
-                    .reward_rows
-                    .extend(o.iter().zip(o2).map(|(&a, &b)| 0.5 * (a + b))),
-            }
             let (q, q2) = (&self.qpos[t * nq..][..nq], &self.next_qpos[t * nq..][..nq]);
-            self.reward_rows
-                .extend(q.iter().zip(q2).map(|(&a, &b)| (b - a) * inv_dt));
+            let out = &mut self.reward_rows;
+            match reads.obs {
+                RewardObs::Before => out.extend_from_slice(o),
+                RewardObs::After => out.extend_from_slice(o2),
+                RewardObs::Mean => mid(o, o2, out),
+                RewardObs::Step => {
+                    // The observed positions, qpos[skip..], at the midpoint; every position's
+                    // mean velocity over the step in place of qvel; the rest (Ant's contact
+                    // forces) at the midpoint.
+                    let skip = reads.skip_qpos;
+                    mid(&q[skip..], &q2[skip..], out);
+                    rate(q, q2, out);
+                    let rest = nq - skip + reads.nv;
+                    mid(&o[rest..], &o2[rest..], out);
+                }
+            }
+            if reads.displacement {
+                rate(q, q2, out);
+            }
         }
     }
 
     /// The rows the learned reward reads for every step, `[T, reward_obs_dim]`
     /// (`RunConfig::reward_obs_dim`), as the last [`RawSteps::finish`] set them.
     pub fn reward_obs(&self) -> &[f32] {
-        if !self.reward_rows.is_empty() || self.reads == RewardObs::Mean {
+        if !self.reward_rows.is_empty() || matches!(self.reads, RewardObs::Mean | RewardObs::Step) {
             return &self.reward_rows;
         }
         match self.reads {

@@ -466,3 +466,57 @@ fn with_reward_displacement_each_row_carries_the_steps_mean_velocity_of_every_po
     assert!((s.raw_mean - by_rows).abs() < 1e-9, "{s:?}");
     assert!((s.raw_mean - m.raw_mean).abs() > 1e-6);
 }
+
+#[test]
+fn with_reward_obs_step_each_row_is_the_midpoints_positions_the_steps_velocities_and_the_rest() {
+    // Swimmer and Ant, the step as a whole: the observed positions at the midpoint, every
+    // position's mean velocity over the step in place of qvel, then (Ant) the contact forces at
+    // the midpoint; Swimmer's true reward is the root's x entry less 1e-4 |a|^2, exactly.
+    for (robot, ctrl_cost) in [("swimmer", 1e-4f32), ("ant", 0.5)] {
+        let text = format!(
+            "env = \"{robot}\"\n[agent]\nreward = \"learned\"\nreward_obs = \"step\"\ntotal_timesteps = 4096\n[agent.ppo]\nnum_steps = 512\nnum_minibatches = 8\nupdate_epochs = 2\n"
+        );
+        let mut t = with_test_ensemble(&text);
+        let stats = t.iterate().expect("iterate").learned.expect("stats");
+        let (raw, d) = (t.raw(), t.env.obs_dim());
+        let (nq, nv, skip) = (t.env.qpos().len(), t.env.qvel().len(), t.env.obs_skip_qpos());
+        let width = t.config.reward_obs_dim();
+        assert_eq!(width, d + nq - nv, "{robot}");
+        let n = raw.done.len();
+        let rows = raw.reward_obs();
+        assert_eq!(rows.len(), n * width, "{robot}");
+        let dt = t.env.dt() as f32;
+        let act_dim = t.env.act_dim();
+        for s in 0..n {
+            let row = &rows[s * width..][..width];
+            let (q, q2) = (&raw.qpos[s * nq..][..nq], &raw.next_qpos[s * nq..][..nq]);
+            let (o, o2) = (&raw.obs[s * d..][..d], &raw.next_obs[s * d..][..d]);
+            for k in skip..nq {
+                assert_eq!(row[k - skip], 0.5 * (q[k] + q2[k]), "{robot} step {s}");
+                // The observation's positions are qpos[skip..].
+                assert_eq!(o[k - skip], q[k], "{robot} step {s}");
+            }
+            for k in 0..nq {
+                let by_hand = (q2[k] - q[k]) / dt;
+                assert!((row[nq - skip + k] - by_hand).abs() <= 1e-4 * by_hand.abs().max(1.0));
+            }
+            let rest = nq - skip + nv;
+            for k in rest..d {
+                assert_eq!(row[2 * nq - skip + k - rest], 0.5 * (o[k] + o2[k]));
+            }
+            if robot == "swimmer" {
+                let ctrl: f32 = raw.act[s * act_dim..][..act_dim]
+                    .iter()
+                    .map(|a| ctrl_cost * a * a)
+                    .sum();
+                let reward = row[nq - skip] - ctrl;
+                let truth = raw.true_rewards[s] as f32;
+                assert!((reward - truth).abs() < 1e-4, "step {s}: {reward} vs {truth}");
+            }
+        }
+        let e = t.ensemble.as_ref().expect("ensemble");
+        let r = e.step_rewards(rows, &raw.act, n).expect("rewards");
+        let by_rows = r.iter().map(|&x| f64::from(x)).sum::<f64>() / n as f64;
+        assert!((stats.raw_mean - by_rows).abs() < 1e-9, "{robot}: {stats:?}");
+    }
+}

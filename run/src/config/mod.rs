@@ -98,6 +98,14 @@ pub enum RewardObs {
     /// (the displacement over the step divided by its duration); either end alone misses the
     /// action's effect within the step (Swimmer: R^2 0.97 at either end, 0.999 at the midpoint).
     Mean,
+    /// The step as a whole: the observed positions at its midpoint, `(qpos_t + qpos_{t+1}) / 2`,
+    /// then every position's mean velocity over it, `(qpos_{t+1} - qpos_t) / dt`, in place of the
+    /// observation's instantaneous velocities, then the rest of the observation (Ant's contact
+    /// forces) at the midpoint. Gymnasium's forward reward is the root's entry of that velocity
+    /// exactly; the instantaneous velocities, kept beside it, are all but collinear with it over
+    /// a clip, so preferences cannot tell the model which of the two to weigh. Width
+    /// `obs_dim + nq - nv` (Ant: one more, its quaternion).
+    Step,
 }
 
 /// Whether the agent waits for the labels its schedule has due (`[agent] pace`).
@@ -320,13 +328,14 @@ impl RunConfig {
     }
 
     /// Width of the observation rows the learned reward reads, in the clips and in the agent's
-    /// rollouts: the observation's, plus `nq` with `agent.reward_displacement`.
+    /// rollouts: the observation's, plus `nq` with `agent.reward_displacement`, plus `nq - nv`
+    /// with `agent.reward_obs = "step"`.
     pub fn reward_obs_dim(&self) -> usize {
         let (obs_dim, _, nq) = self.dims();
-        if self.agent.reward_displacement {
-            obs_dim + nq
-        } else {
-            obs_dim
+        match self.agent.reward_obs {
+            RewardObs::Step => obs_dim + nq - self.env.nv(),
+            _ if self.agent.reward_displacement => obs_dim + nq,
+            _ => obs_dim,
         }
     }
 
@@ -373,6 +382,13 @@ impl RunConfig {
                 "agent.reward_weights",
                 format!("{} with reward = \"true\"", w.display()),
                 "a frozen reward is a learned one: set agent.reward = \"learned\", or remove agent.reward_weights",
+            );
+        }
+        if self.agent.reward_displacement && self.agent.reward_obs == RewardObs::Step {
+            return invalid(
+                "agent.reward_displacement",
+                "true with reward_obs = \"step\"".into(),
+                "reward_obs = \"step\" already reads the step's displacement: remove agent.reward_displacement",
             );
         }
         if ppo.num_steps == 0

@@ -402,6 +402,13 @@ impl Env {
         self.data.qpos()
     }
 
+    /// How many of qpos's first entries the observation leaves out (x, and y on Swimmer and Ant,
+    /// under Gymnasium's default `exclude_current_positions_from_observation`): the observation
+    /// is `qpos[skip..]`, then qvel, then (Ant) the contact forces.
+    pub fn obs_skip_qpos(&self) -> usize {
+        self.spec.obs_skip_qpos
+    }
+
     /// Generalised velocities now.
     pub fn qvel(&self) -> &[f64] {
         self.data.qvel()
@@ -681,6 +688,7 @@ mod tests {
                 (obs, act, e.qpos().len()),
                 "{robot} dims table"
             );
+            assert_eq!(robot.nv(), e.qvel().len(), "{robot} nv");
             assert!((e.dt() - dt).abs() < 1e-12, "{robot} dt {}", e.dt());
             assert!(e.action_low().iter().all(|&l| l == -1.0));
             assert!(e.action_high().iter().all(|&h| h == 1.0));
