@@ -562,6 +562,11 @@ fn with_no_config_the_main_job_runs_the_default_config_and_other_kinds_the_paper
     assert!(err.contains("deploy/configs/default.toml"), "{err}");
     assert_eq!(c.labeler.kind, LabelerKind::Oracle);
     assert_eq!(c.agent.ppo.ent_coef, 0.01, "Swimmer's table applied");
+    assert_eq!(
+        c.agent.reward_obs,
+        rlhps_shared::config::RewardObs::Step,
+        "Swimmer's learned reward reads the step"
+    );
     assert!(
         !c.predictor.keep_freed_memory,
         "Swimmer's table over the file's setting"

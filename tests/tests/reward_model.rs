@@ -454,3 +454,83 @@ fn the_plain_training_engine_trains_and_publishes_through_the_real_binaries() {
         "validation accuracy {acc:?}"
     );
 }
+
+/// `agent.reward_displacement = true`: the clips the agent sends carry each step's displacement
+/// (qpos_{t+1} - qpos_t) / dt after the observation (Hopper: 11 + 6 columns), the labeler and the
+/// predictor size them from the run's config and store them, the published net reads 11 + 6 + 3
+/// inputs and the agent trains on it; and the stored columns are what they say: the oracle's
+/// answers (Gymnasium's return, x velocity + 1 - 1e-3 |a|^2 a living step) agree with the return
+/// rebuilt from the clip's x-displacement column and its actions.
+#[test]
+fn the_steps_displacement_widens_the_clips_and_carries_the_forward_reward_through_the_real_binaries()
+ {
+    let config = Run::config("oracle", 5000, 2_000_000, 0.02)
+        .replace("[agent]\n", "[agent]\nreward_displacement = true\n")
+        + "activation = \"identity\"\n";
+    let run = Run::start_with("displacement", &config);
+    run.wait("200 labels and a sixth round's weights", 180, |r| {
+        r.predictor("labels_trained_on") >= 200 && r.predictor("weights_version") >= 6
+    });
+    run.wait("the agent on a third round's weights", 150, |r| {
+        r.agent_metric("reward/weights_version") >= 3.0
+    });
+    let bytes = std::fs::read(run.dir.join("reward_ensemble.safetensors")).unwrap();
+    let saved = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let t = saved.tensor("member.0.fc1.weight").unwrap();
+    assert_eq!(t.shape(), [64, 20]);
+    let db = rusqlite::Connection::open_with_flags(
+        run.dir.join("preferences.sqlite"),
+        rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY,
+    )
+    .unwrap();
+    let mut q = db
+        .prepare("SELECT len, obs_dim, act_dim, left_obs, left_act, right_obs, right_act, z FROM preferences")
+        .unwrap();
+    let floats = |b: Vec<u8>| -> Vec<f32> {
+        b.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    };
+    let (mut agree, mut decisive) = (0, 0);
+    let rows = q
+        .query_map([], |r| {
+            Ok((
+                r.get::<_, i64>(0)? as usize,
+                r.get::<_, i64>(1)? as usize,
+                r.get::<_, i64>(2)? as usize,
+                r.get::<_, Vec<u8>>(3)?,
+                r.get::<_, Vec<u8>>(4)?,
+                r.get::<_, Vec<u8>>(5)?,
+                r.get::<_, Vec<u8>>(6)?,
+                r.get::<_, f64>(7)?,
+            ))
+        })
+        .unwrap();
+    for row in rows {
+        let (len, od, ad, lo, la, ro, ra, z) = row.unwrap();
+        assert_eq!(
+            (od, ad),
+            (17, 3),
+            "Hopper's 11 observations, 6 displacements, 3 actions"
+        );
+        let ret = |obs: &[f32], act: &[f32]| -> f64 {
+            (0..len)
+                .map(|t| {
+                    let ctrl: f32 = act[t * ad..][..ad].iter().map(|a| 1e-3 * a * a).sum();
+                    f64::from(obs[t * od + 11] + 1.0 - ctrl)
+                })
+                .sum()
+        };
+        let d = ret(&floats(lo), &floats(la)) - ret(&floats(ro), &floats(ra));
+        if (z - 0.5).abs() > 1e-9 && d.abs() > 1.0 {
+            decisive += 1;
+            agree += usize::from((d > 0.0) == (z > 0.5));
+        }
+    }
+    println!("{agree} of {decisive} decisive answers agree with the rebuilt returns");
+    assert!(decisive >= 100, "{decisive}");
+    assert!(
+        agree as f64 >= 0.95 * decisive as f64,
+        "{agree} of {decisive}"
+    );
+}

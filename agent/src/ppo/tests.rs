@@ -479,7 +479,11 @@ fn with_reward_obs_step_each_row_is_the_midpoints_positions_the_steps_velocities
         let mut t = with_test_ensemble(&text);
         let stats = t.iterate().expect("iterate").learned.expect("stats");
         let (raw, d) = (t.raw(), t.env.obs_dim());
-        let (nq, nv, skip) = (t.env.qpos().len(), t.env.qvel().len(), t.env.obs_skip_qpos());
+        let (nq, nv, skip) = (
+            t.env.qpos().len(),
+            t.env.qvel().len(),
+            t.env.obs_skip_qpos(),
+        );
         let width = t.config.reward_obs_dim();
         assert_eq!(width, d + nq - nv, "{robot}");
         let n = raw.done.len();
@@ -511,12 +515,18 @@ fn with_reward_obs_step_each_row_is_the_midpoints_positions_the_steps_velocities
                     .sum();
                 let reward = row[nq - skip] - ctrl;
                 let truth = raw.true_rewards[s] as f32;
-                assert!((reward - truth).abs() < 1e-4, "step {s}: {reward} vs {truth}");
+                assert!(
+                    (reward - truth).abs() < 1e-4,
+                    "step {s}: {reward} vs {truth}"
+                );
             }
         }
         let e = t.ensemble.as_ref().expect("ensemble");
         let r = e.step_rewards(rows, &raw.act, n).expect("rewards");
         let by_rows = r.iter().map(|&x| f64::from(x)).sum::<f64>() / n as f64;
-        assert!((stats.raw_mean - by_rows).abs() < 1e-9, "{robot}: {stats:?}");
+        assert!(
+            (stats.raw_mean - by_rows).abs() < 1e-9,
+            "{robot}: {stats:?}"
+        );
     }
 }

@@ -211,7 +211,8 @@ fn names_round_trip() {
 /// `deploy/rlhps run` with no --config runs `deploy/configs/default.toml`;
 /// `lever-predictor-cadence`'s binary-answer runs are the measurement of exactly that config on
 /// each robot (the parity settings, Swimmer's, Walker2d's and Ant's linear reward models, the
-/// plain predictor a round per 25 labels), and the paper preset is the built-in default every
+/// plain predictor a round per 25 labels), `main-swimmer-step-fit`'s of Swimmer's since its
+/// learned reward reads the step, and the paper preset is the built-in default every
 /// other grid starts from.
 #[test]
 fn the_main_jobs_config_is_what_the_parity_grid_measured() {
@@ -225,6 +226,7 @@ fn the_main_jobs_config_is_what_the_parity_grid_measured() {
     // Since session 21 the predictor's cadence (plain engine, a round per 25 labels) on every
     // robot: `lever-predictor-cadence` ran exactly the main job's config.
     let cadence = grid("lever-predictor-cadence");
+    let swimmer = grid("main-swimmer-step-fit");
     let main_job = root.join("deploy/configs/default.toml");
     let paper = RunConfig::load(&root.join("deploy/configs/paper.toml")).unwrap();
     assert_eq!(
@@ -238,7 +240,12 @@ fn the_main_jobs_config_is_what_the_parity_grid_measured() {
             condition: "rlhp-1400".into(),
             seed: 1,
         };
-        let measured = &cadence;
+        // Swimmer's learned reward of the step, fitted from the first round, since session 24:
+        // `main-swimmer-step-fit` ran exactly the main job's Swimmer config.
+        let measured = match robot {
+            Robot::Swimmer => &swimmer,
+            _ => &cadence,
+        };
         assert!(measured.runs.contains(&spec), "{}", spec.name());
         let mut job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
         // What `rlhps-agent init` sets for every pipeline run.
@@ -256,6 +263,11 @@ fn the_main_jobs_config_is_what_the_parity_grid_measured() {
     let swimmer = RunConfig::load_for(&main_job, Some(Robot::Swimmer)).unwrap();
     assert_eq!(swimmer.agent.ppo.ent_coef, 0.01);
     assert!(!swimmer.predictor.keep_freed_memory);
+    assert_eq!(swimmer.agent.reward_obs, rlhps_run::config::RewardObs::Step);
+    assert_eq!(
+        hopper.agent.reward_obs,
+        rlhps_run::config::RewardObs::Before
+    );
     let ant = RunConfig::load_for(&main_job, Some(Robot::Ant)).unwrap();
     assert_eq!(ant.agent.ppo.init_logstd, -1.0);
     assert!(ant.predictor.action_squares && !hopper.predictor.action_squares);

@@ -370,11 +370,26 @@ fn the_learned_rewards_rows_are_as_wide_as_what_they_read_and_step_refuses_the_d
     // (obs_dim, nq, nv): Swimmer 8, 5, 5; Ant 105, 15, 14.
     let width = |text: &str| RunConfig::parse(text, "x").unwrap().reward_obs_dim();
     assert_eq!(width("env = \"swimmer\"\n"), 8);
-    assert_eq!(width("env = \"swimmer\"\n[agent]\nreward_obs = \"mean\"\n"), 8);
-    assert_eq!(width("env = \"swimmer\"\n[agent]\nreward_displacement = true\n"), 13);
-    assert_eq!(width("env = \"swimmer\"\n[agent]\nreward_obs = \"step\"\n"), 8);
-    assert_eq!(width("env = \"ant\"\n[agent]\nreward_obs = \"step\"\n"), 106);
-    assert_eq!(width("env = \"ant\"\n[agent]\nreward_displacement = true\n"), 120);
+    assert_eq!(
+        width("env = \"swimmer\"\n[agent]\nreward_obs = \"mean\"\n"),
+        8
+    );
+    assert_eq!(
+        width("env = \"swimmer\"\n[agent]\nreward_displacement = true\n"),
+        13
+    );
+    assert_eq!(
+        width("env = \"swimmer\"\n[agent]\nreward_obs = \"step\"\n"),
+        8
+    );
+    assert_eq!(
+        width("env = \"ant\"\n[agent]\nreward_obs = \"step\"\n"),
+        106
+    );
+    assert_eq!(
+        width("env = \"ant\"\n[agent]\nreward_displacement = true\n"),
+        120
+    );
     let e = RunConfig::parse(
         "[agent]\nreward_obs = \"step\"\nreward_displacement = true\n",
         "x.toml",
