@@ -402,9 +402,7 @@ impl Env {
         self.data.qpos()
     }
 
-    /// How many of qpos's first entries the observation leaves out (x, and y on Swimmer and Ant,
-    /// under Gymnasium's default `exclude_current_positions_from_observation`): the observation
-    /// is `qpos[skip..]`, then qvel, then (Ant) the contact forces.
+    /// How many first qpos entries the observation (`qpos[skip..]`, qvel, Ant's forces) leaves out.
     pub fn obs_skip_qpos(&self) -> usize {
         self.spec.obs_skip_qpos
     }
@@ -683,12 +681,8 @@ mod tests {
         for (robot, obs, act, dt) in want {
             let e = env(robot);
             assert_eq!((e.obs_dim(), e.act_dim()), (obs, act), "{robot}");
-            assert_eq!(
-                robot.dims(),
-                (obs, act, e.qpos().len()),
-                "{robot} dims table"
-            );
-            assert_eq!(robot.nv(), e.qvel().len(), "{robot} nv");
+            let sizes = ((obs, act, e.qpos().len()), e.qvel().len());
+            assert_eq!((robot.dims(), robot.nv()), sizes, "{robot} table");
             assert!((e.dt() - dt).abs() < 1e-12, "{robot} dt {}", e.dt());
             assert!(e.action_low().iter().all(|&l| l == -1.0));
             assert!(e.action_high().iter().all(|&h| h == 1.0));
