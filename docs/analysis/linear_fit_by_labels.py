@@ -24,7 +24,7 @@ import sys
 import numpy as np
 
 import reward_mlp
-from reward_mlp import backward, forward, init, load_pairs, loss_grad
+from reward_mlp import load_pairs, train
 
 reward_mlp.leaky = lambda v: v
 reward_mlp.dleaky = lambda v: np.ones_like(v)
@@ -51,26 +51,7 @@ def net(xl, xr, z, k, epochs, lr, standardise, seed=1):
         xl, xr = (xl - mu) / sd, (xr - mu) / sd
     else:
         sd = np.ones(xl.shape[-1])
-    rng = np.random.default_rng(seed)
-    p = init(rng, xl.shape[-1])
-    m = [np.zeros_like(q) for q in p]
-    v = [np.zeros_like(q) for q in p]
-    t, steps = 0, xl.shape[1]
-    for _ in range(epochs):
-        idx = rng.permutation(k)
-        for b in range(0, k, 64):
-            bi = idx[b:b + 64]
-            rl, cl = forward(p, xl[bi])
-            rr, cr = forward(p, xr[bi])
-            gd = loss_grad("soft", z[bi], rl.sum(1) - rr.sum(1), np.ones(len(bi)), 1.0)
-            gl = backward(p, cl, np.repeat(gd[:, None], steps, 1))
-            gr = backward(p, cr, np.repeat(-gd[:, None], steps, 1))
-            t += 1
-            for j in range(6):
-                g = gl[j] + gr[j]
-                m[j] = 0.9 * m[j] + 0.1 * g
-                v[j] = 0.999 * v[j] + 0.001 * g * g
-                p[j] -= lr * (m[j] / (1 - 0.9 ** t)) / (np.sqrt(v[j] / (1 - 0.999 ** t)) + 1e-8)
+    p = train(np.random.default_rng(seed), xl, xr, z, np.arange(k), epochs, lr=lr)
     w1, _, w2, _, w3, _ = p[:6]
     return (w3 @ w2 @ w1).ravel() / sd
 

@@ -1,7 +1,7 @@
 """The predictor's reward MLP in numpy, for offline analyses of a finished run's labels.
 
 2 x 64 hidden units, LeakyReLU 0.01, the soft Bradley-Terry loss on z (or another of the predictor's
-losses, `train(loss=...)`), Adam 3e-4, batches of 64,
+losses, `train(loss=...)`), Adam 3e-4 (`train(lr=...)`), batches of 64,
 one member: the predictor's defaults (shared/src/reward_net/), without its ensemble and its
 validation split. Used by reward_input_ablation.py, teacher_answers.py and reward_terms.py
 (which evaluates a run's saved ensemble, read by `load_ensemble`, with `forward`).
@@ -162,7 +162,7 @@ def loss_grad(loss, z, d, weight=None, margin_scale=1.0):
     raise ValueError(loss)
 
 
-def train(rng, xl, xr, z, train_idx, epochs, loss='soft', margin_scale=1.0, robust_bound=2.3):
+def train(rng, xl, xr, z, train_idx, epochs, loss='soft', margin_scale=1.0, robust_bound=2.3, lr=3e-4):
     """Fits the MLP on the pairs train_idx of (xl, xr, z) with `loss` (default: the soft
     cross-entropy); returns its parameters. `robust` keeps, each epoch, the pairs whose KL(z ||
     sigmoid(d)) under the parameters at the epoch's start is at most robust_bound."""
@@ -193,5 +193,5 @@ def train(rng, xl, xr, z, train_idx, epochs, loss='soft', margin_scale=1.0, robu
                 g = gl[k] + gr[k]
                 m[k] = 0.9 * m[k] + 0.1 * g
                 v[k] = 0.999 * v[k] + 0.001 * g * g
-                p[k] -= 3e-4 * (m[k] / (1 - 0.9 ** t)) / (np.sqrt(v[k] / (1 - 0.999 ** t)) + 1e-8)
+                p[k] -= lr * (m[k] / (1 - 0.9 ** t)) / (np.sqrt(v[k] / (1 - 0.999 ** t)) + 1e-8)
     return p
