@@ -14,6 +14,9 @@
 //! conditions = ["rlhps-1400"]
 //! seeds = [4, 5]
 //!
+//! base = "deploy/configs/default.toml"  # optional: the run config the runs start from, its
+//!                                 # [robot.<robot>] tables included (default: the paper preset)
+//!
 //! [config]                        # optional: run-config fields for every run (deploy/configs/paper.toml)
 //! agent.ppo.num_steps = 1024
 //!
@@ -73,6 +76,7 @@ struct GridFile {
     #[serde(default)]
     extra: Vec<Block>,
     stall_minutes: Option<u64>,
+    base: Option<PathBuf>,
     #[serde(default)]
     config: toml::Table,
     #[serde(default)]
@@ -104,6 +108,12 @@ pub struct Grid {
     /// The committed summaries (`<root>/results`): a run whose folder is gone (another machine,
     /// a fresh clone) but whose summary is committed counts as done.
     pub results: PathBuf,
+    /// The run config the runs start from (`base`, absolute), where the grid names one: the main
+    /// job's `deploy/configs/default.toml` rather than the paper preset.
+    pub base: Option<PathBuf>,
+    /// Per robot of the grid, the base config with its `[robot.<robot>]` table applied, as TOML
+    /// (empty without a base: the built-in defaults are the paper preset).
+    base_config: BTreeMap<String, toml::Table>,
     /// Run-config fields for every run.
     pub config: toml::Table,
     /// Run-config fields for one robot's runs (`[robot_config.<robot>]`), over `config`.
@@ -323,7 +333,7 @@ impl Grid {
             .with_context(|| format!("reading the grid file {}", path.display()))?;
         let file: GridFile = toml::from_str(&text).with_context(|| {
             format!(
-                "grid file {} is not valid (fields: name, folder, steps, robots, conditions, seeds, [[extra]], stall_minutes, [config], [robot_config.<robot>]; see deploy/experiments/paper.toml)",
+                "grid file {} is not valid (fields: name, folder, steps, robots, conditions, seeds, [[extra]], stall_minutes, base, [config], [robot_config.<robot>]; see deploy/experiments/paper.toml)",
                 path.display()
             )
         })?;
@@ -417,6 +427,28 @@ impl Grid {
         for t in std::iter::once(&mut config).chain(robot_config.values_mut()) {
             absolute_weights(t, root);
         }
+        let base = file.base.map(|b| match b.is_absolute() {
+            true => b,
+            false => root.join(b),
+        });
+        let mut base_config = BTreeMap::new();
+        if let Some(b) = &base {
+            for robot in &robot_order {
+                let r = Robot::ALL
+                    .into_iter()
+                    .find(|r| r.name() == robot.as_str())
+                    .context("a checked robot name")?;
+                let c = RunConfig::load_for(b, Some(r)).with_context(|| {
+                    format!(
+                        "grid {}: base = \"{}\" must be a run-config file (e.g. deploy/configs/default.toml, every key as in deploy/configs/paper.toml)",
+                        path.display(),
+                        b.display()
+                    )
+                })?;
+                let t = toml::Table::try_from(&c).context("the base run config as TOML")?;
+                base_config.insert(robot.clone(), t);
+            }
+        }
         let grid = Grid {
             results: root.join("results"),
             name,
@@ -424,6 +456,8 @@ impl Grid {
             steps: file.steps,
             runs: runs.into_iter().map(|(_, _, _, s)| s).collect(),
             stall_minutes: file.stall_minutes.unwrap_or(DEFAULT_STALL_MINUTES).max(1),
+            base,
+            base_config,
             config,
             robot_config,
         };
@@ -432,8 +466,8 @@ impl Grid {
         Ok(grid)
     }
 
-    /// The run config `spec` gets, checked as the agent checks it: the defaults, the grid's
-    /// `[config]` and the condition's fields over them, then what the command line sets (robot,
+    /// The run config `spec` gets, checked as the agent checks it: the defaults (or the grid's
+    /// `base`), the grid's `[config]` and the condition's fields over them, then what the command line sets (robot,
     /// seed, steps, label budget and kind).
     pub fn resolved_config(&self, spec: &RunSpec) -> anyhow::Result<RunConfig> {
         let mut t = toml::Table::try_from(RunConfig::default())
@@ -506,10 +540,16 @@ impl Grid {
         self.folder.join(".experiment")
     }
 
-    /// The run config fields of a condition: the grid's `[config]`, its robot's
-    /// `[robot_config.<robot>]` over it, and the condition's over both.
+    /// The run config fields of a condition: the grid's `base` for its robot (every field, where
+    /// the grid names one), the grid's `[config]` over it, its robot's `[robot_config.<robot>]`
+    /// over that, and the condition's over all.
     pub fn run_config(&self, spec: &RunSpec) -> toml::Table {
-        let mut t = self.config.clone();
+        let mut t = self
+            .base_config
+            .get(&spec.robot)
+            .cloned()
+            .unwrap_or_default();
+        merge(&mut t, &self.config);
         if let Some(r) = self.robot_config.get(&spec.robot) {
             merge(&mut t, r);
         }

@@ -115,11 +115,14 @@ fn condition_config(grid: &Grid, spec: &RunSpec) -> anyhow::Result<Option<PathBu
     }
     let dir = grid.state_dir().join("configs");
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let p = dir.join(format!("{}.toml", spec.condition));
+    // Per robot: a grid's [robot_config.<robot>] and base differ by robot, and two runs of one
+    // condition on two robots start side by side.
+    let p = dir.join(format!("{}__{}.toml", spec.robot, spec.condition));
     let text = format!(
-        "# Written by rlhps-experiment for grid {} condition {}: merged over the defaults.\n{}",
+        "# Written by rlhps-experiment for grid {} condition {} on {}: merged over the defaults.\n{}",
         grid.name,
         spec.condition,
+        spec.robot,
         toml::to_string(&t)?
     );
     std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;

@@ -196,6 +196,88 @@ fn a_robots_config_applies_to_its_runs_only_and_is_checked() {
 }
 
 #[test]
+fn a_base_config_is_where_every_run_starts_with_its_robots_tables() {
+    let root = std::env::temp_dir().join(format!("rlhps-grid-base-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(root.join("configs")).unwrap();
+    std::fs::write(
+        root.join("configs/main.toml"),
+        "[labeler]\nkind = \"oracle\"\n[predictor]\nengine = \"plain\"\nround_every_labels = 25\n\
+         [robot.ant]\nagent.ppo.init_logstd = -1.0\npredictor.action_squares = true\n",
+    )
+    .unwrap();
+    let file = root.join("g.toml");
+    let head = "name = \"g\"\nfolder = \"runs/g\"\nsteps = 4096\nrobots = [\"hopper\", \"ant\"]\nconditions = [\"ppo\", \"rlhp-700\", \"rlhps-700\"]\nseeds = [1]\n";
+    std::fs::write(
+        &file,
+        format!(
+            "{head}base = \"configs/main.toml\"\n[config]\npredictor.round_every_labels = 50\n"
+        ),
+    )
+    .unwrap();
+    let g = Grid::load(&file, &root).unwrap();
+    assert_eq!(
+        g.base.as_deref(),
+        Some(root.join("configs/main.toml").as_path())
+    );
+    let spec = |name: &str| RunSpec::from_name(name).unwrap();
+    let paper = RunConfig::default();
+    let ant = g.resolved_config(&spec("ant__rlhp-700__s1")).unwrap();
+    assert_eq!(ant.agent.ppo.init_logstd, -1.0, "the base's robot table");
+    assert!(ant.predictor.action_squares);
+    assert_eq!(
+        ant.predictor.engine,
+        rlhps_run::config::TrainingEngine::Plain
+    );
+    assert_eq!(
+        ant.predictor.round_every_labels, 50,
+        "the grid's over the base's"
+    );
+    assert_eq!(ant.labeler.total_labels, 700, "the condition's over both");
+    let hopper = g.resolved_config(&spec("hopper__rlhp-700__s1")).unwrap();
+    assert_eq!(
+        hopper.agent.ppo.init_logstd, paper.agent.ppo.init_logstd,
+        "Ant's table only"
+    );
+    assert!(!hopper.predictor.action_squares);
+    assert_eq!(
+        hopper.predictor.engine,
+        rlhps_run::config::TrainingEngine::Plain
+    );
+    let scaled = g.resolved_config(&spec("hopper__rlhps-700__s1")).unwrap();
+    assert_eq!(
+        scaled.labeler.kind,
+        LabelerKind::Scaled,
+        "the condition's kind, not the base's"
+    );
+    let ppo = g.resolved_config(&spec("ant__ppo__s1")).unwrap();
+    assert_eq!(ppo.agent.reward, rlhps_run::config::RewardSource::True);
+    assert_eq!(ppo.agent.ppo.init_logstd, -1.0);
+    // The file a run is started with carries the base too (the runner writes it per robot).
+    let written = toml::to_string(&g.run_config(&spec("ant__rlhp-700__s1"))).unwrap();
+    let back = RunConfig::parse_for(&written, "written", Some(Robot::Ant)).unwrap();
+    assert_eq!(back.agent.ppo.init_logstd, -1.0);
+    assert_eq!(back.predictor.round_every_labels, 50);
+    // A base that is no run config is refused on load, naming the file and the fix.
+    std::fs::write(
+        root.join("configs/bad.toml"),
+        "[predictor]\nengin = \"plain\"\n",
+    )
+    .unwrap();
+    std::fs::write(&file, format!("{head}base = \"configs/bad.toml\"\n")).unwrap();
+    let err = format!("{:#}", Grid::load(&file, &root).unwrap_err());
+    assert!(
+        err.contains("configs/bad.toml") && err.contains("base"),
+        "{err}"
+    );
+    assert!(err.contains("engin"), "{err}");
+    std::fs::write(&file, format!("{head}base = \"configs/none.toml\"\n")).unwrap();
+    let err = format!("{:#}", Grid::load(&file, &root).unwrap_err());
+    assert!(err.contains("configs/none.toml"), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
 fn names_round_trip() {
     let s = RunSpec {
         robot: "hopper".into(),
@@ -257,6 +339,51 @@ fn the_main_jobs_config_is_what_the_parity_grid_measured() {
             robot.name()
         );
         assert_eq!(job.labeler.kind, LabelerKind::Oracle);
+    }
+    // `parity-main`, the final comparison, runs the main job's file itself (`base`) on fresh
+    // seeds: its label runs are the main job, its PPO runs the main job's settings on the true
+    // reward, and it has PPO wherever those differ from the paper grid's.
+    let parity = grid("parity-main");
+    assert_eq!(parity.base.as_deref(), Some(main_job.as_path()));
+    for spec in &parity.runs {
+        let robot = Robot::ALL
+            .into_iter()
+            .find(|r| r.name() == spec.robot)
+            .unwrap();
+        let mut job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
+        job.seed = spec.seed;
+        match spec.parsed() {
+            Condition::Ppo => job.agent.reward = rlhps_run::config::RewardSource::True,
+            Condition::Pipeline { labels, kind, .. } => {
+                assert_eq!(kind, LabelerKind::Oracle, "{}", spec.name());
+                job.agent.reward = rlhps_run::config::RewardSource::Learned;
+                job.labeler.total_labels = labels;
+            }
+            Condition::Frozen => panic!("{}", spec.name()),
+        }
+        assert_eq!(
+            job,
+            parity.resolved_config(spec).unwrap(),
+            "{}",
+            spec.name()
+        );
+    }
+    for robot in Robot::ALL {
+        let runs = |c: &str| {
+            parity
+                .runs
+                .iter()
+                .filter(|s| s.robot == robot.name() && s.condition == c)
+                .count()
+        };
+        assert!(
+            runs("rlhp-1400") >= 3 && runs("rlhp-700") >= 3,
+            "{}",
+            robot.name()
+        );
+        let job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
+        let ppo_as_paper = job.agent.ppo == paper.agent.ppo && job.env_options == paper.env_options;
+        assert_eq!(runs("ppo") == 0, ppo_as_paper, "{}", robot.name());
     }
     let hopper = RunConfig::load_for(&main_job, Some(Robot::Hopper)).unwrap();
     assert!(hopper.predictor.keep_freed_memory && hopper.agent.ppo == paper.agent.ppo);
