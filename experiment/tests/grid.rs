@@ -206,6 +206,100 @@ fn a_failing_run_is_recorded_and_the_grid_goes_on() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// A grid's `base` through the real runner: two robots' runs of one condition started side by
+/// side (`--jobs 2`) each train on the base with their own robot's table, the grid's `[config]`
+/// over it, and not on the other robot's.
+#[test]
+fn each_run_starts_from_the_grids_base_with_its_own_robots_table() {
+    let root = test_dir("base");
+    std::fs::create_dir_all(&root).unwrap();
+    let base = root.join("main.toml");
+    std::fs::write(
+        &base,
+        "[agent.ppo]\nent_coef = 0.003\nnum_steps = 1024\nnum_minibatches = 16\nupdate_epochs = 2\n\
+         [robot.swimmer]\nagent.ppo.ent_coef = 0.02\nagent.ppo.init_logstd = -0.7\n\
+         [robot.hopper]\nagent.ppo.gamma = 0.98\n",
+    )
+    .unwrap();
+    let grid = root.join("based.toml");
+    std::fs::write(
+        &grid,
+        format!(
+            "name = \"based\"\nfolder = \"{}\"\nsteps = 2048\nbase = \"{}\"\n\
+             robots = [\"hopper\", \"swimmer\"]\nconditions = [\"ppo\"]\nseeds = [1]\n\
+             [config]\nagent.ppo.update_epochs = 1\n",
+            root.join("runs").display(),
+            base.display()
+        ),
+    )
+    .unwrap();
+    let results = root.join("results");
+    let out = output(deploy(&[
+        "experiment",
+        grid.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--results",
+        results.to_str().unwrap(),
+    ]));
+    assert!(out.status.success(), "{}", text(&out));
+    let config = |robot: &str| -> toml::Table {
+        let p = root.join(format!("runs/{robot}__ppo__s1/config.toml"));
+        toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
+    };
+    let ppo = |t: &toml::Table, key: &str| t["agent"]["ppo"][key].clone();
+    let (hopper, swimmer) = (config("hopper"), config("swimmer"));
+    assert_eq!(hopper["env"].as_str(), Some("hopper"));
+    assert_eq!(swimmer["env"].as_str(), Some("swimmer"));
+    assert_eq!(
+        ppo(&hopper, "ent_coef").as_float(),
+        Some(0.003),
+        "the base's"
+    );
+    assert_eq!(
+        ppo(&hopper, "gamma").as_float(),
+        Some(0.98),
+        "Hopper's table"
+    );
+    assert_eq!(
+        ppo(&hopper, "init_logstd").as_float(),
+        Some(0.0),
+        "not Swimmer's table"
+    );
+    assert_eq!(
+        ppo(&swimmer, "ent_coef").as_float(),
+        Some(0.02),
+        "Swimmer's table"
+    );
+    assert_eq!(ppo(&swimmer, "init_logstd").as_float(), Some(-0.7));
+    assert_eq!(
+        ppo(&swimmer, "gamma").as_float(),
+        Some(0.99),
+        "not Hopper's table"
+    );
+    for t in [&hopper, &swimmer] {
+        assert_eq!(
+            ppo(t, "update_epochs").as_integer(),
+            Some(1),
+            "the grid's over the base's"
+        );
+        assert_eq!(ppo(t, "num_steps").as_integer(), Some(1024));
+        assert_eq!(
+            t["agent"]["reward"].as_str(),
+            Some("true"),
+            "PPO's true reward"
+        );
+    }
+    for robot in ["hopper", "swimmer"] {
+        assert!(
+            results
+                .join(format!("based/{robot}__ppo__s1.json"))
+                .is_file()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 #[test]
 fn the_report_is_rebuilt_from_committed_summaries_alone() {
     let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/results");
