@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tracing::info;
 
-use rlhps_shared::config::{RewardSource, RunConfig};
+use rlhps_shared::config::{ROLLOUTS_BEFORE_FIRST_WEIGHTS, RewardSource, RunConfig};
 use rlhps_shared::dir::{self, AgentDone};
 use rlhps_shared::envs::Robot;
 
@@ -219,8 +219,6 @@ pub const PAUSE_ENV: &str = "RLHPS_TEST_PAUSE_AFTER_ITERATION";
 /// on the true reward, so that its physics costs what PPO alone's does.
 pub const BENCH_TRUE_REWARD_ENV: &str = "RLHPS_BENCH_TRAIN_ON_TRUE_REWARD";
 
-/// Rollouts published before the first weights; then the agent waits for them.
-const PRETRAIN_ROLLOUTS: u32 = 4;
 /// While waiting for the first weights, how often the last rollout's segments are sampled again.
 const REPUBLISH_EVERY: std::time::Duration = std::time::Duration::from_secs(2);
 
@@ -447,13 +445,24 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
     let start = Instant::now();
     let start_step = trainer.global_step;
     let mut ran = 0u64;
-    let mut idle_rollouts = 0u32;
+    let mut idle_rollouts = 0u64;
     let mut instant = crate::instant::Recorder::open(&run);
     // The run's first rollout ends here; a resumed attempt starts past it.
     let first_rollout_end = config.agent.ppo.num_steps as u64;
     let mut last_republish = Instant::now();
     let pause_at: Option<u64> = std::env::var(PAUSE_ENV).ok().and_then(|v| v.parse().ok());
     let mut pacer = learned.then(|| Pacer::new(&run, &config));
+    let p = &config.predictor;
+    let first = config.first_round_labels(p.pretrain_epochs > p.epochs_per_round);
+    if learned && first.stalls() && trainer.ensemble.is_none() {
+        tracing::warn!(
+            first_round_labels = first.labels,
+            asked = first.asked,
+            agent_step = first.agent_step,
+            "the predictor's first round waits for more labels than are asked before this agent stops at \
+             agent_step to wait for its first weights: the run will not move; lower predictor.min_labels"
+        );
+    }
     while !trainer.done()
         && !stop.load(Ordering::Relaxed)
         && args.max_iterations.is_none_or(|m| ran < m)
@@ -462,7 +471,7 @@ pub fn train(args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<Trainer> {
             None => trainer.iterate()?,
             Some(p) => {
                 p.poll_weights(&mut trainer);
-                if trainer.ensemble.is_none() && idle_rollouts >= PRETRAIN_ROLLOUTS {
+                if trainer.ensemble.is_none() && idle_rollouts >= ROLLOUTS_BEFORE_FIRST_WEIGHTS {
                     // Enough segments for the first labels are out; wait for the first weights.
                     // Now and then more windows of the last rollout go out (no steps spent): a
                     // labeler that subscribed late (a person's page starting its renderer, a

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use tracing::info;
+use tracing::{info, warn};
 
 use rlhps_shared::config::RunConfig;
 use rlhps_shared::reward_net::{
@@ -86,16 +86,20 @@ impl Training {
         // A fresh ensemble with `pretrain_epochs` waits for the schedule's up-front labels (or
         // `min_labels`, if more) and trains that long on them first; a restart goes on from its
         // saved weights with ordinary rounds.
-        let mut pretrain = (start.is_none() && p.pretrain_epochs > p.epochs_per_round)
-            .then_some(p.pretrain_epochs);
-        let first_labels = match pretrain {
-            Some(_) => config
-                .labeler
-                .schedule(config.agent.total_timesteps)
-                .map_or(0, |s| s.initial_labels())
-                .max(p.min_labels),
-            None => p.min_labels,
-        };
+        let pretraining = start.is_none() && p.pretrain_epochs > p.epochs_per_round;
+        let mut pretrain = pretraining.then_some(p.pretrain_epochs);
+        let first = config.first_round_labels(pretraining);
+        if first.stalls() {
+            warn!(
+                first_round_labels = first.labels,
+                asked = first.asked,
+                agent_step = first.agent_step,
+                "the first round waits for more labels than the labeler asks for before the agent stops at \
+                 agent_step to wait for its first weights: no weights will come and the run will not move; lower \
+                 predictor.min_labels (with pretrain_epochs the up-front labels count too) to at most `asked`"
+            );
+        }
+        let first_labels = first.labels;
         let mut trainer = match start {
             Some(flat) => EnsembleTrainer::with_ensemble(
                 RewardEnsemble::from_flat(spec.clone(), &flat)?,

@@ -384,7 +384,7 @@ fn before_its_first_weights_the_agent_keeps_publishing_new_windows_without_steps
     assert!(config.contains("min_labels = 1000000") && config.contains("pool_size = 1000"));
     let run = Run::start_with("first-weights", &config);
     // The agent takes 4 rollouts of 1024 steps without weights (rlhps_agent::train's
-    // PRETRAIN_ROLLOUTS), publishing their segments, then waits for the first weights.
+    // ROLLOUTS_BEFORE_FIRST_WEIGHTS), publishing their segments, then waits for the first weights.
     let last_rollout = 3 * 1024 + 1..=4 * 1024;
     run.wait("the fourth rollout's segments at the labeler", 180, |r| {
         r.labeler("agent_step") >= *last_rollout.start()
@@ -438,6 +438,16 @@ fn before_its_first_weights_the_agent_keeps_publishing_new_windows_without_steps
     assert_eq!(run.predictor("weights_version"), 0);
     assert!(run.agent_metric("charts/learning_rate").is_nan());
     assert!(run.pid("agent").is_some_and(alive), "the agent died");
+    // The predictor and the agent say why, and the fix: the first round waits for more labels
+    // than the labeler asks for before the agent stops to wait for weights.
+    for who in ["predictor", "agent"] {
+        let log = std::fs::read_to_string(run.dir.join("logs").join(format!("{who}.log")))
+            .unwrap_or_default();
+        assert!(
+            log.contains("WARN") && log.contains("lower predictor.min_labels"),
+            "{who}.log: {log}"
+        );
+    }
 }
 
 #[test]

@@ -332,14 +332,42 @@ fn the_main_jobs_config_is_what_the_parity_grid_measured() {
         let mut job = RunConfig::load_for(&main_job, Some(robot)).unwrap();
         // What `rlhps-agent init` sets for every pipeline run.
         job.agent.reward = rlhps_run::config::RewardSource::Learned;
-        assert_eq!(
-            job,
-            measured.resolved_config(&spec).unwrap(),
-            "{}",
-            robot.name()
-        );
+        let mut ran = measured.resolved_config(&spec).unwrap();
+        if robot == Robot::Swimmer {
+            // `main-swimmer-step-fit` ran `min_labels = 350`, the up-front labels, which the
+            // pretraining's first round waits for anyway; the main job leaves it at its default
+            // (350 stalled every 700-label run). The same first round at 1400 labels.
+            assert_eq!(ran.predictor.min_labels, 350);
+            assert_eq!(job.first_round_labels(true), ran.first_round_labels(true));
+            assert_eq!(job.first_round_labels(true).labels, 350);
+            ran.predictor.min_labels = job.predictor.min_labels;
+        }
+        assert_eq!(job, ran, "{}", robot.name());
         assert_eq!(job.labeler.kind, LabelerKind::Oracle);
+        // At either budget the main job's first round waits only for labels asked before the
+        // agent waits for its weights (a run that cannot stall).
+        for labels in [1400, 700] {
+            job.labeler.total_labels = labels;
+            let p = &job.predictor;
+            let first = job.first_round_labels(p.pretrain_epochs > p.epochs_per_round);
+            assert!(!first.stalls(), "{} at {labels}: {first:?}", robot.name());
+        }
     }
+    // Swimmer at 700 labels: the first round `main-swimmer-step-fit-700` measured (175 labels,
+    // which it set by hand).
+    let spec = RunSpec {
+        robot: "swimmer".into(),
+        condition: "rlhp-700".into(),
+        seed: 1,
+    };
+    let ran = grid("main-swimmer-step-fit-700")
+        .resolved_config(&spec)
+        .unwrap();
+    let mut job = RunConfig::load_for(&main_job, Some(Robot::Swimmer)).unwrap();
+    job.agent.reward = rlhps_run::config::RewardSource::Learned;
+    job.labeler.total_labels = 700;
+    assert_eq!(job.first_round_labels(true), ran.first_round_labels(true));
+    assert_eq!(job.first_round_labels(true).labels, 175);
     // `parity-main`, the final comparison, runs the main job's file itself (`base`) on fresh
     // seeds: its label runs are the main job, its PPO runs the main job's settings on the true
     // reward, and it has PPO wherever those differ from the paper grid's.

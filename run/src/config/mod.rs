@@ -229,6 +229,33 @@ pub struct PpoConfig {
     pub bootstrap_truncated: bool,
 }
 
+/// Rollouts a learned-reward agent takes, publishing their segments, before its first reward
+/// weights; then it takes no step until they come.
+pub const ROLLOUTS_BEFORE_FIRST_WEIGHTS: u64 = 4;
+
+/// The predictor's first round against the labeler's schedule
+/// ([`RunConfig::first_round_labels`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FirstRound {
+    /// Labels the first round waits for: `predictor.min_labels`, or with pretraining the
+    /// schedule's up-front labels if more.
+    pub labels: u64,
+    /// Labels the schedule asks for by `agent_step` (`None` under the true reward, when the
+    /// agent never waits for weights).
+    pub asked: Option<u64>,
+    /// The agent's step when it stops to wait for its first weights: the unsupervised
+    /// pre-training's rollouts, then [`ROLLOUTS_BEFORE_FIRST_WEIGHTS`].
+    pub agent_step: u64,
+}
+
+impl FirstRound {
+    /// The run cannot go on: the first round waits for labels that are asked only after steps
+    /// the agent takes only once that round's weights have come.
+    pub fn stalls(&self) -> bool {
+        self.asked.is_some_and(|asked| self.labels > asked)
+    }
+}
+
 impl Default for RunConfig {
     fn default() -> Self {
         Self {
@@ -303,6 +330,30 @@ impl PpoConfig {
 }
 
 impl RunConfig {
+    /// The labels the predictor's first round waits for (`pretrain`: a fresh ensemble's long
+    /// first round, `predictor.pretrain_epochs`) against those the schedule asks for before the
+    /// agent stops to wait for the round's weights.
+    pub fn first_round_labels(&self, pretrain: bool) -> FirstRound {
+        let p = &self.predictor;
+        let schedule = self.labeler.schedule(self.agent.total_timesteps).ok();
+        let labels = match (&schedule, pretrain) {
+            (Some(s), true) => s.initial_labels().max(p.min_labels),
+            _ => p.min_labels,
+        };
+        let n = self.agent.ppo.num_steps.max(1) as u64;
+        let agent_step =
+            (self.agent.unsupervised_steps.div_ceil(n) + ROLLOUTS_BEFORE_FIRST_WEIGHTS) * n;
+        let asked = match self.agent.reward {
+            RewardSource::Learned => schedule.map(|s| s.wanted_by(agent_step)),
+            RewardSource::True => None,
+        };
+        FirstRound {
+            labels,
+            asked,
+            agent_step,
+        }
+    }
+
     /// Reads and checks a TOML config.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {

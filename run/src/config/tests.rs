@@ -401,3 +401,47 @@ fn the_learned_rewards_rows_are_as_wide_as_what_they_read_and_step_refuses_the_d
         "{e}"
     );
 }
+
+#[test]
+fn the_first_round_is_measured_against_the_labels_asked_before_the_agent_waits_for_weights() {
+    // The paper preset under a learned reward (what `rlhps-agent init` sets): 1400 labels over 1M steps, 350 up front; the agent waits after four
+    // rollouts of 2048 steps, when 350 + floor(1050 (1 - 0.01^0.008192) / 0.99) = 389 are asked.
+    let mut c = RunConfig::default();
+    c.agent.reward = RewardSource::Learned;
+    let first = c.first_round_labels(false);
+    assert_eq!(
+        first,
+        FirstRound {
+            labels: 16,
+            asked: Some(389),
+            agent_step: 8192
+        }
+    );
+    assert!(!first.stalls());
+    // 700 labels: 175 up front, 194 asked by step 8192. A first round of 350 never comes.
+    c.labeler.total_labels = 700;
+    c.predictor.min_labels = 350;
+    let first = c.first_round_labels(false);
+    assert_eq!((first.labels, first.asked), (350, Some(194)));
+    assert!(first.stalls());
+    // Pretraining waits for the up-front labels, or min_labels if more.
+    assert_eq!(c.first_round_labels(true).labels, 350);
+    c.predictor.min_labels = 16;
+    let first = c.first_round_labels(true);
+    assert_eq!((first.labels, first.stalls()), (175, false));
+    // The first 194 labels exactly: the round comes.
+    c.predictor.min_labels = 194;
+    assert!(!c.first_round_labels(false).stalls());
+    c.predictor.min_labels = 195;
+    assert!(c.first_round_labels(false).stalls());
+    // Unsupervised pre-training's rollouts (3000 steps: three of 1024) come first.
+    c.agent.unsupervised_steps = 3000;
+    c.agent.ppo.num_steps = 1024;
+    let first = c.first_round_labels(false);
+    assert_eq!((first.agent_step, first.asked), (7 * 1024, Some(192)));
+    // The true reward: the agent never waits, so nothing stalls.
+    c.agent.reward = RewardSource::True;
+    c.predictor.min_labels = 1_000_000;
+    assert_eq!(c.first_round_labels(false).asked, None);
+    assert!(!c.first_round_labels(false).stalls());
+}
