@@ -17,6 +17,13 @@ velocity) and the fitted weights over the observation columns, scaled to the lar
 
     .deps/venv/bin/python docs/analysis/linear_fit_by_labels.py RUN [COL]
 
+With `--first-round K`: how well the predictor's linear member, fitted on the first K labels
+(a first round on the schedule's up-front labels) for a number of epochs, orders the run's
+labels from index 700 on (the decisive ones): how far a first round of 4 epochs (a round of the
+default) or of `pretrain_epochs` gets, against logistic regression on all the labels.
+
+    .deps/venv/bin/python docs/analysis/linear_fit_by_labels.py RUN --first-round 175
+
 Needs numpy (the project's venv).
 """
 import sys
@@ -62,7 +69,26 @@ def show(name, w, col, od):
     print(f"  {name:34s} cos {cos:.3f}  weights {scaled}")
 
 
+def first_round(run, k, held_from=700):
+    """Held-out ordering accuracy of the linear member after a first round on k labels."""
+    xl, xr, z, _, _ = load_pairs(run)
+    d = xl.sum(1) - xr.sum(1)
+    decisive = np.arange(len(z)) >= held_from
+    decisive &= z != 0.5
+
+    def acc(w):
+        return np.mean((d[decisive] @ w > 0) == (z[decisive] > 0.5))
+
+    print(f"{run}: {len(z)} pairs; ordering of labels {held_from}-{len(z)} ({decisive.sum()} decisive)")
+    print(f"  logistic on all {len(z)} labels: {acc(logistic(d, z)):.3f}")
+    print(f"  logistic on the first {k}:      {acc(logistic(d[:k], z[:k])):.3f}")
+    for epochs, lr in [(4, 3e-4), (20, 3e-4), (200, 3e-4), (4, 3e-3), (20, 3e-3)]:
+        print(f"  net, {epochs} epochs, Adam {lr:g}: {acc(net(xl, xr, z, k, epochs, lr, False)):.3f}")
+
+
 def main(argv):
+    if len(argv) == 3 and argv[1] == "--first-round":
+        return first_round(argv[0], int(argv[2]))
     if not argv:
         sys.exit("usage: linear_fit_by_labels.py RUN [COL]")
     run, col = argv[0], int(argv[1]) if len(argv) > 1 else 3
