@@ -90,7 +90,7 @@ def main(argv):
     if len(argv) == 3 and argv[1] == "--first-round":
         return first_round(argv[0], int(argv[2]))
     if not argv:
-        sys.exit("usage: linear_fit_by_labels.py RUN [COL]")
+        sys.exit("usage: linear_fit_by_labels.py RUN [COL] | RUN --first-round K")
     run, col = argv[0], int(argv[1]) if len(argv) > 1 else 3
     xl, xr, z, _, od = load_pairs(run)
     d = xl.sum(1) - xr.sum(1)
